@@ -1,0 +1,1 @@
+"""agents: see issues; filled by later work."""

@@ -1,0 +1,1 @@
+"""Scenario sets, benchmarks, reports and the ``rocket-env`` command line."""

@@ -1,0 +1,108 @@
+"""Speed benchmarks (issue 2 §8): physics substeps per second, single rocket and batched, and the
+compile / cached start-up times. Figures are measured here, in one run; nothing is typed in."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+FLOOR_SINGLE = 250_000  # rocket-substeps/s, issue 2 §8, on the 2-core reference machine
+FLOOR_BATCH = 600_000
+
+
+def _kernel_rate(n: int, parallel: bool, n_sub: int, reps: int, t_start_s: float = 0.2) -> float:
+    """Rocket-substeps per second of the compiled kernel on the default rocket in powered flight."""
+    from rocket_env.config import load_rocket
+    from rocket_env.physics.model import P_WIND, build_model
+    from rocket_env.sim import N_EVENTS, N_LOG, advance_parallel, advance_serial, initial_states
+
+    model = build_model(load_rocket(None))
+    p = model.batch_params(n, theta0_rad=np.linspace(-0.02, 0.02, n))
+    gusts = np.random.default_rng(0).standard_normal((n, 200)) * 0.1
+    kernel = advance_parallel if parallel else advance_serial
+    dt = model.rocket.simulation.physics_dt_s
+    step0 = int(round(t_start_s / dt))
+    args = (model.components, model.fins, model.pitch_damping, model.motor_t, model.motor_f, model.motor_impulse,
+            model.cd_mach)
+    best = float("inf")
+    for _ in range(reps + 1):  # the first pass warms the caches
+        st = initial_states(p)
+        ev = np.full((n, N_EVENTS), -1.0)
+        log = np.zeros((n, N_LOG))
+        t0 = time.perf_counter()
+        kernel(st, p, gusts, np.zeros(n), step0, n_sub, dt, 0, p[:, P_WIND].copy(), *args, ev, log, False, False,
+               False)
+        best = min(best, time.perf_counter() - t0)
+    return n * n_sub / best
+
+
+_STARTUP = (
+    "import time, sys; t0 = time.perf_counter()\n"
+    "from rocket_env.config import load_rocket\n"
+    "from rocket_env.control import SeedPID\n"
+    "from rocket_env.sim import simulate\n"
+    "import numpy as np\n"
+    "r = load_rocket(None)\n"
+    "simulate(r, SeedPID.for_rocket(r), n=1, rng=np.random.default_rng(0), duration_s=0.02)\n"
+    "simulate(r, SeedPID.for_rocket(r), n=8, rng=np.random.default_rng(0), duration_s=0.02)\n"
+    "print(time.perf_counter() - t0)\n"
+)
+
+
+def startup_times() -> tuple[float, float]:
+    """(first-compile s, cached s): a fresh interpreter importing, building the default rocket and
+    flying its first ticks, once with an empty numba cache and once with that cache filled."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        out = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", _STARTUP], env=env, check=True, capture_output=True, text=True)
+            out.append(time.perf_counter() - t0)
+    return out[0], out[1]
+
+
+def physics_benchmark(batch: int = 1024, quick: bool = False, startup: bool = True) -> dict[str, float]:
+    """Measure the physics throughput and start-up times; returns the figures (JSON keys)."""
+    n_single = 2000 if quick else 4000
+    n_batch = 200 if quick else 1000
+    reps = 2 if quick else 4
+    res = {
+        "single_substeps_per_s": _kernel_rate(1, False, n_single, reps),
+        "batch_size": float(batch),
+        "batch_substeps_per_s": _kernel_rate(batch, True, n_batch, reps),
+        "batch_serial_substeps_per_s": _kernel_rate(batch, False, n_batch, reps),
+        "threads": float(__import__("numba").get_num_threads()),
+        "floor_single_substeps_per_s": float(FLOOR_SINGLE),
+        "floor_batch_substeps_per_s": float(FLOOR_BATCH),
+    }
+    res["parallel_speedup"] = res["batch_substeps_per_s"] / res["batch_serial_substeps_per_s"]
+    if startup:
+        first, cached = startup_times()
+        res["first_compile_startup_s"] = first
+        res["cached_startup_s"] = cached
+    return res
+
+
+def format_physics(res: dict[str, float]) -> str:
+    lines = [
+        "physics substep benchmark (default rocket, full model, RK4 at the physics step)",
+        f"  single rocket      : {res['single_substeps_per_s']:>12,.0f} substeps/s   (floor {FLOOR_SINGLE:,})",
+        f"  batch of {int(res['batch_size']):<5d}    : {res['batch_substeps_per_s']:>12,.0f} rocket-substeps/s"
+        f"   (floor {FLOOR_BATCH:,}; {int(res['threads'])} threads)",
+        f"  same batch, 1 core : {res['batch_serial_substeps_per_s']:>12,.0f} rocket-substeps/s"
+        f"   (parallel speed-up x{res['parallel_speedup']:.2f})",
+    ]
+    if "cached_startup_s" in res:
+        lines += [
+            f"  start-up to flying : {res['first_compile_startup_s']:.2f} s with an empty compile cache,"
+            f" {res['cached_startup_s']:.2f} s cached",
+        ]
+    ok = res["single_substeps_per_s"] >= FLOOR_SINGLE and res["batch_substeps_per_s"] >= FLOOR_BATCH
+    lines.append("  floors: " + ("met" if ok else "NOT MET"))
+    return "\n".join(lines)

@@ -1,0 +1,778 @@
+"""Rocket description files (TOML) and the validated, typed configuration they produce.
+
+Files may give lengths in m, cm or mm and angles in deg or rad, by the key's suffix
+(``root_chord_mm = 200``, ``max_angle_deg = 10``); a key without a suffix takes metres for a
+length and degrees for an angle. The config objects hold SI units and radians only, and every
+field name carries its unit. Every bad value raises :class:`RocketFileError` naming the file,
+the field, the value and what is allowed.
+
+The format is documented with a full example in the README and in ``data/rockets/tvc.toml``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from rocket_env.motor import Motor, MotorFileError, load_motor
+
+DATA_DIR = Path(__file__).parent / "data"
+ROCKETS_DIR = DATA_DIR / "rockets"
+DEFAULT_ROCKET = ROCKETS_DIR / "tvc.toml"
+
+
+class RocketFileError(ValueError):
+    """A rocket file (or a ``--set`` override) holds a value that is not allowed."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Typed configuration (SI units, radians)
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Body:
+    """Axisymmetric body (S0-GEO-1): a cone or tangent-ogive nose, then frustums and cylinders.
+
+    ``stations_m`` lists ``(x_m, diameter_m)`` from the nose tip, positive aft (S0-CONV-4); the
+    first station is the nose shoulder, so the nose length is ``stations_m[0][0]``.
+    """
+
+    nose_shape: str
+    stations_m: tuple[tuple[float, float], ...]
+
+    @property
+    def nose_length_m(self) -> float:
+        return self.stations_m[0][0]
+
+    @property
+    def length_m(self) -> float:
+        return self.stations_m[-1][0]
+
+    @property
+    def max_diameter_m(self) -> float:
+        """Reference diameter d (m): the largest body diameter (S0-EOM-2)."""
+        return max(d for _, d in self.stations_m)
+
+    def radius_at(self, x_m: float) -> float:
+        """Body radius (m) at station ``x_m`` (tangent ogive or cone in the nose, linear aft)."""
+        if x_m <= 0.0 or x_m > self.length_m:
+            return 0.0
+        ln, dn = self.stations_m[0]
+        if x_m <= ln:
+            rn = dn / 2.0
+            if self.nose_shape == "cone":
+                return rn * x_m / ln
+            rho = (rn * rn + ln * ln) / (2.0 * rn)
+            return math.sqrt(max(rho * rho - (ln - x_m) ** 2, 0.0)) + rn - rho
+        for (x0, d0), (x1, d1) in zip(self.stations_m, self.stations_m[1:], strict=False):
+            if x_m <= x1:
+                return 0.5 * (d0 + (d1 - d0) * (x_m - x0) / (x1 - x0))
+        return self.stations_m[-1][1] / 2.0
+
+
+@dataclass(frozen=True)
+class FinSet:
+    """A set of identical trapezoidal fins (S0-GEO-3), ``role`` ``stabilisation`` or ``control``."""
+
+    name: str
+    role: str
+    root_le_m: float
+    root_chord_m: float
+    tip_le_offset_m: float
+    tip_chord_m: float
+    span_m: float
+    thickness_m: float
+    count: int
+    attached: bool
+
+
+@dataclass(frozen=True)
+class MassProperties:
+    """Mass, pitch inertia and CG at liftoff and burnout, linear in burnt propellant (S0-SCOPE-4)."""
+
+    liftoff_kg: float
+    burnout_kg: float
+    iy_liftoff_kg_m2: float
+    iy_burnout_kg_m2: float
+    cg_liftoff_m: float
+    cg_burnout_m: float
+
+
+@dataclass(frozen=True)
+class MotorConfig:
+    """The motor, its mount station x_t (m from the nose tip) and a thrust scale factor."""
+
+    motor: Motor
+    mount_m: float
+    thrust_scale: float
+    ignition_delay_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """TVC mount or control fins driven by a hobby servo (S0-ACT-*, S0-CTRL-6).
+
+    ``kind``: ``tvc``, ``fin`` or ``none``. Angles are of the mount or fin (after the reduction),
+    except ``servo_resolution_rad`` which is of the servo horn.
+    """
+
+    kind: str
+    max_angle_rad: float
+    reduction: float
+    servo_resolution_rad: float
+    servo_period_s: float
+    servo_compensation: float
+    misalignment_rad: float
+
+
+@dataclass(frozen=True)
+class Aero:
+    """Switches and constants of the aerodynamic model (S0-BODY-2/4/5, S0-DRAG)."""
+
+    body_pitch_damping: bool = True
+    pitch_damping_scale: float = 0.2
+    galejs_k: float = 1.1
+    surface_roughness_m: float = 60e-6
+    cd0: float | None = None
+    cd_mach: tuple[tuple[float, float], ...] | None = None
+
+
+@dataclass(frozen=True)
+class Environment:
+    """Wind (S0-WIND), site, launch rail (S0-RUN-1) and gravity (S0-EOM-5).
+
+    ``air_density_scale`` multiplies the ISA density (0 switches the air off, for checks against
+    the vacuum trajectory; other values model a hot or high site crudely).
+    """
+
+    wind_speed_m_s: float = 0.0
+    gust_sd_m_s: float = 0.0
+    gust_period_s: float = 0.1
+    site_altitude_m: float = 0.0
+    rail_length_m: float = 0.0
+    rail_angle_rad: float = 0.0
+    gravity_m_s2: float = 9.80665
+    air_density_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Clock and stop rules: physics step inside the flight-computer period (S0-INT-2, S0-CTRL-8)."""
+
+    physics_dt_s: float = 0.001
+    controller_dt_s: float = 0.01
+    duration_s: float = 10.0
+    integrator: str = "rk4"
+    tumble_angle_rad: float = math.pi / 2
+    stop_on_tumble: bool = False
+    stop_at_apogee: bool = False
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per flight-computer period."""
+        return int(round(self.controller_dt_s / self.physics_dt_s))
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The seed PID's settings (S0-CTRL-1..9); radians in and out, output before the reduction."""
+
+    kp: float = 0.4
+    ki: float = 0.0
+    kd: float = 0.136
+    k_all: float = 1.0
+    k_damping: float = 0.0
+    anti_windup: bool = True
+    derivative_on: str = "error"
+    torque_controller: bool = False
+    reference_thrust_n: float = 28.0
+    setpoint: str = "zero"
+
+
+@dataclass(frozen=True)
+class Rocket:
+    """One rocket with its motor, actuator, environment and simulation settings."""
+
+    name: str
+    body: Body
+    fins: tuple[FinSet, ...]
+    mass: MassProperties
+    motor: MotorConfig
+    actuator: Actuator
+    aero: Aero
+    environment: Environment
+    simulation: Simulation
+    controller: ControllerConfig
+    source: str = "<memory>"
+
+    @property
+    def control_fins(self) -> FinSet | None:
+        return next((f for f in self.fins if f.role == "control"), None)
+
+
+# ---------------------------------------------------------------------------------------------
+# Schema: file keys, units and limits
+# ---------------------------------------------------------------------------------------------
+
+_UNITS: dict[str, dict[str, float]] = {
+    "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},
+    "angle": {"deg": math.pi / 180.0, "rad": 1.0},
+}
+_DEFAULT_UNIT = {"length": "m", "angle": "deg"}
+
+
+@dataclass(frozen=True)
+class _Key:
+    """One file key: ``base`` (+ unit suffix for lengths/angles), its kind and its allowed range."""
+
+    base: str
+    attr: str
+    kind: str = "float"  # float | int | bool | str | length | angle | pairs
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[str, ...] = ()
+    required: bool = False
+    pair_kinds: tuple[str, str] = ("length", "length")  # unit kind of the two columns
+
+    def allowed(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        parts = []
+        if self.lo is not None:
+            parts.append(f"{'>' if self.lo_open else '>='} {self.lo:g}")
+        if self.hi is not None:
+            parts.append(f"{'<' if self.hi_open else '<='} {self.hi:g}")
+        unit = ""
+        if self.kind in _UNITS:
+            unit = " (SI: m)" if self.kind == "length" else " (in rad)"
+        return ("a number " + " and ".join(parts) + unit) if parts else f"a {self.kind}"
+
+
+def _k(base: str, attr: str | None = None, **kw: Any) -> _Key:
+    return _Key(base=base, attr=attr or base, **kw)
+
+
+_POS = {"lo": 0.0, "lo_open": True}
+_NONNEG = {"lo": 0.0}
+
+_SCHEMA: dict[str, tuple[_Key, ...]] = {
+    "rocket": (_k("name", kind="str"),),
+    "body": (
+        _k("nose_shape", kind="str", choices=("ogive", "cone"), required=True),
+        _k("stations", "stations_m", kind="pairs", required=True),
+    ),
+    "mass": (
+        _k("liftoff_kg", required=True, **_POS),
+        _k("burnout_kg", **_POS),
+        _k("iy_liftoff_kg_m2", required=True, **_POS),
+        _k("iy_burnout_kg_m2", **_POS),
+        _k("cg_liftoff", "cg_liftoff_m", kind="length", required=True, **_POS),
+        _k("cg_burnout", "cg_burnout_m", kind="length", **_POS),
+    ),
+    "motor": (
+        _k("file", kind="str", required=True),
+        _k("mount", "mount_m", kind="length", **_POS),
+        _k("thrust_scale", lo=0.0, lo_open=True, hi=10.0),
+        _k("ignition_delay_s", **_NONNEG),
+    ),
+    "fins": (
+        _k("name", kind="str"),
+        _k("role", kind="str", choices=("stabilisation", "control"), required=True),
+        _k("root_le", "root_le_m", kind="length", required=True, **_NONNEG),
+        _k("root_chord", "root_chord_m", kind="length", required=True, **_POS),
+        _k("tip_le_offset", "tip_le_offset_m", kind="length", required=True),
+        _k("tip_chord", "tip_chord_m", kind="length", required=True, **_NONNEG),
+        _k("span", "span_m", kind="length", required=True, **_POS),
+        _k("thickness", "thickness_m", kind="length", **_NONNEG),
+        _k("count", kind="int", lo=1, hi=8),
+        _k("attached", kind="bool"),
+    ),
+    "actuator": (
+        _k("kind", kind="str", choices=("tvc", "fin", "none"), required=True),
+        _k("max_angle", "max_angle_rad", kind="angle", lo=0.0, lo_open=True, hi=math.pi / 2),
+        _k("reduction", **_POS),
+        _k("servo_resolution", "servo_resolution_rad", kind="angle", lo=0.0, hi=math.radians(10)),
+        _k("servo_period_s", lo=0.0, lo_open=True, hi=1.0),
+        _k("servo_compensation", lo=0.0, lo_open=True, hi=10.0),
+        _k("misalignment", "misalignment_rad", kind="angle", lo=-math.radians(10), hi=math.radians(10)),
+    ),
+    "aero": (
+        _k("body_pitch_damping", kind="bool"),
+        _k("pitch_damping_scale", lo=0.0, hi=10.0),
+        _k("galejs_k", lo=0.0, hi=3.0),
+        _k("surface_roughness", "surface_roughness_m", kind="length", lo=0.0, lo_open=True, hi=0.01),
+        _k("cd0", lo=0.0, lo_open=True, hi=5.0),
+        _k("cd_mach", kind="pairs", pair_kinds=("float", "float")),
+    ),
+    "environment": (
+        _k("wind_speed_m_s", lo=-50.0, hi=50.0),
+        _k("gust_sd_m_s", lo=0.0, hi=20.0),
+        _k("gust_period_s", lo=0.0, lo_open=True, hi=10.0),
+        _k("site_altitude", "site_altitude_m", kind="length", lo=-400.0, hi=20000.0),
+        _k("rail_length", "rail_length_m", kind="length", lo=0.0, hi=20.0),
+        _k("rail_angle", "rail_angle_rad", kind="angle", lo=-math.radians(30), hi=math.radians(30)),
+        _k("gravity_m_s2", lo=0.0, lo_open=True, hi=30.0),
+        _k("air_density_scale", lo=0.0, hi=10.0),
+    ),
+    "simulation": (
+        _k("physics_dt_s", lo=1e-6, hi=0.01),
+        _k("controller_dt_s", lo=1e-5, hi=1.0),
+        _k("duration_s", lo=0.0, lo_open=True, hi=600.0),
+        _k("integrator", kind="str", choices=("rk4", "seed")),
+        _k("tumble_angle", "tumble_angle_rad", kind="angle", lo=0.0, lo_open=True, hi=4 * math.pi),
+        _k("stop_on_tumble", kind="bool"),
+        _k("stop_at_apogee", kind="bool"),
+    ),
+    "controller": (
+        _k("kp"),
+        _k("ki"),
+        _k("kd"),
+        _k("k_all"),
+        _k("k_damping"),
+        _k("anti_windup", kind="bool"),
+        _k("derivative_on", kind="str", choices=("error", "measurement")),
+        _k("torque_controller", kind="bool"),
+        _k("reference_thrust_n", **_POS),
+        _k("setpoint", kind="str"),
+    ),
+}
+
+
+def _keys_of(spec: _Key) -> tuple[str, ...]:
+    """All file spellings of one key (``span``, ``span_m``, ``span_cm``, ``span_mm``)."""
+    unit_kind = spec.kind if spec.kind in _UNITS else (spec.pair_kinds[0] if spec.kind == "pairs" else "")
+    if unit_kind in _UNITS:
+        return (spec.base,) + tuple(f"{spec.base}_{u}" for u in _UNITS[unit_kind])
+    for suffix in _FIXED_UNIT_SUFFIXES:  # ``wind_speed`` for ``wind_speed_m_s``: the unit is implied
+        if spec.base.endswith(suffix):
+            return (spec.base, spec.base[: -len(suffix)])
+    return (spec.base,)
+
+
+_FIXED_UNIT_SUFFIXES = ("_kg_m2", "_m_s2", "_m_s", "_kg", "_s", "_n")
+
+
+class _Reader:
+    """Reads one section's table against its schema, raising RocketFileError with context."""
+
+    def __init__(self, source: str, section: str, table: Mapping[str, Any]):
+        self.source, self.section, self.table = source, section, table
+        specs = _SCHEMA[section]
+        spelled = {k: s for s in specs for k in _keys_of(s)}
+        for key in table:
+            if key not in spelled:
+                allowed = ", ".join(s.base + _suffix_hint(s) for s in specs)
+                self.fail(key, table[key], f"unknown key; allowed keys in [{section}] are: {allowed}")
+        self.values: dict[str, Any] = {}
+        for spec in specs:
+            present = [k for k in _keys_of(spec) if k in table]
+            if len(present) > 1:
+                self.fail(present[1], table[present[1]], f"given twice (also as {present[0]!r})")
+            if present:
+                self.values[spec.attr] = self.convert(spec, present[0], table[present[0]])
+            elif spec.required:
+                self.fail(spec.base + _suffix_hint(spec), "<missing>", f"required; {spec.allowed()}")
+
+    def fail(self, key: str, value: Any, allowed: str) -> None:
+        raise RocketFileError(f"{self.source}: [{self.section}] {key} = {value!r}: {allowed}")
+
+    def convert(self, spec: _Key, key: str, value: Any) -> Any:
+        if spec.kind == "str":
+            if not isinstance(value, str):
+                self.fail(key, value, f"must be a string; {spec.allowed()}")
+            value = value.strip()
+            if spec.choices and value.lower() not in spec.choices:
+                self.fail(key, value, spec.allowed())
+            return value.lower() if spec.choices else value
+        if spec.kind == "bool":
+            if not isinstance(value, bool):
+                self.fail(key, value, "must be true or false")
+            return value
+        if spec.kind == "pairs":
+            return self.pairs(spec, key, value)
+        scale = _unit_scale(spec, key)
+        number = self.number(key, value, integer=spec.kind == "int")
+        self.check_range(spec, key, value, number * scale)
+        return int(number) if spec.kind == "int" else number * scale
+
+    def number(self, key: str, value: Any, integer: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            self.fail(key, value, "must be a number")
+        if not math.isfinite(value):
+            self.fail(key, value, "must be finite")
+        if integer and int(value) != value:
+            self.fail(key, value, "must be a whole number")
+        return float(value)
+
+    def check_range(self, spec: _Key, key: str, raw: Any, si: float) -> None:
+        lo_bad = spec.lo is not None and (si <= spec.lo if spec.lo_open else si < spec.lo)
+        hi_bad = spec.hi is not None and (si >= spec.hi if spec.hi_open else si > spec.hi)
+        if lo_bad or hi_bad:
+            self.fail(key, raw, f"out of range; allowed: {spec.allowed()}")
+
+    def pairs(self, spec: _Key, key: str, value: Any) -> tuple[tuple[float, float], ...]:
+        if not isinstance(value, list) or not value:
+            self.fail(key, value, "must be a non-empty list of [a, b] pairs")
+        # both columns share one unit: lengths for body stations, plain numbers for C_D(Mach)
+        scale = _unit_scale(_Key(spec.base, spec.attr, kind=spec.pair_kinds[0]), key)
+        out = []
+        for item in value:
+            if not isinstance(item, list) or len(item) != 2:
+                self.fail(key, item, "each entry must be a pair [a, b]")
+            a, b = (self.number(key, v) for v in item)
+            out.append((a * scale, b * scale))
+        return tuple(out)
+
+    def build(self, cls: type, **extra: Any) -> Any:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in self.values.items() if k in names}, **extra)
+
+
+def _suffix_hint(spec: _Key) -> str:
+    kind = spec.kind if spec.kind in _UNITS else (spec.pair_kinds[0] if spec.kind == "pairs" else "")
+    return "_" + "|".join(_UNITS[kind]) if kind in _UNITS else ""
+
+
+def _unit_scale(spec: _Key, key: str) -> float:
+    if spec.kind not in _UNITS:
+        return 1.0
+    suffix = key[len(spec.base) + 1 :] if key != spec.base else _DEFAULT_UNIT[spec.kind]
+    return _UNITS[spec.kind][suffix]
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading and cross-field validation
+# ---------------------------------------------------------------------------------------------
+
+
+def load_rocket(path: str | Path | None = None, overrides: Mapping[str, Any] | list[str] | None = None) -> Rocket:
+    """Read and validate a rocket file (the built-in default ``tvc.toml`` when ``path`` is None).
+
+    ``path`` may also name a built-in rocket (``"active_fins"``). ``overrides`` are
+    ``SECTION.FIELD=VALUE`` strings (as the CLI's ``--set``) or a mapping of them, applied to the
+    file's tables before validation so that they are checked exactly like the file.
+    """
+    file = resolve_rocket_path(path)
+    try:
+        raw = tomllib.loads(file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise RocketFileError(f"{file}: not valid TOML: {exc}") from None
+    source = str(file)
+    if overrides:
+        raw = apply_overrides(raw, overrides, source)
+        source += " (with --set overrides)"
+    return rocket_from_dict(raw, source=source, base_dir=file.parent)
+
+
+def builtin_rockets() -> list[str]:
+    return sorted(p.stem for p in ROCKETS_DIR.glob("*.toml"))
+
+
+def resolve_rocket_path(path: str | Path | None) -> Path:
+    if path is None:
+        return DEFAULT_ROCKET
+    p = Path(path)
+    if p.is_file():
+        return p
+    builtin = ROCKETS_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
+    if builtin.is_file():
+        return builtin
+    raise RocketFileError(
+        f"{path}: rocket file not found; give a path to a .toml file or a built-in rocket "
+        f"({', '.join(builtin_rockets())})"
+    )
+
+
+def apply_overrides(
+    raw: dict[str, Any], overrides: Mapping[str, Any] | list[str], source: str = "--set"
+) -> dict[str, Any]:
+    """Return a copy of the raw tables with ``SECTION.FIELD=VALUE`` overrides applied.
+
+    ``fins.NAME.FIELD`` or ``fins.INDEX.FIELD`` address one fin set. A key given in another unit
+    than the file's replaces it (``--set body.stations_mm=...`` drops ``stations_m``).
+    """
+    import copy
+
+    out = copy.deepcopy(raw)
+    items = overrides.items() if isinstance(overrides, Mapping) else (_split_override(s) for s in overrides)
+    for dotted, value in items:
+        if isinstance(value, str):
+            value = _parse_value(value)
+        parts = dotted.split(".")
+        if len(parts) == 3 and parts[0] == "fins":
+            fins = out.get("fins", [])
+            table = _find_fin(fins, parts[1], dotted)
+            key = parts[2]
+        elif len(parts) == 2 and parts[0] in _SCHEMA and parts[0] != "fins":
+            table = out.setdefault(parts[0], {})
+            key = parts[1]
+        else:
+            raise RocketFileError(
+                f"{source}: --set {dotted}: expected SECTION.FIELD (sections: "
+                f"{', '.join(s for s in _SCHEMA if s != 'fins')}) or fins.NAME.FIELD"
+            )
+        section = "fins" if parts[0] == "fins" else parts[0]
+        spec = next((s for s in _SCHEMA[section] if key in _keys_of(s)), None)
+        if spec is not None:
+            for other in _keys_of(spec):
+                table.pop(other, None)
+        table[key] = value
+    return out
+
+
+def _split_override(text: str) -> tuple[str, str]:
+    if "=" not in text:
+        raise RocketFileError(f"--set {text!r}: expected SECTION.FIELD=VALUE")
+    key, value = text.split("=", 1)
+    return key.strip(), value.strip()
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _find_fin(fins: list[dict[str, Any]], ident: str, dotted: str) -> dict[str, Any]:
+    if ident.isdigit() and int(ident) < len(fins):
+        return fins[int(ident)]
+    for f in fins:
+        if f.get("name") == ident:
+            return f
+    names = [f.get("name", str(i)) for i, f in enumerate(fins)]
+    raise RocketFileError(f"--set {dotted}: no fin set {ident!r}; fin sets are {names}")
+
+
+def rocket_from_dict(raw: Mapping[str, Any], source: str = "<dict>", base_dir: Path | None = None) -> Rocket:
+    """Validate the raw TOML tables of a rocket file and build the typed :class:`Rocket`."""
+    for section in raw:
+        if section not in _SCHEMA:
+            raise RocketFileError(
+                f"{source}: [{section}]: unknown section; allowed: {', '.join(_SCHEMA)}"
+            )
+
+    def table(name: str, required: bool = False) -> Mapping[str, Any]:
+        t = raw.get(name)
+        if t is None:
+            if required:
+                raise RocketFileError(f"{source}: [{name}]: required section is missing")
+            return {}
+        if not isinstance(t, Mapping):
+            raise RocketFileError(f"{source}: [{name}] = {t!r}: must be a table")
+        return t
+
+    name = _Reader(source, "rocket", table("rocket")).values.get("name", Path(source).stem)
+    body = _body(_Reader(source, "body", table("body", True)))
+    mass = _mass(_Reader(source, "mass", table("mass", True)), body)
+    fins_raw = raw.get("fins", [])
+    if not isinstance(fins_raw, list):
+        raise RocketFileError(f"{source}: fins = {fins_raw!r}: must be an array of tables [[fins]]")
+    fins = tuple(_fins(_Reader(source, "fins", f), body, i) for i, f in enumerate(fins_raw))
+    if len({f.name for f in fins}) != len(fins):
+        raise RocketFileError(f"{source}: [[fins]] name: fin-set names must be unique, got {[f.name for f in fins]}")
+    motor = _motor(_Reader(source, "motor", table("motor", True)), body, base_dir)
+    actuator = _actuator(_Reader(source, "actuator", table("actuator")), fins)
+    aero = _aero(_Reader(source, "aero", table("aero")))
+    env = _Reader(source, "environment", table("environment")).build(Environment)
+    sim = _simulation(_Reader(source, "simulation", table("simulation")))
+    ctrl = _controller(_Reader(source, "controller", table("controller")))
+    return Rocket(
+        name=name, body=body, fins=fins, mass=mass, motor=motor, actuator=actuator, aero=aero,
+        environment=env, simulation=sim, controller=ctrl, source=source,
+    )
+
+
+def _body(r: _Reader) -> Body:
+    stations = r.values["stations_m"]
+    key = next(k for k in _keys_of(_SCHEMA["body"][1]) if k in r.table)
+    x_prev = 0.0
+    for x, d in stations:
+        if x <= x_prev:
+            r.fail(key, [x, d], f"stations must have strictly increasing x > 0 (previous x = {x_prev:g} m)")
+        if d <= 0.0:
+            r.fail(key, [x, d], "diameter must be > 0")
+        x_prev = x
+    if stations[0][1] > 0.0 and stations[0][0] <= 0.0:
+        r.fail(key, stations[0], "the first station (nose shoulder) must be aft of the tip")
+    return Body(nose_shape=r.values["nose_shape"], stations_m=stations)
+
+
+def _mass(r: _Reader, body: Body) -> MassProperties:
+    v = r.values
+    v.setdefault("burnout_kg", v["liftoff_kg"])
+    v.setdefault("iy_burnout_kg_m2", v["iy_liftoff_kg_m2"])
+    v.setdefault("cg_burnout_m", v["cg_liftoff_m"])
+    if v["burnout_kg"] > v["liftoff_kg"]:
+        r.fail("burnout_kg", v["burnout_kg"], f"must be <= liftoff_kg ({v['liftoff_kg']:g} kg)")
+    for key in ("cg_liftoff_m", "cg_burnout_m"):
+        if not 0.0 < v[key] < body.length_m:
+            r.fail(key, v[key], f"CG must lie inside the body, 0 < x_cg < {body.length_m:g} m")
+    return r.build(MassProperties)
+
+
+def _fins(r: _Reader, body: Body, index: int) -> FinSet:
+    v = r.values
+    v.setdefault("name", f"fins{index}")
+    v.setdefault("thickness_m", 0.003)
+    v.setdefault("count", 4)
+    v.setdefault("attached", True)
+    r.section = f"fins.{v['name']}"
+    if v["root_le_m"] + v["root_chord_m"] > body.length_m + 1e-9:
+        r.fail("root_chord", v["root_chord_m"], f"root LE + root chord must be <= body length {body.length_m:g} m")
+    if v["tip_le_offset_m"] + v["tip_chord_m"] <= 0.0:
+        r.fail("tip_le_offset", v["tip_le_offset_m"], "tip trailing edge must lie aft of the root LE")
+    if body.radius_at(v["root_le_m"] + 0.5 * v["root_chord_m"]) <= 0.0:
+        r.fail("root_le", v["root_le_m"], "fin root must sit on the body")
+    return r.build(FinSet)
+
+
+def _motor(r: _Reader, body: Body, base_dir: Path | None) -> MotorConfig:
+    v = r.values
+    try:
+        motor = load_motor(v["file"], base_dir=base_dir)
+    except MotorFileError as exc:
+        r.fail("file", v["file"], str(exc))
+    v.setdefault("mount_m", body.length_m)
+    v.setdefault("thrust_scale", 1.0)
+    if v["mount_m"] > body.length_m + 1e-9:
+        r.fail("mount", v["mount_m"], f"motor mount must lie inside the body, <= {body.length_m:g} m")
+    return MotorConfig(
+        motor=motor, mount_m=v["mount_m"], thrust_scale=v["thrust_scale"],
+        ignition_delay_s=v.get("ignition_delay_s", 0.0),
+    )
+
+
+def _actuator(r: _Reader, fins: tuple[FinSet, ...]) -> Actuator:
+    v = r.values
+    kind = v.get("kind", "none")
+    defaults = {
+        "max_angle_rad": math.radians(10.0 if kind == "tvc" else 30.0),
+        "reduction": 5.0 if kind == "tvc" else 1.0,
+        "servo_resolution_rad": math.radians(1.0),
+        "servo_period_s": 0.02,
+        "servo_compensation": 2.1 if kind == "tvc" else 1.45,
+        "misalignment_rad": 0.0,
+    }
+    for key, val in defaults.items():
+        v.setdefault(key, val)
+    v["kind"] = kind
+    n_control = sum(f.role == "control" for f in fins)
+    if kind == "fin" and n_control != 1:
+        r.fail("kind", kind, f"'fin' needs exactly one [[fins]] set with role = 'control' (found {n_control})")
+    if kind != "fin" and n_control:
+        r.fail("kind", kind, "a control fin set needs kind = 'fin'")
+    if v["max_angle_rad"] * v["reduction"] > math.pi:
+        r.fail("reduction", v["reduction"], "max_angle x reduction must be <= 180 deg of servo travel")
+    return r.build(Actuator)
+
+
+def _aero(r: _Reader) -> Aero:
+    v = r.values
+    if "cd0" in v and "cd_mach" in v:
+        r.fail("cd_mach", v["cd_mach"], "give either cd0 or cd_mach, not both")
+    table = v.get("cd_mach")
+    if table is not None:
+        m_prev = -1.0
+        for mach, cd in table:
+            if mach <= m_prev or mach < 0.0 or not 0.0 < cd < 5.0:
+                r.fail("cd_mach", [mach, cd], "rows are [Mach, C_D] with Mach >= 0 increasing and 0 < C_D < 5")
+            m_prev = mach
+    return r.build(Aero)
+
+
+def _simulation(r: _Reader) -> Simulation:
+    sim = r.build(Simulation)
+    ratio = sim.controller_dt_s / sim.physics_dt_s
+    if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+        r.fail(
+            "controller_dt_s", sim.controller_dt_s,
+            f"must be a whole multiple of physics_dt_s ({sim.physics_dt_s:g} s)",
+        )
+    return sim
+
+
+def _controller(r: _Reader) -> ControllerConfig:
+    cfg = r.build(ControllerConfig)
+    try:
+        parse_setpoint(cfg.setpoint)
+    except ValueError as exc:
+        r.fail("setpoint", cfg.setpoint, str(exc))
+    return cfg
+
+
+# ---------------------------------------------------------------------------------------------
+# Setpoint programs (S0-CTRL-1), written in degrees at the edge
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """Pitch setpoint program (S0-CTRL-1): ``zero``, ``step`` (rad) or ``ramp`` (rad/s) from ``t_s``."""
+
+    kind: str = "zero"
+    value: float = 0.0
+    t_s: float = 0.0
+
+    def at(self, t_s: Any) -> Any:
+        """θ_sp (rad) at time ``t_s`` (s, scalar or array); zero before the input time."""
+        import numpy as np
+
+        t = np.asarray(t_s, dtype=float)
+        on = t >= self.t_s
+        if self.kind == "step":
+            out = np.where(on, self.value, 0.0)
+        elif self.kind == "ramp":
+            out = np.where(on, self.value * (t - self.t_s), 0.0)
+        else:
+            out = np.zeros_like(t)
+        return float(out) if out.ndim == 0 else out
+
+    def describe(self) -> str:
+        if self.kind == "zero":
+            return "zero"
+        unit = "deg" if self.kind == "step" else "deg/s"
+        return f"{self.kind} {math.degrees(self.value):g} {unit} at {self.t_s:g} s"
+
+
+def parse_setpoint(text: str) -> Setpoint:
+    """Parse ``zero``, ``step:DEG@T`` or ``ramp:DEG_PER_S@T`` (degrees at the edge, radians inside)."""
+    s = text.strip().lower()
+    if s in ("zero", "0", ""):
+        return Setpoint()
+    kind, _, rest = s.partition(":")
+    if kind not in ("step", "ramp") or not rest:
+        raise ValueError("setpoint must be 'zero', 'step:DEG@T' or 'ramp:DEG_PER_S@T' (e.g. step:10@0.5)")
+    amount, _, when = rest.partition("@")
+    try:
+        value = math.radians(float(amount))
+        t_s = float(when) if when else 0.0
+    except ValueError:
+        raise ValueError(f"setpoint {text!r}: amount and time must be numbers (e.g. step:10@0.5)") from None
+    if not (math.isfinite(value) and math.isfinite(t_s)) or t_s < 0.0:
+        raise ValueError(f"setpoint {text!r}: amount must be finite and the time >= 0")
+    return Setpoint(kind=kind, value=value, t_s=t_s)
+
+
+def with_changes(rocket: Rocket, **sections: Mapping[str, Any]) -> Rocket:
+    """Copy of ``rocket`` with fields of its sections replaced (already SI), e.g.
+    ``with_changes(r, environment={"wind_speed_m_s": 0.0})``. Values are not re-validated."""
+    changes: dict[str, Any] = {}
+    for name, values in sections.items():
+        changes[name] = replace(getattr(rocket, name), **values)
+    return replace(rocket, **changes)
+
+
+__all__ = [
+    "Actuator", "Aero", "Body", "ControllerConfig", "DEFAULT_ROCKET", "Environment", "FinSet",
+    "MassProperties", "MotorConfig", "Rocket", "RocketFileError", "Setpoint", "Simulation",
+    "apply_overrides", "builtin_rockets", "load_rocket", "parse_setpoint", "rocket_from_dict",
+    "with_changes",
+]

@@ -1,0 +1,151 @@
+"""Flight-computer controllers. The seed PID exactly as the flight code must run it (S0-CTRL-1..9).
+
+Radians in and out. The PID's output u is the mount or fin angle; the flight computer sends
+u x N_red to the servo (S0-CTRL-6). :meth:`SeedPID.act` returns the angle before the reduction
+(what the simulator's actuator takes); :meth:`SeedPID.servo_command` gives the servo angle the
+flight code would write, for comparison with the reference vectors.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from rocket_env.config import ControllerConfig, Rocket, Setpoint, parse_setpoint
+from rocket_env.sim import Controller, Observation
+
+THRUST_FLOOR_N = 1e-3  # S0-CTRL-7 [CODE]: the torque controller divides by max(thrust, 1 mN)
+
+
+class SeedPID:
+    """Seed 000's PID (Fig 2.15), batched over N rockets.
+
+    Structure, in order: e = (theta_sp - theta) k_all (S0-CTRL-2); derivative on the error with the
+    actual period T_p (or on the measurement); trapezoidal integral with conditional integration
+    (anti-windup, S0-CTRL-4) and the first saturation; u = out - k_damping Q and the second
+    saturation (S0-CTRL-5); x N_red (S0-CTRL-6); optionally x T_ref/T and the third saturation
+    (S0-CTRL-7).
+    """
+
+    def __init__(
+        self,
+        kp: float,
+        ki: float,
+        kd: float,
+        max_angle_rad: float,
+        reduction: float = 1.0,
+        k_all: float = 1.0,
+        k_damping: float = 0.0,
+        anti_windup: bool = True,
+        derivative_on: str = "error",
+        torque_controller: bool = False,
+        reference_thrust_n: float = 28.0,
+        thrust_n: Callable[[float], float] | None = None,
+        setpoint: Setpoint | str = "zero",
+        period_s: float = 0.01,
+    ):
+        for name, v in (("kp", kp), ("ki", ki), ("kd", kd), ("k_all", k_all), ("k_damping", k_damping)):
+            if not math.isfinite(v):
+                raise ValueError(f"SeedPID: {name} = {v!r} must be finite")
+        if not max_angle_rad > 0.0:
+            raise ValueError(f"SeedPID: max_angle_rad = {max_angle_rad!r} must be > 0")
+        if derivative_on not in ("error", "measurement"):
+            raise ValueError(f"SeedPID: derivative_on = {derivative_on!r}; allowed: 'error', 'measurement'")
+        if torque_controller and thrust_n is None:
+            raise ValueError("SeedPID: torque_controller needs thrust_n(t), the thrust the flight computer knows")
+        self.kp, self.ki, self.kd = kp, ki, kd
+        self.k_all, self.k_damping = k_all, k_damping
+        self.max_angle_rad = max_angle_rad
+        self.reduction = reduction
+        self.anti_windup = anti_windup
+        self.derivative_on = derivative_on
+        self.torque_controller = torque_controller
+        self.reference_thrust_n = reference_thrust_n
+        self.thrust_n = thrust_n
+        self.setpoint = parse_setpoint(setpoint) if isinstance(setpoint, str) else setpoint
+        self.period_s = period_s
+        self.reset(1)
+
+    @classmethod
+    def for_rocket(cls, rocket: Rocket, config: ControllerConfig | None = None, **overrides) -> SeedPID:
+        """The PID of ``rocket``'s [controller] section, with the rocket's actuator limits, its
+        motor's thrust curve for the torque controller, and the sign flip for canards ahead of
+        the CG (S0-CONV-8)."""
+        cfg = config or rocket.controller
+        values = dict(
+            kp=cfg.kp, ki=cfg.ki, kd=cfg.kd, k_all=cfg.k_all, k_damping=cfg.k_damping,
+            anti_windup=cfg.anti_windup, derivative_on=cfg.derivative_on, torque_controller=cfg.torque_controller,
+            reference_thrust_n=cfg.reference_thrust_n, setpoint=cfg.setpoint,
+        )
+        values.update(overrides)
+        if canards_ahead_of_cg(rocket):
+            values["k_all"] = -values["k_all"]
+            values["k_damping"] = -values["k_damping"]
+        motor = rocket.motor
+        return cls(
+            max_angle_rad=rocket.actuator.max_angle_rad, reduction=rocket.actuator.reduction,
+            thrust_n=lambda t: float(motor.motor.thrust(t - motor.ignition_delay_s)) * motor.thrust_scale,
+            period_s=rocket.simulation.controller_dt_s, **values,
+        )
+
+    def reset(self, n: int) -> None:
+        self.integral = np.zeros(n)
+        self.e_prev = np.zeros(n)
+        self.meas_prev: np.ndarray | None = None
+        self.t_prev: float | None = None
+
+    def servo_command(self, t_s: float, theta_rad: np.ndarray, q_rad_s: np.ndarray) -> np.ndarray:
+        """Servo angle command u x N_red (rad) at one tick, updating the PID state (S0-CTRL-2..7)."""
+        theta = np.asarray(theta_rad, dtype=np.float64)
+        q = np.asarray(q_rad_s, dtype=np.float64)
+        if self.integral.shape != theta.shape:
+            self.reset(theta.shape[0])
+        tp = self.period_s if self.t_prev is None else t_s - self.t_prev
+        e = (self.setpoint.at(t_s) - theta) * self.k_all
+        if self.derivative_on == "error":
+            de = (e - self.e_prev) / tp
+        else:
+            meas = -theta * self.k_all
+            de = np.zeros_like(e) if self.meas_prev is None else (meas - self.meas_prev) / tp
+            self.meas_prev = meas
+        dmax = self.max_angle_rad
+        out = self.kp * e + self.ki * self.integral + self.kd * de
+        if self.anti_windup:  # conditional integration, then the first saturation (S0-CTRL-4)
+            ok = np.abs(out) < dmax
+            self.integral = np.where(ok, self.integral + 0.5 * (self.e_prev + e) * tp, self.integral)
+            out = np.where(ok, self.kp * e + self.ki * self.integral + self.kd * de, out)
+            out = np.clip(out, -dmax, dmax)
+        else:
+            self.integral = self.integral + 0.5 * (self.e_prev + e) * tp
+            out = self.kp * e + self.ki * self.integral + self.kd * de
+        u = np.clip(out - self.k_damping * q, -dmax, dmax)  # second saturation (S0-CTRL-5)
+        u_servo = u * self.reduction  # S0-CTRL-6
+        if self.torque_controller:  # S0-CTRL-7, third saturation
+            thrust = max(self.thrust_n(t_s), THRUST_FLOOR_N)
+            u_servo = np.clip(u_servo * self.reference_thrust_n / thrust, -dmax * self.reduction,
+                              dmax * self.reduction)
+        self.e_prev = e
+        self.t_prev = t_s
+        return u_servo
+
+    def act(self, obs: Observation) -> np.ndarray:
+        """Actuator command (mount or fin angle, rad, before the reduction) for the simulator."""
+        return self.servo_command(obs.t_s, obs.theta_rad, obs.q_rad_s) / self.reduction
+
+
+def canards_ahead_of_cg(rocket: Rocket) -> bool:
+    """True when the control fins' CP lies ahead of the liftoff CG: the PID gains must flip sign
+    (S0-CONV-8) or the loop has positive feedback."""
+    fins = rocket.control_fins
+    if fins is None:
+        return False
+    from rocket_env.physics.fins import fin_geometry
+
+    g = fin_geometry(fins.root_le_m, fins.root_chord_m, fins.tip_le_offset_m, fins.tip_chord_m, fins.span_m,
+                     fins.attached, rocket.body.radius_at(fins.root_le_m + 0.5 * fins.root_chord_m))
+    return g.cp_m < rocket.mass.cg_liftoff_m
+
+
+__all__ = ["Controller", "SeedPID", "canards_ahead_of_cg"]

@@ -1,0 +1,132 @@
+"""Body aerodynamics: extended Barrowman per component (S0-BODY-1..3) and pitch damping (S0-BODY-4/5).
+
+Geometry is computed once in Python (:func:`body_components`, :func:`pitch_damping_table`); the
+compiled per-substep terms are :func:`barrowman_cn` and :func:`galejs_cn`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from rocket_env.physics.constants import CROSSFLOW_CD
+
+OGIVE_PLAN_AREA_FACTOR = 2.0 / 3.0  # plan area = (2/3) l d (S0-GEO-1)
+OGIVE_CENTROID_FACTOR = 0.4625  # planform centroid = 0.4625 l from the tip (S0-GEO-1)
+
+# Columns of the component table built by body_components().
+C_X_FORE, C_X_AFT, C_R_FORE, C_R_AFT, C_KIND, C_PLAN, C_XC, C_DA = range(8)
+N_COMPONENT_COLS = 8
+KIND_OGIVE, KIND_FRUSTUM = 0.0, 1.0
+
+
+def frustum_properties(x0: float, x1: float, r0: float, r1: float) -> tuple[float, float, float]:
+    """Plan area (m^2), planform centroid station (m) and wetted area (m^2) of a frustum (S0-GEO-1)."""
+    length = x1 - x0
+    plan = length * (r0 + r1)
+    centroid = x0 + (length * (2.0 * r1 + r0) / (3.0 * (r0 + r1)) if r0 + r1 > 0.0 else 0.5 * length)
+    wetted = math.pi * (r0 + r1) * math.hypot(r1 - r0, length)
+    return plan, centroid, wetted
+
+
+def body_components(nose_shape: str, stations_m: tuple[tuple[float, float], ...]) -> np.ndarray:
+    """Component table (n, 8) of the body: nose then one frustum/cylinder per station pair.
+
+    Columns: fore and aft station (m), fore and aft radius (m), kind (0 ogive, 1 frustum; a cone
+    nose is a frustum from radius 0), plan area (m^2), CP station = planform centroid (m,
+    S0-GEO-2) and the Barrowman area change A_aft - A_fore (m^2, eq 2.6).
+    """
+    ln, dn = stations_m[0]
+    rows = []
+    rn = dn / 2.0
+    if nose_shape == "ogive":
+        rows.append([0.0, ln, 0.0, rn, KIND_OGIVE, OGIVE_PLAN_AREA_FACTOR * ln * dn, OGIVE_CENTROID_FACTOR * ln,
+                     math.pi * rn * rn])
+    else:
+        plan, xc, _ = frustum_properties(0.0, ln, 0.0, rn)
+        rows.append([0.0, ln, 0.0, rn, KIND_FRUSTUM, plan, xc, math.pi * rn * rn])
+    for (x0, d0), (x1, d1) in zip(stations_m, stations_m[1:], strict=False):
+        r0, r1 = d0 / 2.0, d1 / 2.0
+        plan, xc, _ = frustum_properties(x0, x1, r0, r1)
+        rows.append([x0, x1, r0, r1, KIND_FRUSTUM, plan, xc, math.pi * (r1 * r1 - r0 * r0)])
+    return np.array(rows, dtype=np.float64)
+
+
+@njit(cache=True)
+def barrowman_cn(d_area_m2: float, a_ref_m2: float, alpha_abs_rad: float) -> float:
+    """Barrowman normal-force coefficient of one component, eq 2.6 with sin(alpha) (S0-BODY-1)."""
+    return 2.0 * d_area_m2 / a_ref_m2 * math.sin(alpha_abs_rad)
+
+
+@njit(cache=True)
+def galejs_cn(k: float, plan_area_m2: float, a_ref_m2: float, alpha_abs_rad: float) -> float:
+    """Galejs body-lift term K (A_plan/A_ref) sin^2(alpha), eq 2.7 (S0-BODY-2)."""
+    s = math.sin(alpha_abs_rad)
+    return k * plan_area_m2 / a_ref_m2 * s * s
+
+
+@njit(cache=True)
+def split_component(comp: np.ndarray, i: int, x_cut: float) -> tuple[float, float, float, float, float, float]:
+    """Split frustum ``i`` at ``x_cut`` (the CG, footnote 3 / S0-A.4 step 1).
+
+    Returns (plan_fore, xc_fore, dA_fore, plan_aft, xc_aft, dA_aft).
+    """
+    x0 = comp[i, 0]
+    x1 = comp[i, 1]
+    r0 = comp[i, 2]
+    r1 = comp[i, 3]
+    rc = r0 + (r1 - r0) * (x_cut - x0) / (x1 - x0)
+    la = x_cut - x0
+    lb = x1 - x_cut
+    pa = la * (r0 + rc)
+    pb = lb * (rc + r1)
+    xa = x0 + (la * (2.0 * rc + r0) / (3.0 * (r0 + rc)) if r0 + rc > 0.0 else 0.5 * la)
+    xb = x_cut + (lb * (2.0 * r1 + rc) / (3.0 * (rc + r1)) if rc + r1 > 0.0 else 0.5 * lb)
+    return pa, xa, math.pi * (rc * rc - r0 * r0), pb, xb, math.pi * (r1 * r1 - rc * rc)
+
+
+def radius_profile(nose_shape: str, stations_m: tuple[tuple[float, float], ...], x_m: np.ndarray) -> np.ndarray:
+    """Body radius (m) at stations ``x_m`` (array): tangent ogive or cone nose, linear aft (S0-GEO-1)."""
+    x = np.asarray(x_m, dtype=float)
+    ln, dn = stations_m[0]
+    rn = dn / 2.0
+    xs = np.array([s[0] for s in stations_m])
+    rs = np.array([s[1] for s in stations_m]) / 2.0
+    aft = np.interp(x, xs, rs)
+    if nose_shape == "cone":
+        nose = rn * x / ln
+    else:
+        rho = (rn * rn + ln * ln) / (2.0 * rn)
+        nose = np.sqrt(np.maximum(rho * rho - (ln - x) ** 2, 0.0)) + rn - rho
+    r = np.where(x <= ln, nose, aft)
+    return np.where((x < 0.0) | (x > xs[-1]), 0.0, np.maximum(r, 0.0))
+
+
+def pitch_damping_coefficient(radius, x_cg_m, length_m: float, n_panels: int = 200) -> np.ndarray:
+    """M_Q = integral of 1.1 r(x) |x - x_cg|^3 dx over the body (m^5), S0-BODY-4 [REC].
+
+    ``radius`` is a vectorised r(x) (m); ``x_cg_m`` a station or an array of them. For a cylinder
+    from the CG to a distance l this is eq 2.11, 0.275 r l^4 (test vector A.18). Composite
+    8-point Gauss-Legendre on each side of the CG, where the integrand has a kink.
+    """
+    gx, gw = np.polynomial.legendre.leggauss(8)
+    cg = np.atleast_1d(np.asarray(x_cg_m, dtype=float))
+    total = np.zeros_like(cg)
+    u = np.linspace(0.0, 1.0, n_panels + 1)
+    for a, b in ((np.zeros_like(cg), cg), (cg, np.full_like(cg, length_m))):
+        edges = a[:, None] + (b - a)[:, None] * u[None, :]
+        lo, hi = edges[:, :-1, None], edges[:, 1:, None]
+        x = 0.5 * (hi - lo) * gx + 0.5 * (hi + lo)
+        w = 0.5 * (hi - lo) * gw
+        total += np.sum(w * radius(x) * np.abs(x - cg[:, None, None]) ** 3, axis=(1, 2))
+    out = CROSSFLOW_CD * total
+    return out if np.ndim(x_cg_m) else float(out[0])
+
+
+def pitch_damping_table(radius, length_m: float, n_points: int = 257) -> np.ndarray:
+    """M_Q (m^5) tabulated against x_cg over [0, L], shape (n_points, 2). The compiled code
+    interpolates it, since the CG moves during the burn and differs across a batch."""
+    xs = np.linspace(0.0, length_m, n_points)
+    return np.column_stack([xs, pitch_damping_coefficient(radius, xs, length_m)])

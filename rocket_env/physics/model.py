@@ -1,0 +1,180 @@
+"""Pack a validated :class:`~rocket_env.config.Rocket` into the flat arrays the compiled physics reads.
+
+One rocket's scalar parameters are one row of ``params`` (indices ``P_*``); a batch is N rows, so
+mass, inertia, CG, thrust scale, wind, misalignment, servo speed and initial attitude can differ
+per rocket. Geometry tables (body components, fins, pitch damping, motor curve, C_D(Mach)) are
+shared by the batch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rocket_env.config import Rocket
+from rocket_env.physics import body as body_mod
+from rocket_env.physics.drag import drag_geometry
+from rocket_env.physics.fins import N_FIN_COLS, FinGeometry, fin_geometry
+
+# --- per-rocket parameter row -------------------------------------------------------------------
+PARAM_NAMES = (
+    "mass_liftoff_kg", "mass_burnout_kg", "iy_liftoff_kg_m2", "iy_burnout_kg_m2", "cg_liftoff_m",
+    "cg_burnout_m", "thrust_scale", "ignition_delay_s", "mount_m", "actuator_mode", "max_angle_rad",
+    "reduction", "servo_resolution_rad", "servo_period_s", "servo_compensation", "misalignment_rad",
+    "wind_speed_m_s", "gust_period_s", "site_altitude_m", "rail_length_m", "rail_angle_rad",
+    "gravity_m_s2", "pitch_damping_scale", "galejs_k", "roughness_ratio", "friction_area_factor",
+    "pressure_cd", "base_area_ratio", "cd_mode", "cd0", "diameter_m", "a_ref_m2", "length_m",
+    "total_impulse_ns", "burn_time_s", "theta0_rad", "q0_rad_s", "tumble_angle_rad", "static_cp_m",
+    "air_density_scale",
+)
+(
+    P_M0, P_M1, P_I0, P_I1, P_CG0, P_CG1, P_THRUST_SCALE, P_IGN_DELAY, P_XT, P_MODE, P_DMAX,
+    P_NRED, P_SRES, P_SPERIOD, P_SCOMP, P_MISALIGN,
+    P_WIND, P_GUST_PERIOD, P_SITE_ALT, P_RAIL_LEN, P_RAIL_ANGLE,
+    P_G, P_DAMP_SCALE, P_GALEJS, P_ROUGH, P_FRIC,
+    P_PRESS_CD, P_BASE_RATIO, P_CD_MODE, P_CD0, P_D, P_AREF, P_L,
+    P_IMPULSE, P_BURN_TIME, P_THETA0, P_Q0, P_TUMBLE, P_STATIC_CP,
+    P_RHO_SCALE,
+) = range(len(PARAM_NAMES))
+N_PARAMS = len(PARAM_NAMES)
+PARAM_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
+
+MODE_NONE, MODE_TVC, MODE_FIN = 0.0, 1.0, 2.0
+CD_COMPUTED, CD_CONSTANT, CD_TABLE = 0.0, 1.0, 2.0
+
+
+@dataclass(frozen=True)
+class RocketModel:
+    """The compiled-physics view of one rocket design (arrays in SI units)."""
+
+    rocket: Rocket
+    params: np.ndarray  # (N_PARAMS,) template row
+    components: np.ndarray  # (n, 8) body components, see body.body_components
+    fins: np.ndarray  # (n_fins, 6) fin table, see fins.F_*
+    fin_geometry: tuple[FinGeometry, ...]
+    pitch_damping: np.ndarray  # (n, 2) x_cg (m) -> M_Q (m^5)
+    motor_t: np.ndarray  # (n,) s since ignition
+    motor_f: np.ndarray  # (n,) N
+    motor_impulse: np.ndarray  # (n,) N s delivered up to motor_t
+    cd_mach: np.ndarray  # (n, 2) Mach -> C_D0 (one dummy row when unused)
+
+    @property
+    def n_params(self) -> int:
+        return N_PARAMS
+
+    def batch_params(self, n: int, **per_rocket: np.ndarray | float) -> np.ndarray:
+        """(n, N_PARAMS) parameter rows: the template, with named columns replaced (scalar or (n,))."""
+        rows = np.tile(self.params, (n, 1))
+        for name, value in per_rocket.items():
+            if name not in PARAM_INDEX:
+                raise KeyError(f"unknown per-rocket parameter {name!r}; allowed: {', '.join(PARAM_NAMES)}")
+            v = np.asarray(value, dtype=np.float64)
+            if v.ndim > 1 or (v.ndim == 1 and v.shape[0] != n):
+                raise ValueError(f"per-rocket parameter {name!r} must be a scalar or shape ({n},), got {v.shape}")
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"per-rocket parameter {name!r} holds non-finite values")
+            rows[:, PARAM_INDEX[name]] = v
+        return rows
+
+
+def build_model(rocket: Rocket) -> RocketModel:
+    """Derive every geometric and aerodynamic constant of ``rocket`` (seed 000 §2.2 steps 1-3)."""
+    b = rocket.body
+    d = b.max_diameter_m
+    a_ref = math.pi * d * d / 4.0
+    length = b.length_m
+    comps = body_mod.body_components(b.nose_shape, b.stations_m)
+
+    def radius(x: np.ndarray) -> np.ndarray:
+        return body_mod.radius_profile(b.nose_shape, b.stations_m, x)
+
+    mq = body_mod.pitch_damping_table(radius, length)
+    xs = np.linspace(0.0, length, 4001)
+    r = radius(xs)
+    wetted = float(np.sum(2.0 * np.pi * 0.5 * (r[1:] + r[:-1]) * np.hypot(np.diff(r), np.diff(xs))))
+    friction, pressure, base_ratio = drag_geometry(comps, wetted, length, d, a_ref)
+
+    geoms = []
+    fin_rows = []
+    for f in rocket.fins:
+        r_t = b.radius_at(f.root_le_m + 0.5 * f.root_chord_m)
+        g = fin_geometry(f.root_le_m, f.root_chord_m, f.tip_le_offset_m, f.tip_chord_m, f.span_m, f.attached, r_t)
+        geoms.append(g)
+        # (count/2) A_fin / A_ref generalises the seed's 2 A_fin/A_ref for 4 fins (S0-GEO-6, S0-FIN-9).
+        fin_rows.append([g.cp_m, 0.5 * f.count * g.area_m2 / a_ref, g.aspect_ratio, math.cos(g.sweep_rad),
+                         g.k_tb, 1.0 if f.role == "control" else 0.0])
+    fins = np.array(fin_rows, dtype=np.float64).reshape(-1, N_FIN_COLS)
+
+    motor = rocket.motor.motor
+    mt = np.ascontiguousarray(motor.time_s, dtype=np.float64)
+    mf = np.ascontiguousarray(motor.thrust_n, dtype=np.float64)
+    mi = np.ascontiguousarray(motor.cumulative_impulse_table(), dtype=np.float64)
+
+    aero = rocket.aero
+    if aero.cd_mach is not None:
+        cd_mode, cdm = CD_TABLE, np.array(aero.cd_mach, dtype=np.float64)
+    else:
+        cd_mode, cdm = (CD_CONSTANT if aero.cd0 is not None else CD_COMPUTED), np.zeros((1, 2))
+
+    m, act, env, sim = rocket.mass, rocket.actuator, rocket.environment, rocket.simulation
+    p = np.zeros(N_PARAMS)
+    p[P_M0], p[P_M1] = m.liftoff_kg, m.burnout_kg
+    p[P_I0], p[P_I1] = m.iy_liftoff_kg_m2, m.iy_burnout_kg_m2
+    p[P_CG0], p[P_CG1] = m.cg_liftoff_m, m.cg_burnout_m
+    p[P_THRUST_SCALE] = rocket.motor.thrust_scale
+    p[P_IGN_DELAY] = rocket.motor.ignition_delay_s
+    p[P_XT] = rocket.motor.mount_m
+    p[P_MODE] = {"none": MODE_NONE, "tvc": MODE_TVC, "fin": MODE_FIN}[act.kind]
+    p[P_DMAX] = act.max_angle_rad
+    p[P_NRED] = act.reduction
+    p[P_SRES] = act.servo_resolution_rad
+    p[P_SPERIOD] = act.servo_period_s
+    p[P_SCOMP] = act.servo_compensation
+    p[P_MISALIGN] = act.misalignment_rad
+    p[P_WIND] = env.wind_speed_m_s
+    p[P_GUST_PERIOD] = env.gust_period_s
+    p[P_SITE_ALT] = env.site_altitude_m
+    p[P_RAIL_LEN] = env.rail_length_m
+    p[P_RAIL_ANGLE] = env.rail_angle_rad
+    p[P_G] = env.gravity_m_s2
+    p[P_RHO_SCALE] = env.air_density_scale
+    p[P_DAMP_SCALE] = aero.pitch_damping_scale if aero.body_pitch_damping else 0.0
+    p[P_GALEJS] = aero.galejs_k
+    p[P_ROUGH] = aero.surface_roughness_m / length
+    p[P_FRIC], p[P_PRESS_CD], p[P_BASE_RATIO] = friction, pressure, base_ratio
+    p[P_CD_MODE] = cd_mode
+    p[P_CD0] = aero.cd0 if aero.cd0 is not None else 0.0
+    p[P_D], p[P_AREF], p[P_L] = d, a_ref, length
+    p[P_IMPULSE] = mi[-1]
+    p[P_BURN_TIME] = mt[-1]
+    p[P_TUMBLE] = sim.tumble_angle_rad
+    model = RocketModel(
+        rocket=rocket, params=p, components=comps, fins=fins, fin_geometry=tuple(geoms), pitch_damping=mq,
+        motor_t=mt, motor_f=mf, motor_impulse=mi, cd_mach=cdm,
+    )
+    p[P_STATIC_CP] = static_cp(model)
+    return model
+
+
+def static_cp(model: RocketModel, mach: float = 0.1, alpha_rad: float = 1e-4) -> float:
+    """Centre of pressure (m from the nose tip) at small angle of attack, from the same compiled
+    aerodynamics the simulator flies (Barrowman limit, S0-FIN-12 [REC])."""
+    from rocket_env.physics.dynamics import aerodynamics
+
+    p = model.params
+    cg = p[P_CG0]
+    speed = 30.0
+    u, w = speed * math.cos(alpha_rad), speed * math.sin(alpha_rad)
+    res = aerodynamics(u, w, 0.0, 0.0, cg, mach, 1.2, 1.8e-5, p, model.components, model.fins,
+                       model.cd_mach)
+    cn, cn_x = res[0], res[3]
+    return cn_x / cn if abs(cn) > 1e-12 else 0.5 * p[P_L]
+
+
+def static_margin_calibers(model: RocketModel, cg_m: float | None = None) -> float:
+    """(x_cp - x_cg)/d: positive when the CP lies aft of the CG (statically stable)."""
+    p = model.params
+    cg = p[P_CG0] if cg_m is None else cg_m
+    return (p[P_STATIC_CP] - cg) / p[P_D]

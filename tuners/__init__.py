@@ -1,0 +1,1 @@
+"""tuners: see issues; filled by later work."""

@@ -241,18 +241,19 @@ class _Key:
     required: bool = False
     pair_kinds: tuple[str, str] = ("length", "length")  # unit kind of the two columns
 
-    def allowed(self) -> str:
+    def allowed(self, unit: str = "") -> str:
+        """What is allowed, with limits shown in ``unit`` (the unit the file used for this key)."""
         if self.choices:
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        scale = _UNITS[self.kind][unit] if self.kind in _UNITS and unit else 1.0
+        shown = unit if self.kind in _UNITS and unit else ("m" if self.kind == "length" else "rad"
+                                                            if self.kind == "angle" else "")
         parts = []
         if self.lo is not None:
-            parts.append(f"{'>' if self.lo_open else '>='} {self.lo:g}")
+            parts.append(f"{'>' if self.lo_open else '>='} {self.lo / scale:g}")
         if self.hi is not None:
-            parts.append(f"{'<' if self.hi_open else '<='} {self.hi:g}")
-        unit = ""
-        if self.kind in _UNITS:
-            unit = " (SI: m)" if self.kind == "length" else " (in rad)"
-        return ("a number " + " and ".join(parts) + unit) if parts else f"a {self.kind}"
+            parts.append(f"{'<' if self.hi_open else '<='} {self.hi / scale:g}")
+        return ("a number " + " and ".join(parts) + (f" {shown}" if shown else "")) if parts else f"a {self.kind}"
 
 
 def _k(base: str, attr: str | None = None, **kw: Any) -> _Key:
@@ -295,7 +296,7 @@ _SCHEMA: dict[str, tuple[_Key, ...]] = {
         _k("attached", kind="bool"),
     ),
     "actuator": (
-        _k("kind", kind="str", choices=("tvc", "fin", "none"), required=True),
+        _k("kind", kind="str", choices=("tvc", "fin", "none")),
         _k("max_angle", "max_angle_rad", kind="angle", lo=0.0, lo_open=True, hi=math.pi / 2),
         _k("reduction", **_POS),
         _k("servo_resolution", "servo_resolution_rad", kind="angle", lo=0.0, hi=math.radians(10)),
@@ -362,8 +363,8 @@ _FIXED_UNIT_SUFFIXES = ("_kg_m2", "_m_s2", "_m_s", "_kg", "_s", "_n")
 class _Reader:
     """Reads one section's table against its schema, raising RocketFileError with context."""
 
-    def __init__(self, source: str, section: str, table: Mapping[str, Any]):
-        self.source, self.section, self.table = source, section, table
+    def __init__(self, source: str, section: str, table: Mapping[str, Any], label: str | None = None):
+        self.source, self.section, self.table = source, label or section, table
         specs = _SCHEMA[section]
         spelled = {k: s for s in specs for k in _keys_of(s)}
         for key in table:
@@ -415,7 +416,9 @@ class _Reader:
         lo_bad = spec.lo is not None and (si <= spec.lo if spec.lo_open else si < spec.lo)
         hi_bad = spec.hi is not None and (si >= spec.hi if spec.hi_open else si > spec.hi)
         if lo_bad or hi_bad:
-            self.fail(key, raw, f"out of range; allowed: {spec.allowed()}")
+            unit = (key[len(spec.base) + 1:] if key != spec.base else _DEFAULT_UNIT[spec.kind]) if (
+                spec.kind in _UNITS) else ""
+            self.fail(key, raw, f"out of range; allowed: {spec.allowed(unit)}")
 
     def pairs(self, spec: _Key, key: str, value: Any) -> tuple[tuple[float, float], ...]:
         if not isinstance(value, list) or not value:
@@ -482,7 +485,7 @@ def resolve_rocket_path(path: str | Path | None) -> Path:
     if p.is_file():
         return p
     builtin = ROCKETS_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
-    if builtin.is_file():
+    if p.parent == Path(".") and builtin.is_file():  # a bare name, not a missing path
         return builtin
     raise RocketFileError(
         f"{path}: rocket file not found; give a path to a .toml file or a built-in rocket "
@@ -544,10 +547,10 @@ def _parse_value(text: str) -> Any:
 def _find_fin(fins: list[dict[str, Any]], ident: str, dotted: str) -> dict[str, Any]:
     if ident.isdigit() and int(ident) < len(fins):
         return fins[int(ident)]
-    for f in fins:
-        if f.get("name") == ident:
+    for i, f in enumerate(fins):
+        if _fin_name(f, i) == ident:
             return f
-    names = [f.get("name", str(i)) for i, f in enumerate(fins)]
+    names = [_fin_name(f, i) for i, f in enumerate(fins)]
     raise RocketFileError(f"--set {dotted}: no fin set {ident!r}; fin sets are {names}")
 
 
@@ -575,7 +578,9 @@ def rocket_from_dict(raw: Mapping[str, Any], source: str = "<dict>", base_dir: P
     fins_raw = raw.get("fins", [])
     if not isinstance(fins_raw, list):
         raise RocketFileError(f"{source}: fins = {fins_raw!r}: must be an array of tables [[fins]]")
-    fins = tuple(_fins(_Reader(source, "fins", f), body, i) for i, f in enumerate(fins_raw))
+    fins = tuple(
+        _fins(_Reader(source, "fins", f, label=f"fins.{_fin_name(f, i)}"), body, i) for i, f in enumerate(fins_raw)
+    )
     if len({f.name for f in fins}) != len(fins):
         raise RocketFileError(f"{source}: [[fins]] name: fin-set names must be unique, got {[f.name for f in fins]}")
     motor = _motor(_Reader(source, "motor", table("motor", True)), body, base_dir)
@@ -594,14 +599,12 @@ def _body(r: _Reader) -> Body:
     stations = r.values["stations_m"]
     key = next(k for k in _keys_of(_SCHEMA["body"][1]) if k in r.table)
     x_prev = 0.0
-    for x, d in stations:
+    for (x, d), written in zip(stations, r.table[key], strict=True):
         if x <= x_prev:
-            r.fail(key, [x, d], f"stations must have strictly increasing x > 0 (previous x = {x_prev:g} m)")
+            r.fail(key, written, f"stations must have strictly increasing x > 0 (previous x = {x_prev:g} m)")
         if d <= 0.0:
-            r.fail(key, [x, d], "diameter must be > 0")
+            r.fail(key, written, "diameter must be > 0")
         x_prev = x
-    if stations[0][1] > 0.0 and stations[0][0] <= 0.0:
-        r.fail(key, stations[0], "the first station (nose shoulder) must be aft of the tip")
     return Body(nose_shape=r.values["nose_shape"], stations_m=stations)
 
 
@@ -618,13 +621,18 @@ def _mass(r: _Reader, body: Body) -> MassProperties:
     return r.build(MassProperties)
 
 
+def _fin_name(table: Any, index: int) -> str:
+    """A fin set's name: its ``name`` key, or ``fins<index>`` (also how ``--set fins.NAME.FIELD`` finds it)."""
+    name = table.get("name") if isinstance(table, Mapping) else None
+    return name if isinstance(name, str) and name else f"fins{index}"
+
+
 def _fins(r: _Reader, body: Body, index: int) -> FinSet:
     v = r.values
     v.setdefault("name", f"fins{index}")
     v.setdefault("thickness_m", 0.003)
     v.setdefault("count", 4)
     v.setdefault("attached", True)
-    r.section = f"fins.{v['name']}"
     if v["root_le_m"] + v["root_chord_m"] > body.length_m + 1e-9:
         r.fail("root_chord", v["root_chord_m"], f"root LE + root chord must be <= body length {body.length_m:g} m")
     if v["tip_le_offset_m"] + v["tip_chord_m"] <= 0.0:
@@ -637,9 +645,11 @@ def _fins(r: _Reader, body: Body, index: int) -> FinSet:
 def _motor(r: _Reader, body: Body, base_dir: Path | None) -> MotorConfig:
     v = r.values
     try:
-        motor = load_motor(v["file"], base_dir=base_dir)
+        motor, problem = load_motor(v["file"], base_dir=base_dir), ""
     except MotorFileError as exc:
-        r.fail("file", v["file"], str(exc))
+        motor, problem = None, str(exc)
+    if problem:  # outside the except block, so the error is not chained to the reader's
+        r.fail("file", v["file"], problem)
     v.setdefault("mount_m", body.length_m)
     v.setdefault("thrust_scale", 1.0)
     if v["mount_m"] > body.length_m + 1e-9:

@@ -94,7 +94,8 @@ def _advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float,
                 st[S_STLAST] = t
             x0, x1, pos, rate = servo_step(st[S_SX0], st[S_SX1], st[S_SPOS], st[S_SCMD], p[P_SCOMP], dt)
             st[S_SX0], st[S_SX1], st[S_SPOS], st[S_SRATE] = x0, x1, pos, rate
-        actuator = st[S_SPOS] / nred
+        # the mount or fin stops at its travel limit even when the servo overshoots
+        actuator = min(max(st[S_SPOS] / nred, -p[P_DMAX]), p[P_DMAX]) if has_servo else 0.0
         # 2. gust held over the step (S0-WIND-1)
         gi = int(t / p[P_GUST_PERIOD] + 1e-9)
         w_total = wind + gust[min(gi, n_gust - 1)]
@@ -165,7 +166,7 @@ def _log_row(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, t: flo
     """One logged row (LOG_CHANNELS) from the state at time ``t``."""
     gi = int(t / p[P_GUST_PERIOD] + 1e-9)
     w_total = wind + gust[min(gi, gust.shape[0] - 1)]
-    actuator = st[S_SPOS] / p[P_NRED]
+    actuator = min(max(st[S_SPOS] / p[P_NRED], -p[P_DMAX]), p[P_DMAX]) if p[P_MODE] != MODE_NONE else 0.0
     r = forces(t, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], actuator, w_total,
                st[S_ONPAD] > 0.0, st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
     thrust, _ = motor_state(t, p, mt, mf, mi)

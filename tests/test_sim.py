@@ -247,3 +247,19 @@ def test_mass_inertia_cg_follow_burnt_fraction():
     np.testing.assert_allclose(f.channel("mass_kg", 0), 0.65 - 0.05 * frac, atol=1e-12)
     np.testing.assert_allclose(f.channel("cg_m", 0), 0.55 - 0.04 * frac, atol=1e-12)
     assert f.channel("thrust_n", 0)[t > 3.46].max() == 0.0  # no hidden thrust floor after burnout
+
+
+def test_zero_lift_drag_override_constant_and_mach_table():
+    base = _fly("passive", CALM, duration_s=12.0).summary(0)["apogee_m"]
+    low = _fly("passive", CALM + ["aero.cd0=0.2"], duration_s=12.0).summary(0)["apogee_m"]
+    high = _fly("passive", CALM + ["aero.cd0=1.0"], duration_s=12.0).summary(0)["apogee_m"]
+    assert low > high
+    table = _fly("passive", CALM + ["aero.cd_mach=[[0.0, 1.0], [0.6, 1.0]]"], duration_s=12.0).summary(0)["apogee_m"]
+    assert table == pytest.approx(high, rel=1e-12)  # a flat table is the constant
+    assert low > base > high  # the computed C_D0 of this rocket lies between 0.2 and 1.0
+
+
+def test_actuator_never_passes_its_mechanical_stop():
+    f = _fly("tvc", duration_s=6.0)  # saturates hard after burnout; the servo overshoots its command
+    assert np.abs(f.channel("actuator_rad", 0)).max() <= math.radians(10.0)
+    assert np.abs(f.channel("servo_rad", 0)).max() > math.radians(50.0)

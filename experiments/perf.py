@@ -94,9 +94,10 @@ def format_physics(res: dict[str, float]) -> str:
         "physics substep benchmark (default rocket, full model, RK4 at the physics step)",
         f"  single rocket      : {res['single_substeps_per_s']:>12,.0f} substeps/s   (floor {FLOOR_SINGLE:,})",
         f"  batch of {int(res['batch_size']):<5d}    : {res['batch_substeps_per_s']:>12,.0f} rocket-substeps/s"
-        f"   (floor {FLOOR_BATCH:,}; {int(res['threads'])} threads)",
+        f"   (floor {FLOOR_BATCH:,}; {int(res['threads'])} threads;"
+        f" x{res['batch_substeps_per_s'] / res['single_substeps_per_s']:.2f} the single-rocket rate)",
         f"  same batch, 1 core : {res['batch_serial_substeps_per_s']:>12,.0f} rocket-substeps/s"
-        f"   (parallel speed-up x{res['parallel_speedup']:.2f})",
+        f"   (the serial batch kernel; parallel over it x{res['parallel_speedup']:.2f})",
     ]
     if "cached_startup_s" in res:
         lines += [

@@ -71,7 +71,25 @@ LOG_CHANNELS = (
 N_LOG = len(LOG_CHANNELS)
 _L = {name: i for i, name in enumerate(LOG_CHANNELS)}
 
+MIN_ISA_SOUND_SPEED_M_S = 295.0  # the ISA minimum, 11-20 km (295.07 m/s)
+
 INTEGRATORS = {"rk4": 0, "seed": 1}
+
+
+@njit(cache=True)
+def _wind_at(t: float, p: np.ndarray, gust: np.ndarray, wind: float) -> float:
+    """Mean wind + the gust held over its period at time ``t`` (m/s toward +Z, S0-WIND-1)."""
+    gi = int(t / p[P_GUST_PERIOD] + 1e-9)
+    return wind + gust[min(gi, gust.shape[0] - 1)]
+
+
+@njit(cache=True)
+def _actuator_angle(st: np.ndarray, p: np.ndarray) -> float:
+    """Mount or fin angle (rad): servo position / N_red, stopped at the travel limit even when the
+    servo overshoots; zero without an actuator."""
+    if p[P_MODE] == MODE_NONE:
+        return 0.0
+    return min(max(st[S_SPOS] / p[P_NRED], -p[P_DMAX]), p[P_DMAX])
 
 
 @njit(cache=True)
@@ -80,7 +98,6 @@ def _advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float,
                     mt: np.ndarray, mf: np.ndarray, mi: np.ndarray, cdm: np.ndarray, ev: np.ndarray,
                     y: np.ndarray, prev: np.ndarray, stop_on_tumble: bool, stop_at_apogee: bool) -> None:
     """Advance one rocket by ``n_sub`` physics steps (S0-INT-2 order: servo, forces, integrate)."""
-    n_gust = gust.shape[0]
     nred = p[P_NRED]
     has_servo = p[P_MODE] != MODE_NONE
     servo_limit = p[P_DMAX] * nred
@@ -94,11 +111,9 @@ def _advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float,
                 st[S_STLAST] = t
             x0, x1, pos, rate = servo_step(st[S_SX0], st[S_SX1], st[S_SPOS], st[S_SCMD], p[P_SCOMP], dt)
             st[S_SX0], st[S_SX1], st[S_SPOS], st[S_SRATE] = x0, x1, pos, rate
-        # the mount or fin stops at its travel limit even when the servo overshoots
-        actuator = min(max(st[S_SPOS] / nred, -p[P_DMAX]), p[P_DMAX]) if has_servo else 0.0
+        actuator = _actuator_angle(st, p)
         # 2. gust held over the step (S0-WIND-1)
-        gi = int(t / p[P_GUST_PERIOD] + 1e-9)
-        w_total = wind + gust[min(gi, n_gust - 1)]
+        w_total = _wind_at(t, p, gust, wind)
         # 3. integrate
         for j in range(6):
             y[j] = st[j]
@@ -140,8 +155,10 @@ def _advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float,
             st[S_MAXALT] = st[S_X]
         if st[S_LIFTED] > 0.0:
             if ev[E_MACH] < 0.0:
-                a_sound = isa(st[S_X] + p[P_SITE_ALT])[3]
-                if math.hypot(st[S_VX], st[S_VZ] - w_total) > MACH_LIMIT * a_sound:
+                airspeed = math.hypot(st[S_VX], st[S_VZ] - w_total)
+                # the atmosphere is only consulted once the speed could be near the limit
+                if airspeed > MACH_LIMIT * MIN_ISA_SOUND_SPEED_M_S and airspeed > MACH_LIMIT * isa(
+                        st[S_X] + p[P_SITE_ALT])[3]:
                     ev[E_MACH] = t_new
             if ev[E_APOGEE] < 0.0 and vx_old > 0.0 and st[S_VX] <= 0.0:
                 ev[E_APOGEE] = t_new
@@ -164,9 +181,8 @@ def _log_row(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, t: flo
              comps: np.ndarray, fins: np.ndarray, mq: np.ndarray, mt: np.ndarray, mf: np.ndarray, mi: np.ndarray,
              cdm: np.ndarray, out: np.ndarray) -> None:
     """One logged row (LOG_CHANNELS) from the state at time ``t``."""
-    gi = int(t / p[P_GUST_PERIOD] + 1e-9)
-    w_total = wind + gust[min(gi, gust.shape[0] - 1)]
-    actuator = min(max(st[S_SPOS] / p[P_NRED], -p[P_DMAX]), p[P_DMAX]) if p[P_MODE] != MODE_NONE else 0.0
+    w_total = _wind_at(t, p, gust, wind)
+    actuator = _actuator_angle(st, p)
     r = forces(t, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], actuator, w_total,
                st[S_ONPAD] > 0.0, st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
     thrust, _ = motor_state(t, p, mt, mf, mi)

@@ -1,0 +1,364 @@
+"""What an episode is: the rocket, the setpoint program, the randomised conditions, the sensors,
+the end of the episode and the cost weights (issue 3). One validated :class:`Task` drives the
+scalar env, the native vector env and the SB3 adapter alike, and :func:`draw_episode` is the one
+place where an episode's random draws are made, so that every env flavour draws the same numbers
+in the same order from the same Generator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rocket_env.config import Rocket, Setpoint, load_rocket, parse_setpoint, with_changes
+from rocket_env.cost import CostWeights
+from rocket_env.physics.model import (
+    P_CG0,
+    P_CG1,
+    P_GUST_PERIOD,
+    P_I0,
+    P_I1,
+    P_M0,
+    P_M1,
+    P_MISALIGN,
+    P_Q0,
+    P_RHO_SCALE,
+    P_SCOMP,
+    P_THETA0,
+    P_THRUST_SCALE,
+    P_WIND,
+    RocketModel,
+    build_model,
+)
+
+TASKS = ("hold", "track")
+EPISODE_ENDS = ("burnout", "apogee")
+SETPOINT_KINDS = ("zero", "step", "ramp")
+SP_CODE = {"zero": 0.0, "step": 1.0, "ramp": 2.0}
+
+# Domain-randomisation knobs, drawn uniformly from (low, high) at every reset, in this order.
+RANDOMIZABLE = (
+    "mass_scale",  # x liftoff and burnout mass
+    "inertia_scale",  # x liftoff and burnout pitch inertia
+    "cg_offset_m",  # + liftoff and burnout CG (m, aft positive)
+    "thrust_scale",  # x the rocket file's thrust scale
+    "misalignment_rad",  # replaces the motor misalignment (rad)
+    "servo_compensation_scale",  # x servo compensation (servo speed, S0-ACT-5)
+    "air_density_scale",  # x ISA density
+    "theta0_rad",  # initial tilt on the pad (rad)
+    "q0_rad_s",  # initial pitch rate (rad/s; ignored on a rail)
+)
+
+# A robustness preset (the Monte-Carlo spread a builder should expect of a real flight).
+ROBUST_RANDOMIZATION: dict[str, tuple[float, float]] = {
+    "mass_scale": (0.95, 1.05),
+    "inertia_scale": (0.9, 1.1),
+    "cg_offset_m": (-0.01, 0.01),
+    "thrust_scale": (0.95, 1.05),
+    "misalignment_rad": (math.radians(-2.0), math.radians(2.0)),
+    "servo_compensation_scale": (0.8, 1.2),
+    "theta0_rad": (math.radians(-2.0), math.radians(2.0)),
+    "q0_rad_s": (-0.05, 0.05),
+}
+
+
+
+@dataclass(frozen=True)
+class Task:
+    """A validated episode definition (SI units, radians). Build it with :func:`make_task`."""
+
+    name: str
+    rocket: Rocket
+    task: str
+    setpoint: Setpoint | None  # None: drawn per episode
+    setpoint_kinds: tuple[str, ...]
+    setpoint_step_rad: tuple[float, float]  # magnitude range of a drawn step (sign drawn too)
+    setpoint_ramp_rad_s: tuple[float, float]  # magnitude range of a drawn ramp rate
+    setpoint_time_s: tuple[float, float]  # range of the drawn input time
+    episode_end: str
+    after_burnout_s: float
+    max_time_s: float
+    wind_speed_m_s: tuple[float, float]
+    gust_sd_m_s: tuple[float, float]
+    randomize: dict[str, tuple[float, float]]
+    attitude_noise_sd_rad: float
+    gyro_noise_sd_rad_s: float
+    gyro_bias_sd_rad_s: float
+    accel_noise_sd_g: float
+    sensor_latency_steps: int
+    cost_weights: CostWeights
+    model: RocketModel = field(repr=False, compare=False)
+
+    @property
+    def controller_dt_s(self) -> float:
+        return self.rocket.simulation.controller_dt_s
+
+    @property
+    def episode_time_s(self) -> float:
+        """Time limit (s): burnout + ``after_burnout_s`` for ``burnout`` tasks, ``max_time_s`` for
+        ``apogee`` tasks (which normally end earlier, at apogee)."""
+        if self.episode_end == "burnout":
+            m = self.rocket.motor
+            return min(m.ignition_delay_s + m.motor.burn_time_s + self.after_burnout_s, self.max_time_s)
+        return self.max_time_s
+
+    @property
+    def episode_ticks(self) -> int:
+        return int(round(self.episode_time_s / self.controller_dt_s))
+
+    @property
+    def noise_sd(self) -> np.ndarray:
+        """(attitude rad, gyro rad/s, accel x g, accel z g) white-noise SDs."""
+        return np.array([self.attitude_noise_sd_rad, self.gyro_noise_sd_rad_s, self.accel_noise_sd_g,
+                         self.accel_noise_sd_g])
+
+    @property
+    def gust_period_s(self) -> float:
+        return self.rocket.environment.gust_period_s
+
+
+def _range(name: str, value: Any, lo_allowed: float = -math.inf, hi_allowed: float = math.inf) -> tuple[float, float]:
+    """A fixed value or a (low, high) pair, checked finite, ordered and inside the allowed interval."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        lo = hi = float(value)
+    else:
+        try:
+            lo, hi = (float(v) for v in value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} = {value!r}; allowed: a number or a (low, high) pair") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+        raise ValueError(f"{name} = {value!r}; allowed: finite numbers with low <= high")
+    if lo < lo_allowed or hi > hi_allowed:
+        raise ValueError(f"{name} = {value!r}; allowed: values in [{lo_allowed:g}, {hi_allowed:g}]")
+    return lo, hi
+
+
+def _nonneg(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}; allowed: a finite number >= 0") from None
+    if not math.isfinite(v) or v < 0.0:
+        raise ValueError(f"{name} = {value!r}; allowed: a finite number >= 0")
+    return v
+
+
+_RANDOM_LIMITS = {
+    "mass_scale": (0.1, 10.0), "inertia_scale": (0.1, 10.0), "cg_offset_m": (-10.0, 10.0),
+    "thrust_scale": (0.0, 10.0), "misalignment_rad": (-math.pi / 4, math.pi / 4),
+    "servo_compensation_scale": (0.05, 20.0), "air_density_scale": (0.0, 10.0),
+    "theta0_rad": (-math.pi / 2, math.pi / 2), "q0_rad_s": (-50.0, 50.0),
+}
+
+
+def make_task(
+    name: str = "custom",
+    *,
+    rocket: str | Path | Rocket | None = None,
+    overrides: Mapping[str, Any] | list[str] | None = None,
+    motor: str | None = None,
+    task: str = "hold",
+    setpoint: str | Setpoint | None = "zero",
+    setpoint_kinds: tuple[str, ...] | list[str] = ("step", "ramp"),
+    setpoint_step_rad: tuple[float, float] | float = (math.radians(3.0), math.radians(12.0)),
+    setpoint_ramp_rad_s: tuple[float, float] | float = (math.radians(3.0), math.radians(10.0)),
+    setpoint_time_s: tuple[float, float] | float = (0.3, 1.0),
+    episode_end: str = "burnout",
+    after_burnout_s: float = 0.5,
+    max_time_s: float | None = None,
+    wind_speed_m_s: tuple[float, float] | float | None = None,
+    gust_sd_m_s: tuple[float, float] | float | None = None,
+    randomize: Mapping[str, tuple[float, float] | float] | None = None,
+    attitude_noise_sd_rad: float = 0.0,
+    gyro_noise_sd_rad_s: float = 0.0,
+    gyro_bias_sd_rad_s: float = 0.0,
+    accel_noise_sd_g: float = 0.0,
+    sensor_latency_steps: int = 0,
+    physics_dt_s: float | None = None,
+    controller_dt_s: float | None = None,
+    integrator: str | None = None,
+    cost_weights: CostWeights | Mapping[str, float] | None = None,
+) -> Task:
+    """Validate the env kwargs into a :class:`Task` (every error names the kwarg, the value and
+    what is allowed).
+
+    ``rocket``: a rocket file, a built-in name or a loaded :class:`Rocket` (None: the default TVC
+    rocket); ``overrides``: ``SECTION.FIELD=VALUE`` strings as the CLI's ``--set``; ``motor``: a
+    built-in motor or motor file replacing the rocket's. ``setpoint``: a program (``"zero"``,
+    ``"step:DEG@T"``, ``"ramp:DEG_PER_S@T"``, degrees as in rocket files) or ``"random"`` / None
+    to draw one per episode from ``setpoint_kinds`` with magnitudes (rad, rad/s) and input time
+    (s) uniform in the given ranges and a random sign. ``wind_speed_m_s`` / ``gust_sd_m_s``: a
+    value or a (low, high) range drawn per episode (None: the rocket file's). ``randomize``: a
+    mapping of :data:`RANDOMIZABLE` names to (low, high) ranges. Sensor noise SDs are white noise
+    per flight-computer sample; the gyro bias is drawn once per episode; ``sensor_latency_steps``
+    delays every sensed value by whole controller periods.
+    """
+    if task not in TASKS:
+        raise ValueError(f"task = {task!r}; allowed: {', '.join(TASKS)}")
+    if episode_end not in EPISODE_ENDS:
+        raise ValueError(f"episode_end = {episode_end!r}; allowed: {', '.join(EPISODE_ENDS)}")
+    over = dict(overrides) if isinstance(overrides, Mapping) else {}
+    over_list = list(overrides) if overrides is not None and not isinstance(overrides, Mapping) else []
+    if motor is not None:
+        over["motor.file"] = str(motor)
+    if isinstance(rocket, Rocket):
+        if over or over_list:
+            raise ValueError("overrides/motor need a rocket file or built-in name, not a loaded Rocket; "
+                             "use rocket_env.config.with_changes on the Rocket instead")
+        r = rocket
+    else:
+        merged: list[str] = over_list + [f"{k}={v}" for k, v in over.items()]
+        r = load_rocket(rocket, overrides=merged or None)
+    sim_changes: dict[str, Any] = {}
+    if physics_dt_s is not None:
+        sim_changes["physics_dt_s"] = _positive("physics_dt_s", physics_dt_s)
+    if controller_dt_s is not None:
+        sim_changes["controller_dt_s"] = _positive("controller_dt_s", controller_dt_s)
+    if integrator is not None:
+        if integrator not in ("rk4", "seed"):
+            raise ValueError(f"integrator = {integrator!r}; allowed: rk4, seed")
+        sim_changes["integrator"] = integrator
+    if sim_changes:
+        r = with_changes(r, simulation=sim_changes)
+    sim = r.simulation
+    ratio = sim.controller_dt_s / sim.physics_dt_s
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise ValueError(f"controller_dt_s = {sim.controller_dt_s:g} must be a whole multiple of physics_dt_s = "
+                         f"{sim.physics_dt_s:g}")
+    if r.actuator.kind == "none":
+        raise ValueError(f"rocket {r.name!r} has no actuator (actuator.kind = 'none'); the envs need tvc or fin")
+
+    sp: Setpoint | None
+    if setpoint is None or (isinstance(setpoint, str) and setpoint.strip().lower() == "random"):
+        sp = None
+    elif isinstance(setpoint, Setpoint):
+        sp = setpoint
+    elif isinstance(setpoint, str):
+        try:
+            sp = parse_setpoint(setpoint)
+        except ValueError as exc:
+            raise ValueError(f"setpoint = {setpoint!r}: {exc}; or 'random'") from None
+    else:
+        raise ValueError(f"setpoint = {setpoint!r}; allowed: 'zero', 'step:DEG@T', 'ramp:DEG_PER_S@T', 'random'")
+    if task == "hold" and sp is not None and sp.kind != "zero":
+        raise ValueError(f"setpoint = {setpoint!r} with task = 'hold'; a hold flies setpoint 'zero' (use task='track')")
+    if task == "hold" and sp is None:
+        raise ValueError("setpoint = 'random' with task = 'hold'; a hold flies setpoint 'zero' (use task='track')")
+    kinds = tuple(setpoint_kinds)
+    if not kinds or any(k not in SETPOINT_KINDS for k in kinds):
+        raise ValueError(f"setpoint_kinds = {setpoint_kinds!r}; allowed: a non-empty subset of {SETPOINT_KINDS}")
+
+    env = r.environment
+    wind = _range("wind_speed_m_s", env.wind_speed_m_s if wind_speed_m_s is None else wind_speed_m_s, -100.0, 100.0)
+    gust = _range("gust_sd_m_s", env.gust_sd_m_s if gust_sd_m_s is None else gust_sd_m_s, 0.0, 50.0)
+    rand: dict[str, tuple[float, float]] = {}
+    for key, value in (randomize or {}).items():
+        if key not in RANDOMIZABLE:
+            raise ValueError(f"randomize key {key!r}; allowed: {', '.join(RANDOMIZABLE)} "
+                             "(wind and gusts: the wind_speed_m_s and gust_sd_m_s kwargs)")
+        rand[key] = _range(f"randomize[{key!r}]", value, *_RANDOM_LIMITS[key])
+    latency = sensor_latency_steps
+    if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or not 0 <= latency <= 100:
+        raise ValueError(f"sensor_latency_steps = {latency!r}; allowed: an integer in [0, 100]")
+    t_max = sim.duration_s if max_time_s is None else _positive("max_time_s", max_time_s)
+    return Task(
+        name=name, rocket=r, task=task, setpoint=sp, setpoint_kinds=kinds,
+        setpoint_step_rad=_range("setpoint_step_rad", setpoint_step_rad, 0.0, math.pi),
+        setpoint_ramp_rad_s=_range("setpoint_ramp_rad_s", setpoint_ramp_rad_s, 0.0, 10.0),
+        setpoint_time_s=_range("setpoint_time_s", setpoint_time_s, 0.0, 1e4),
+        episode_end=episode_end, after_burnout_s=_nonneg("after_burnout_s", after_burnout_s), max_time_s=t_max,
+        wind_speed_m_s=wind, gust_sd_m_s=gust, randomize=rand,
+        attitude_noise_sd_rad=_nonneg("attitude_noise_sd_rad", attitude_noise_sd_rad),
+        gyro_noise_sd_rad_s=_nonneg("gyro_noise_sd_rad_s", gyro_noise_sd_rad_s),
+        gyro_bias_sd_rad_s=_nonneg("gyro_bias_sd_rad_s", gyro_bias_sd_rad_s),
+        accel_noise_sd_g=_nonneg("accel_noise_sd_g", accel_noise_sd_g),
+        sensor_latency_steps=int(latency), cost_weights=CostWeights.from_any(
+            dict(cost_weights) if isinstance(cost_weights, Mapping) else cost_weights),
+        model=build_model(r),
+    )
+
+
+def _positive(name: str, value: Any) -> float:
+    v = _nonneg(name, value)
+    if v == 0.0:
+        raise ValueError(f"{name} = {value!r}; allowed: a finite number > 0")
+    return v
+
+
+@dataclass
+class EpisodeDraw:
+    """Everything random about one episode of one rocket."""
+
+    params: np.ndarray  # (N_PARAMS,) parameter row
+    gusts: np.ndarray  # (K,) m/s, held over the gust period
+    setpoint: tuple[float, float, float]  # (kind code, value rad or rad/s, input time s)
+    gyro_bias_rad_s: float
+    noise: np.ndarray | None  # (episode_ticks + 1, 4) standard normals, None without sensor noise
+
+
+def gust_samples(task: Task) -> int:
+    """Length of one episode's gust sequence (one value per gust period, with margin)."""
+    return int(math.ceil(task.episode_time_s / task.gust_period_s)) + 2
+
+
+def draw_episode(rng: np.random.Generator, task: Task) -> EpisodeDraw:
+    """One episode's random draws from the caller's Generator, always in the same order:
+    randomised parameters (:data:`RANDOMIZABLE` order), wind, gust SD, setpoint, gusts, gyro bias,
+    sensor noise. Draws whose range is empty still consume nothing extra: fixed values are used."""
+    p = task.model.params.copy()
+    for key in RANDOMIZABLE:
+        if key not in task.randomize:
+            continue
+        lo, hi = task.randomize[key]
+        v = float(rng.uniform(lo, hi))
+        if key == "mass_scale":
+            p[P_M0] *= v
+            p[P_M1] *= v
+        elif key == "inertia_scale":
+            p[P_I0] *= v
+            p[P_I1] *= v
+        elif key == "cg_offset_m":
+            p[P_CG0] += v
+            p[P_CG1] += v
+        elif key == "thrust_scale":
+            p[P_THRUST_SCALE] *= v
+        elif key == "misalignment_rad":
+            p[P_MISALIGN] = v
+        elif key == "servo_compensation_scale":
+            p[P_SCOMP] *= v
+        elif key == "air_density_scale":
+            p[P_RHO_SCALE] *= v
+        elif key == "theta0_rad":
+            p[P_THETA0] = v
+        elif key == "q0_rad_s":
+            p[P_Q0] = v
+    lo, hi = task.wind_speed_m_s
+    p[P_WIND] = float(rng.uniform(lo, hi)) if hi > lo else lo
+    lo, hi = task.gust_sd_m_s
+    gust_sd = float(rng.uniform(lo, hi)) if hi > lo else lo
+    if task.setpoint is not None:
+        sp = (SP_CODE[task.setpoint.kind], task.setpoint.value, task.setpoint.t_s)
+    else:
+        kind = task.setpoint_kinds[int(rng.integers(len(task.setpoint_kinds)))]
+        rng_range = task.setpoint_step_rad if kind == "step" else task.setpoint_ramp_rad_s
+        magnitude = float(rng.uniform(*rng_range))
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        t0 = float(rng.uniform(*task.setpoint_time_s))
+        sp = (SP_CODE[kind], 0.0 if kind == "zero" else sign * magnitude, t0)
+    k = gust_samples(task)
+    gusts = rng.standard_normal(k) * gust_sd if gust_sd > 0.0 else np.zeros(k)
+    bias = float(rng.normal(0.0, task.gyro_bias_sd_rad_s)) if task.gyro_bias_sd_rad_s > 0.0 else 0.0
+    noise = rng.standard_normal((task.episode_ticks + 1, 4)) if np.any(task.noise_sd > 0.0) else None
+    p[P_GUST_PERIOD] = task.gust_period_s
+    return EpisodeDraw(params=p, gusts=gusts, setpoint=sp, gyro_bias_rad_s=bias, noise=noise)
+
+
+__all__ = [
+    "EPISODE_ENDS", "EpisodeDraw", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS", "Task", "draw_episode",
+    "make_task",
+]

@@ -166,10 +166,14 @@ def cmd_servo_test(args: argparse.Namespace) -> int:
 
 
 def cmd_perf(args: argparse.Namespace) -> int:
-    from experiments.perf import format_physics, physics_benchmark
+    from experiments.perf import env_benchmark, format_env, format_physics, physics_benchmark
 
-    res = physics_benchmark(batch=args.batch, quick=args.quick, startup=not args.no_startup)
-    print(format_physics(res))
+    if args.what == "env":
+        res = env_benchmark(num_envs=args.batch, quick=args.quick)
+        print(format_env(res))
+    else:
+        res = physics_benchmark(batch=args.batch, quick=args.quick, startup=not args.no_startup)
+        print(format_physics(res))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1))
     return 0
@@ -215,8 +219,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.set_defaults(func=cmd_servo_test)
 
     pf = sub.add_parser("perf", help="speed benchmarks")
-    pf.add_argument("what", nargs="?", default="physics", choices=("physics",))
-    pf.add_argument("--batch", type=int, default=1024)
+    pf.add_argument("what", nargs="?", default="physics", choices=("physics", "env"))
+    pf.add_argument("--batch", type=int, default=1024, help="rockets in the batch / vector env (default 1024)")
     pf.add_argument("--quick", action="store_true", help="shorter runs (noisier figures)")
     pf.add_argument("--no-startup", action="store_true", help="skip the compile / start-up timing")
     pf.add_argument("--json", metavar="PATH")

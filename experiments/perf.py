@@ -107,3 +107,91 @@ def format_physics(res: dict[str, float]) -> str:
     ok = res["single_substeps_per_s"] >= FLOOR_SINGLE and res["batch_substeps_per_s"] >= FLOOR_BATCH
     lines.append("  floors: " + ("met" if ok else "NOT MET"))
     return "\n".join(lines)
+
+
+# --- env throughput (issue 3) -------------------------------------------------------------------------
+
+FLOOR_SCALAR_ENV = 10_000  # steps/s via gymnasium.make, issue 3
+FLOOR_VECTOR_ENV = 60_000  # env-steps/s, 1024 rockets
+
+
+def _scalar_rate(env, action_for, seconds: float) -> float:
+    """Steps per second of a gymnasium.make env, resetting at episode ends (resets included)."""
+    env.reset(seed=0)
+    n, t0 = 0, time.perf_counter()
+    while True:
+        for _ in range(200):
+            _, _, term, trunc, _ = env.step(action_for(n))
+            n += 1
+            if term or trunc:
+                env.reset()
+        elapsed = time.perf_counter() - t0
+        if elapsed >= seconds:
+            return n / elapsed
+
+
+def _vector_rate(step, reset, num_envs: int, actions: np.ndarray, seconds: float) -> float:
+    reset()
+    step(actions)  # warm
+    n, t0 = 0, time.perf_counter()
+    while True:
+        for _ in range(10):
+            step(actions)
+            n += 1
+        elapsed = time.perf_counter() - t0
+        if elapsed >= seconds:
+            return n * num_envs / elapsed
+
+
+def env_benchmark(env_id: str = "RocketEnv/TVCHold-v0", num_envs: int = 1024, quick: bool = False) -> dict[str, float]:
+    """Env steps per second: the scalar env and CartPole through ``gymnasium.make`` (so with the
+    default wrappers), the native vector env and the SB3 adapter with ``num_envs`` rockets; one
+    env step is one flight-computer period (10 physics substeps on the default rocket)."""
+    import gymnasium as gym
+
+    import rocket_env  # noqa: F401
+    from rocket_env.envs import make_sb3_vec_env
+
+    seconds = 0.25 if quick else 2.0
+    rng = np.random.default_rng(0)
+    table = rng.uniform(-0.3, 0.3, (1024, 1)).astype(np.float32)
+    env = gym.make(env_id)
+    scalar = max(_scalar_rate(env, lambda k: table[k % 1024], seconds) for _ in range(2))
+    cart = gym.make("CartPole-v1")
+    cartpole = max(_scalar_rate(cart, lambda k: k & 1, seconds) for _ in range(2))
+    actions = rng.uniform(-0.3, 0.3, (num_envs, 1)).astype(np.float32)
+    venv = gym.make_vec(env_id, num_envs=num_envs)
+    vector = max(_vector_rate(venv.step, lambda: venv.reset(seed=0), num_envs, actions, seconds) for _ in range(2))
+    sb3 = make_sb3_vec_env(env_id, n_envs=num_envs, seed=0)
+    sb3_rate = max(_vector_rate(sb3.step, sb3.reset, num_envs, actions, seconds) for _ in range(2))
+    substeps = venv.unwrapped.task.rocket.simulation.substeps
+    return {
+        "env_id": env_id,
+        "scalar_steps_per_s": scalar,
+        "vector_num_envs": float(num_envs),
+        "vector_env_steps_per_s": vector,
+        "sb3_vec_env_steps_per_s": sb3_rate,
+        "cartpole_steps_per_s": cartpole,
+        "scalar_over_cartpole": scalar / cartpole,
+        "vector_over_cartpole": vector / cartpole,
+        "physics_substeps_per_env_step": float(substeps),
+        "threads": float(__import__("numba").get_num_threads()),
+        "floor_scalar_steps_per_s": float(FLOOR_SCALAR_ENV),
+        "floor_vector_env_steps_per_s": float(FLOOR_VECTOR_ENV),
+    }
+
+
+def format_env(res: dict) -> str:
+    n = int(res["vector_num_envs"])
+    ok = res["scalar_steps_per_s"] >= FLOOR_SCALAR_ENV and res["vector_env_steps_per_s"] >= FLOOR_VECTOR_ENV
+    return "\n".join([
+        f"env step benchmark ({res['env_id']}; one step = {int(res['physics_substeps_per_env_step'])} physics "
+        "substeps)",
+        f"  scalar env (gymnasium.make) : {res['scalar_steps_per_s']:>10,.0f} steps/s      (floor {FLOOR_SCALAR_ENV:,};"
+        f" x{res['scalar_over_cartpole']:.2f} CartPole)",
+        f"  vector env, {n:<5d} rockets  : {res['vector_env_steps_per_s']:>10,.0f} env-steps/s  (floor "
+        f"{FLOOR_VECTOR_ENV:,}; x{res['vector_over_cartpole']:.2f} CartPole; {int(res['threads'])} threads)",
+        f"  SB3 adapter, {n:<5d} rockets : {res['sb3_vec_env_steps_per_s']:>10,.0f} env-steps/s",
+        f"  CartPole-v1 (gymnasium.make): {res['cartpole_steps_per_s']:>10,.0f} steps/s      (reference, same run)",
+        "  floors: " + ("met" if ok else "NOT MET"),
+    ])

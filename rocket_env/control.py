@@ -8,7 +8,6 @@ flight code would write, for comparison with the reference vectors.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
@@ -47,16 +46,21 @@ class SeedPID:
         period_s: float = 0.01,
     ):
         for name, v in (("kp", kp), ("ki", ki), ("kd", kd), ("k_all", k_all), ("k_damping", k_damping)):
-            if not math.isfinite(v):
-                raise ValueError(f"SeedPID: {name} = {v!r} must be finite")
+            if not np.all(np.isfinite(np.asarray(v, dtype=float))):
+                raise ValueError(f"SeedPID: {name} = {v!r} must be finite (a number, or one per rocket)")
         if not max_angle_rad > 0.0:
             raise ValueError(f"SeedPID: max_angle_rad = {max_angle_rad!r} must be > 0")
         if derivative_on not in ("error", "measurement"):
             raise ValueError(f"SeedPID: derivative_on = {derivative_on!r}; allowed: 'error', 'measurement'")
         if torque_controller and thrust_n is None:
             raise ValueError("SeedPID: torque_controller needs thrust_n(t), the thrust the flight computer knows")
-        self.kp, self.ki, self.kd = kp, ki, kd
-        self.k_all, self.k_damping = k_all, k_damping
+        # gains are numbers or (N,) arrays: one gain set per rocket of the batch (the tuners fly
+        # a generation of candidates x scenarios as one batch)
+        def gain(v):
+            return np.asarray(v, dtype=float) if np.ndim(v) else float(v)
+
+        self.kp, self.ki, self.kd = gain(kp), gain(ki), gain(kd)
+        self.k_all, self.k_damping = gain(k_all), gain(k_damping)
         self.max_angle_rad = max_angle_rad
         self.reduction = reduction
         self.anti_windup = anti_windup
@@ -96,14 +100,18 @@ class SeedPID:
         self.meas_prev: np.ndarray | None = None
         self.t_prev: float | None = None
 
-    def servo_command(self, t_s: float, theta_rad: np.ndarray, q_rad_s: np.ndarray) -> np.ndarray:
-        """Servo angle command u x N_red (rad) at one tick, updating the PID state (S0-CTRL-2..7)."""
+    def servo_command(self, t_s: float, theta_rad: np.ndarray, q_rad_s: np.ndarray,
+                      setpoint_rad: np.ndarray | None = None) -> np.ndarray:
+        """Servo angle command u x N_red (rad) at one tick, updating the PID state (S0-CTRL-2..7).
+
+        ``setpoint_rad`` (per rocket) replaces the PID's own setpoint program when given."""
         theta = np.asarray(theta_rad, dtype=np.float64)
         q = np.asarray(q_rad_s, dtype=np.float64)
         if self.integral.shape != theta.shape:
             self.reset(theta.shape[0])
         tp = self.period_s if self.t_prev is None else t_s - self.t_prev
-        e = (self.setpoint.at(t_s) - theta) * self.k_all
+        sp = self.setpoint.at(t_s) if setpoint_rad is None else setpoint_rad
+        e = (sp - theta) * self.k_all
         if self.derivative_on == "error":
             de = (e - self.e_prev) / tp
         else:
@@ -132,7 +140,7 @@ class SeedPID:
 
     def act(self, obs: Observation) -> np.ndarray:
         """Actuator command (mount or fin angle, rad, before the reduction) for the simulator."""
-        return self.servo_command(obs.t_s, obs.theta_rad, obs.q_rad_s) / self.reduction
+        return self.servo_command(obs.t_s, obs.theta_rad, obs.q_rad_s, obs.setpoint_rad) / self.reduction
 
 
 def canards_ahead_of_cg(rocket: Rocket) -> bool:

@@ -251,10 +251,14 @@ PARALLEL_MIN_BATCH = 8  # below this the thread start-up costs more than it save
 
 @dataclass
 class Observation:
-    """What the flight computer sees at one tick, batched over N rockets (true states, S0-CTRL-2).
+    """What the flight computer sees at one tick, batched over N rockets (S0-CTRL-2).
 
-    Sensors and estimators (issue 8) will replace the true attitude; controllers must only read
-    these fields.
+    :func:`simulate` passes the true states. Flown through the env core
+    (:func:`rocket_env.envs.rollout.rollout`), ``theta_rad`` and ``q_rad_s`` are the sensed
+    attitude and gyro rate, ``setpoint_rad`` is each rocket's own setpoint program at ``t_s``
+    (controllers use it instead of their own program when it is given) and ``features`` is the
+    env's observation vector (N, OBS_DIM), for learned policies. The velocity fields are zero
+    there: a flight computer does not know them.
     """
 
     t_s: float
@@ -265,6 +269,8 @@ class Observation:
     vz_m_s: np.ndarray
     actuator_rad: np.ndarray
     active: np.ndarray
+    setpoint_rad: np.ndarray | None = None
+    features: np.ndarray | None = None
 
 
 class Controller(Protocol):

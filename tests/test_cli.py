@@ -241,3 +241,15 @@ def test_perf_quick(capsys, tmp_path):
     for key in ("single_substeps_per_s", "batch_substeps_per_s"):
         assert math.isfinite(doc[key]) and doc[key] > 0.0, key
     assert doc["batch_size"] == 64
+
+
+def test_perf_env_quick(capsys, tmp_path):
+    j = tmp_path / "perf_env.json"
+    rc = main(["perf", "env", "--quick", "--batch", "16", "--json", str(j)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "CartPole" in out and "vector env" in out
+    doc = json.loads(j.read_text())
+    for key in ("scalar_steps_per_s", "vector_env_steps_per_s", "cartpole_steps_per_s", "sb3_vec_env_steps_per_s"):
+        assert math.isfinite(doc[key]) and doc[key] > 0.0, key
+    assert doc["vector_num_envs"] == 16
+    assert doc["scalar_over_cartpole"] == doc["scalar_steps_per_s"] / doc["cartpole_steps_per_s"]

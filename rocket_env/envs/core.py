@@ -65,9 +65,10 @@ ACCEL_FULL_SCALE_G = 16.0
 
 # --- per-row episode bookkeeping (float64 columns) -------------------------------------------------
 EP_NAMES = ("tick", "ticks_limit", "sp_kind", "sp_value", "sp_t0", "gyro_bias", "last_action", "integral",
-            "err_prev", "done", "terminated", "truncated", "failed", "episode_cost")
+            "err_prev", "done", "terminated", "truncated", "failed", "episode_cost", "sum_attitude", "sum_rate",
+            "sum_actuator", "sum_actuator_rate", "sum_failure")
 (EP_TICK, EP_LIMIT, EP_SPK, EP_SPV, EP_SPT, EP_BIAS, EP_LAST, EP_INT, EP_EPREV, EP_DONE, EP_TERM, EP_TRUNC,
- EP_FAILED, EP_COST) = range(len(EP_NAMES))
+ EP_FAILED, EP_COST, EP_SUM0) = range(len(EP_NAMES) - N_COST + 1)
 N_EP = len(EP_NAMES)
 
 # --- per-step outputs (float64 columns): cost components, then the true state for `info` -----------
@@ -178,6 +179,8 @@ def _step_row(st, p, p_nom, gust, ev, ep, noise, sd, hist, a, obs, out, cf, w, c
         total += out[N_COST - 1]
     out[OUT_COST] = total
     ep[EP_COST] += total
+    for j in range(N_COST):
+        ep[EP_SUM0 + j] += out[j]
     terminated = failed or (cf[CF_APOGEE] > 0.0 and ev[E_APOGEE] >= 0.0)
     truncated = (not terminated) and tick >= limit
     ep[EP_FAILED] = 1.0 if failed else 0.0
@@ -299,26 +302,40 @@ class RocketBatch:
         self._tables = (m.components, m.fins, m.pitch_damping, m.motor_t, m.motor_f, m.motor_impulse, m.cd_mach)
 
     # -- rows -------------------------------------------------------------------------------------
-    def reset_rows(self, rows: np.ndarray | list[int], rngs: list[np.random.Generator]) -> None:
-        """Start a new episode in each of ``rows``, drawing from ``rngs[k]`` for ``rows[k]``."""
+    def reset_rows(self, rows: np.ndarray | list[int], rngs: list[np.random.Generator],
+                   tasks: list[Task] | None = None) -> None:
+        """Start a new episode in each of ``rows``, drawing from ``rngs[k]`` for ``rows[k]`` (and
+        from ``tasks[k]``'s distributions and time limit when given: see :func:`rollout`)."""
         rows = np.asarray(rows, dtype=np.int64).reshape(-1)
-        limit = self.task.episode_ticks
         for k, i in enumerate(rows):
-            d = draw_episode(rngs[k], self.task)
+            task = self.task if tasks is None else tasks[k]
+            d = draw_episode(rngs[k], task)
             self.params[i] = d.params
-            self.gusts[i] = d.gusts
-            self.noise[i] = 0.0 if d.noise is None else d.noise
+            self._fit("gusts", d.gusts.shape[0])
+            self.gusts[i, : d.gusts.shape[0]] = d.gusts
+            self.gusts[i, d.gusts.shape[0]:] = d.gusts[-1]
+            if d.noise is not None:
+                self._fit("noise", d.noise.shape[0])
+                self.noise[i, : d.noise.shape[0]] = d.noise
+                self.noise[i, d.noise.shape[0]:] = 0.0
             self.events[i] = -1.0
             self.states[i] = initial_states(d.params[None, :])[0]
             ep = self.ep[i]
             ep[:] = 0.0
-            ep[EP_LIMIT] = limit
+            ep[EP_LIMIT] = task.episode_ticks
             ep[EP_SPK], ep[EP_SPV], ep[EP_SPT] = d.setpoint
             ep[EP_BIAS] = d.gyro_bias_rad_s
         reset_rows_kernel(rows, self.states, self.params, self.p_nom, self.gusts, self.ep, self.noise, self.sd,
                           self.hist, self.obs64, self.out, self.cf, *self._tables, self.max_thrust_n, self.low,
                           self.high)
         self.obs[rows] = self.obs64[rows]
+
+    def _fit(self, name: str, length: int) -> None:
+        """Grow a per-row table along axis 1 when a task's episode needs more samples."""
+        arr = getattr(self, name)
+        if arr.shape[1] < length:
+            pad = [(0, 0), (0, length - arr.shape[1])] + [(0, 0)] * (arr.ndim - 2)
+            setattr(self, name, np.pad(arr, pad, mode="edge"))
 
     def step(self, actions: np.ndarray) -> None:
         """Advance every row that is not done by one flight-computer period under ``actions`` (N,)
@@ -344,6 +361,11 @@ class RocketBatch:
     @property
     def done(self) -> np.ndarray:
         return self.ep[:, EP_DONE] > 0.0
+
+    @property
+    def component_totals(self) -> np.ndarray:
+        """(N, N_COST) episode sums of the cost components (COST_COMPONENTS order)."""
+        return self.ep[:, EP_SUM0:EP_SUM0 + N_COST]
 
     @property
     def reward(self) -> np.ndarray:

@@ -1,0 +1,205 @@
+"""Fly any :class:`~rocket_env.sim.Controller` through the env core on many episodes at once.
+
+This is how tuners, LQR, RL evaluation and benchmarks score controllers by the one cost: rows of
+one batch are episodes (scenario x seed, or candidate x scenario x seed), each reset exactly as a
+scalar env reset with that row's seed and task would be, and flown until every row has ended.
+The controller sees what a flight computer has: the sensed attitude and gyro, each row's own
+setpoint, the clock, and the env's observation vector (for learned policies).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from rocket_env.cost import COST_COMPONENTS, N_COST
+from rocket_env.envs.core import (
+    EP_COST,
+    EP_FAILED,
+    EP_SPK,
+    EP_SPT,
+    EP_SPV,
+    EP_TERM,
+    EP_TICK,
+    O_ERR,
+    O_GYRO,
+    O_SP,
+    OUT_ACT,
+    OUT_Q,
+    OUT_SP,
+    OUT_TH,
+    RocketBatch,
+)
+from rocket_env.envs.task import Task
+from rocket_env.physics.model import P_DMAX
+from rocket_env.sim import EVENT_NAMES, Controller, Observation
+
+SATURATION_FRACTION = 0.999  # |a| at or above this fraction of full travel counts as saturated
+SETTLING_BAND = 0.05  # settling: within 5 % of the step (S0 conventions for step metrics)
+
+
+@dataclass
+class Rollout:
+    """Logs (N, T+1) at the flight-computer period from the reset (column 0) to each row's end;
+    after its end a row repeats its last values. ``steps`` is each row's episode length."""
+
+    task: Task
+    t_s: np.ndarray  # (T+1,)
+    theta_rad: np.ndarray
+    q_rad_s: np.ndarray
+    setpoint_rad: np.ndarray
+    actuator_rad: np.ndarray  # true mount / fin angle
+    action: np.ndarray  # the normalised command applied over the period that ends at column k
+    steps: np.ndarray  # (N,)
+    episode_cost: np.ndarray  # (N,)
+    cost_components: np.ndarray  # (N, N_COST), summed over the episode
+    failed: np.ndarray  # (N,) bool
+    terminated: np.ndarray  # (N,) bool
+    events: np.ndarray  # (N, N_EVENTS) s, -1 = none
+    setpoint_program: np.ndarray  # (N, 3): kind code (0 zero, 1 step, 2 ramp), value, input time
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return self.theta_rad.shape[0]
+
+    def metrics(self, i: int) -> dict[str, float | bool]:
+        """The standard figures of row ``i``: cost, failure, attitude RMSE, max deflection, time in
+        saturation and, for a step setpoint, overshoot, 10-90 % rise and 5 % settling time (NaN
+        when they do not apply or the response never gets there)."""
+        k = int(self.steps[i])
+        t = self.t_s[: k + 1]
+        theta = self.theta_rad[i, : k + 1]
+        sp = self.setpoint_rad[i, : k + 1]
+        a = self.action[i, 1 : k + 1]
+        dt = self.task.controller_dt_s
+        out: dict[str, float | bool] = {
+            "cost": float(self.episode_cost[i]),
+            "failed": bool(self.failed[i]),
+            "duration_s": float(t[-1]),
+            "attitude_rmse_rad": float(np.sqrt(np.mean((sp[1:] - theta[1:]) ** 2))) if k else 0.0,
+            "max_abs_theta_rad": float(np.max(np.abs(theta))),
+            "max_deflection_rad": float(np.max(np.abs(self.actuator_rad[i, : k + 1]))),
+            "time_in_saturation_s": float(np.sum(np.abs(a) >= SATURATION_FRACTION) * dt),
+        }
+        for j, name in enumerate(COST_COMPONENTS):
+            out["cost_" + name] = float(self.cost_components[i, j])
+        kind, value, t0 = self.setpoint_program[i]
+        out.update(step_response_metrics(t, theta, value, t0) if kind == 1.0 and value != 0.0 else
+                   {"overshoot_pct": math.nan, "rise_time_s": math.nan, "settling_time_s": math.nan})
+        return out
+
+    def all_metrics(self) -> list[dict[str, float | bool]]:
+        return [self.metrics(i) for i in range(self.n)]
+
+    def event_times(self, i: int) -> dict[str, float]:
+        return {name: float(self.events[i, k]) for k, name in enumerate(EVENT_NAMES) if self.events[i, k] >= 0.0}
+
+
+def step_response_metrics(t_s: np.ndarray, theta_rad: np.ndarray, step_rad: float, t0_s: float) -> dict[str, float]:
+    """Overshoot (% of the step), 10-90 % rise time and 5 % settling time (s after the step)."""
+    on = t_s >= t0_s - 1e-9
+    tt, y = t_s[on] - t0_s, theta_rad[on] / step_rad  # normalised: 0 -> 1
+    if y.size < 2:
+        return {"overshoot_pct": math.nan, "rise_time_s": math.nan, "settling_time_s": math.nan}
+    overshoot = max(0.0, float(np.max(y)) - 1.0) * 100.0
+    i10 = np.flatnonzero(y >= 0.1)
+    i90 = np.flatnonzero(y >= 0.9)
+    rise = float(tt[i90[0]] - tt[i10[0]]) if i10.size and i90.size else math.nan
+    outside = np.flatnonzero(np.abs(y - 1.0) > SETTLING_BAND)
+    if outside.size == 0:
+        settling = 0.0
+    elif outside[-1] == y.size - 1:
+        settling = math.nan  # still outside the band at the end
+    else:
+        settling = float(tt[outside[-1] + 1])
+    return {"overshoot_pct": overshoot, "rise_time_s": rise, "settling_time_s": settling}
+
+
+def rollout(
+    task: Task,
+    controller: Controller,
+    seeds: Sequence[int],
+    tasks: Sequence[Task] | None = None,
+    parallel: bool | None = None,
+) -> Rollout:
+    """Fly ``controller`` on ``len(seeds)`` episodes in one batch: row i is reset as a scalar env
+    of ``tasks[i]`` (default ``task``) reset with ``seed=seeds[i]``.
+
+    ``tasks`` may differ in what is drawn (setpoint, wind, randomisation) but must share the
+    rocket, the clock, the episode end, the sensors and the cost weights with ``task``.
+    """
+    n = len(seeds)
+    if n == 0:
+        raise ValueError("rollout: no seeds given")
+    row_tasks = list(tasks) if tasks is not None else [task] * n
+    if len(row_tasks) != n:
+        raise ValueError(f"rollout: {len(row_tasks)} tasks for {n} seeds")
+    for tk in row_tasks:
+        _check_compatible(task, tk)
+    batch = RocketBatch(task, n, parallel=parallel)
+    rngs = [seeding.np_random(int(s))[0] for s in seeds]
+    batch.reset_rows(np.arange(n), rngs, row_tasks)
+    max_ticks = int(max(tk.episode_ticks for tk in row_tasks))
+    logs = np.zeros((5, n, max_ticks + 1))
+    logs[:, :, 0] = _snapshot(batch)
+    dmax = batch.params[:, P_DMAX]
+    controller.reset(n)
+    dt = task.controller_dt_s
+    zeros = np.zeros(n)
+    k = 0
+    while k < max_ticks and not np.all(batch.done):
+        active = ~batch.done
+        t = k * dt
+        k += 1
+        obs = batch.obs64
+        sp = obs[:, O_SP].copy()
+        o = Observation(t_s=t, theta_rad=sp - obs[:, O_ERR], q_rad_s=obs[:, O_GYRO].copy(), altitude_m=zeros,
+                        vx_m_s=zeros, vz_m_s=zeros, actuator_rad=batch.out[:, OUT_ACT].copy(), active=active,
+                        setpoint_rad=sp, features=batch.obs.copy())
+        cmd = np.asarray(controller.act(o), dtype=np.float64).reshape(-1)
+        if cmd.shape[0] != n:
+            raise ValueError(f"controller returned {cmd.shape[0]} commands for {n} rockets")
+        bad = active & ~np.isfinite(cmd)
+        if np.any(bad):
+            rows = np.flatnonzero(bad)
+            raise ValueError(f"controller returned non-finite commands {cmd[rows[:5]].tolist()} for rows "
+                             f"{rows[:10].tolist()} at t={t:g} s; commands must be finite angles in rad")
+        a = np.where(active, cmd / dmax, 0.0)
+        batch.step(np.ascontiguousarray(a))
+        snap = _snapshot(batch)
+        snap[4] = np.clip(a, -1.0, 1.0)
+        logs[:, :, k] = np.where(active, snap, logs[:, :, k - 1])
+    logs = logs[:, :, : k + 1]
+    return Rollout(
+        task=task, t_s=np.arange(k + 1) * dt, theta_rad=logs[0], q_rad_s=logs[1], setpoint_rad=logs[2],
+        actuator_rad=logs[3], action=logs[4], steps=batch.ep[:, EP_TICK].astype(np.int64),
+        episode_cost=batch.ep[:, EP_COST].copy(), cost_components=batch.component_totals.copy(),
+        failed=batch.ep[:, EP_FAILED] > 0.0,
+        terminated=batch.ep[:, EP_TERM] > 0.0, events=batch.events.copy(),
+        setpoint_program=batch.ep[:, [EP_SPK, EP_SPV, EP_SPT]].copy(), meta={"seeds": [int(s) for s in seeds]},
+    )
+
+
+def _snapshot(batch: RocketBatch) -> np.ndarray:
+    out = batch.out
+    return np.stack([out[:, OUT_TH], out[:, OUT_Q], out[:, OUT_SP], out[:, OUT_ACT], np.zeros(batch.n)])
+
+
+def _check_compatible(base: Task, other: Task) -> None:
+    same = (
+        other.rocket == base.rocket and other.episode_end == base.episode_end
+        and np.array_equal(other.noise_sd, base.noise_sd) and other.gyro_bias_sd_rad_s == base.gyro_bias_sd_rad_s
+        and other.sensor_latency_steps == base.sensor_latency_steps and other.cost_weights == base.cost_weights
+        and other.gust_period_s == base.gust_period_s
+    )
+    if not same:
+        raise ValueError(f"rollout: task {other.name!r} differs from {base.name!r} in the rocket, clock, episode end, "
+                         "sensors or cost weights; fly it in a rollout of its own")
+
+
+__all__ = ["N_COST", "Rollout", "rollout", "step_response_metrics"]

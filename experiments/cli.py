@@ -225,7 +225,17 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--no-startup", action="store_true", help="skip the compile / start-up timing")
     pf.add_argument("--json", metavar="PATH")
     pf.set_defaults(func=cmd_perf)
+
+    import importlib
+
+    for module in COMMAND_MODULES:  # each adds its sub-commands with register(sub)
+        importlib.import_module(module).register(sub)
     return ap
+
+
+# Sub-commands that live in modules of their own (each has ``register(subparsers)``), so that
+# their heavy imports (torch, cvxpy, ...) happen only when the command runs.
+COMMAND_MODULES: tuple[str, ...] = ()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,176 @@
+"""Python flight code in the loop, in simulated time (issue 8, S0-SITL-1).
+
+A flight module is any module or object with ``setup(api)`` and ``loop(api)`` (Arduino style),
+and optionally ``LOOP_PERIOD_S``, its own loop period (default: the rocket's controller period).
+:func:`rocket_env.sitl.run_sitl` calls ``setup`` once before liftoff and ``loop`` once per period
+with the simulated clock stopped at the tick: within ``loop`` the API reads that tick's sample and
+the last :meth:`FlightAPI.command` before it returns is the tick's command (the previous one is
+held when it gives none). The API speaks the protocol's units (degrees, g, metres), so a module is
+a line-for-line port of flight code, and the runner converts once at this edge::
+
+    from rocket_env.sitl_python import FlightAPI
+
+    LOOP_PERIOD_S = 0.01
+
+    def setup(api: FlightAPI) -> None:
+        api.print("hello")
+
+    def loop(api: FlightAPI) -> None:
+        s = api.read_sensors()                      # gyro_deg_s, acc_x_g, acc_z_g, alt_m, theta_deg, t_s
+        api.command(-0.5 * s.theta_deg, parachute=False)
+        api.plot("theta_deg", s.theta_deg)
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import math
+import sys
+import traceback
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from rocket_env.sitl import SensorSample, SitlError, SitlRecord
+
+
+class Sensors(NamedTuple):
+    """One sensor sample in the protocol's units (the reply to ``R2``)."""
+
+    gyro_deg_s: float
+    acc_x_g: float
+    acc_z_g: float
+    alt_m: float
+    theta_deg: float
+    t_s: float
+
+
+class FlightAPI:
+    """The Arduino-like API a Python flight module sees (millis, micros, sensors, command, plot)."""
+
+    def __init__(self, record: SitlRecord):
+        self._record = record
+        self._sample: SensorSample | None = None
+        self._t_s = 0.0
+        self._command: tuple[float, bool] = (0.0, False)
+
+    def millis(self) -> int:
+        """Simulated time since the flight started, ms (Arduino ``millis()``)."""
+        return self.micros() // 1000
+
+    def micros(self) -> int:
+        """Simulated time since the flight started, us (Arduino ``micros()``)."""
+        return int(round(self._t_s * 1e6))
+
+    def time_s(self) -> float:
+        """Simulated time, s, exactly as the simulator holds it (t = tick x period)."""
+        return self._t_s
+
+    def read_sensors(self) -> Sensors:
+        """This tick's sample (the ``R2`` fields: gyro deg/s, accelerometer g, altitude m, attitude deg)."""
+        s = self._sample
+        if s is None:
+            raise RuntimeError("read_sensors() is only available inside loop()")
+        return Sensors(math.degrees(s.q_rad_s), s.acc_x_g, s.acc_z_g, s.altitude_m, math.degrees(s.theta_rad), s.t_s)
+
+    def command(self, servo_deg: float, parachute: bool = False) -> None:
+        """Servo angle (deg, after the reduction: u x N_red, S0-CTRL-6) and the parachute flag
+        (True ends the flight, S0-RUN-3)."""
+        v = float(servo_deg)
+        if not math.isfinite(v):
+            raise ValueError(f"command(): servo_deg = {servo_deg!r} must be finite")
+        self._command = (math.radians(v), bool(parachute))
+
+    def plot(self, name: str, value: float) -> None:
+        """Record a variable against the simulated time (returned in ``SitlResult.plots``)."""
+        self._record.plot(self._t_s, str(name), float(value))
+
+    def print(self, *args: Any) -> None:
+        """A log line (``SitlResult.log``), like ``Serial.println``."""
+        self._record.log.append(" ".join(str(a) for a in args))
+
+
+class PythonFlight:
+    """A flight module as a SITL :class:`~rocket_env.sitl.FlightLink`, in simulated time."""
+
+    def __init__(self, module: Any, name: str | None = None):
+        for fn in ("setup", "loop"):
+            if not callable(getattr(module, fn, None)):
+                raise TypeError(f"flight module {module!r} has no {fn}(api) function")
+        self.module = module
+        self.description = (name or getattr(module, "__file__", None) or getattr(module, "__name__", None)
+                            or type(module).__name__)
+        self.api: FlightAPI | None = None
+
+    def _call(self, fn: str, t_s: float, tick: int) -> None:
+        try:
+            getattr(self.module, fn)(self.api)
+        except Exception as exc:
+            tb = "".join(traceback.format_exception(exc)[-6:]).rstrip()
+            raise SitlError(f"SITL: flight module {self.description!r}: {fn}() raised {type(exc).__name__}: {exc} "
+                            f"at t = {t_s:.3f} s (tick {tick})\n{tb}", "exception", None, t_s) from exc
+
+    def open(self, record: SitlRecord) -> float | None:
+        self.api = FlightAPI(record)
+        self._call("setup", 0.0, 0)
+        period = getattr(self.module, "LOOP_PERIOD_S", None)
+        if period is None:
+            return None
+        if not (isinstance(period, int | float) and math.isfinite(period) and period > 0.0):
+            raise SitlError(f"SITL: flight module {self.description!r}: LOOP_PERIOD_S = {period!r} must be a "
+                            "number > 0 (s)", "handshake")
+        return float(period)
+
+    def exchange(self, tick: int, sample: SensorSample) -> tuple[float, bool]:
+        api = self.api
+        api._sample, api._t_s = sample, sample.t_s
+        self._call("loop", sample.t_s, tick)
+        api._sample = None
+        return api._command
+
+    def close(self) -> int | None:
+        return None
+
+
+def load_flight_module(spec: str | Path) -> Any:
+    """A flight module from a ``.py`` file path or a dotted module name."""
+    path = Path(spec)
+    if path.suffix == ".py":
+        if not path.is_file():
+            raise ValueError(f"flight module {str(path)!r}: no such file")
+        name = f"rocket_env_flight_{path.stem}"
+        mod_spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(mod_spec)
+        sys.modules[name] = module
+        mod_spec.loader.exec_module(module)
+        return module
+    try:
+        return importlib.import_module(str(spec))
+    except ImportError as exc:
+        raise ValueError(f"flight module {str(spec)!r}: {exc}") from None
+
+
+class SeedPIDFlight:
+    """The seed PID (:class:`rocket_env.control.SeedPID`) as a Python flight module: reads the
+    ``R2`` attitude and gyro, flies the rocket file's PID, commands the servo. In lock-step it
+    equals :func:`rocket_env.sim.simulate` with the same PID (tested to 1e-9 rad)."""
+
+    def __init__(self, rocket: Any, **overrides: Any):
+        from rocket_env.control import SeedPID
+
+        self.pid = SeedPID.for_rocket(rocket, **overrides)
+        self.LOOP_PERIOD_S = self.pid.period_s
+
+    def setup(self, api: FlightAPI) -> None:
+        self.pid.reset(1)
+
+    def loop(self, api: FlightAPI) -> None:
+        s = api.read_sensors()
+        servo = self.pid.servo_command(api.time_s(), np.array([math.radians(s.theta_deg)]),
+                                       np.array([math.radians(s.gyro_deg_s)]))
+        api.command(math.degrees(float(servo[0])))
+
+
+__all__ = ["FlightAPI", "PythonFlight", "SeedPIDFlight", "Sensors", "load_flight_module"]

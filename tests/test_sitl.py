@@ -1,0 +1,469 @@
+"""SITL runner and flight-code export (issue 8, S0-SITL-1, S0-CTRL-1..9).
+
+The exported C PID, compiled with this machine's C compiler and flown through the SITL line
+protocol in lock-step, must fly the trajectory of the Python SeedPID to 1e-9 rad; misbehaving
+programs (malformed line, hang, crash) must stop the flight with a clear error and keep the log.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+import types
+
+import numpy as np
+import pytest
+
+from experiments.cli import main
+from rocket_env.config import load_rocket
+from rocket_env.control import SeedPID
+from rocket_env.flight_code import GainsFileError, export_flight_code, load_gains, validate_gains
+from rocket_env.sim import simulate
+from rocket_env.sitl import SensorNoise, SerialTransport, SitlError, run_sitl
+from rocket_env.sitl_python import FlightAPI, SeedPIDFlight
+
+CC = shutil.which("cc") or shutil.which("gcc")
+CXX = shutil.which("c++") or shutil.which("g++")
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc/gcc) on this machine")
+needs_cxx = pytest.mark.skipif(CXX is None, reason="no C++ compiler (c++/g++) for the Arduino sketch check")
+C_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
+CALM = ["environment.wind_speed=0", "environment.gust_sd=0", "actuator.misalignment=0"]
+
+
+def build_c(rocket, out_dir, gains=None):
+    """Export the flight code for ``rocket`` and compile flight_sitl; the executable's path."""
+    export_flight_code(rocket, out_dir, gains)
+    exe = out_dir / "flight_sitl"
+    subprocess.run([CC, *C_FLAGS, "-o", str(exe), str(out_dir / "flight_sitl.c"), str(out_dir / "rocket_pid.c"),
+                    "-lm"], check=True, capture_output=True, text=True)
+    return exe
+
+
+@pytest.fixture(scope="module")
+def default_rocket():
+    return load_rocket("tvc")
+
+
+@pytest.fixture(scope="module")
+def flight_sitl(default_rocket, tmp_path_factory):
+    if CC is None:
+        pytest.skip("no C compiler (cc/gcc) on this machine")
+    return build_c(default_rocket, tmp_path_factory.mktemp("flight_code"))
+
+
+@pytest.fixture(scope="module")
+def python_pid_flight(default_rocket):
+    """The simulator's own flight with the seed PID, gusts seeded 0."""
+    return simulate(default_rocket, SeedPID.for_rocket(default_rocket), rng=np.random.default_rng(0))
+
+
+# --- C in the loop equals the Python PID ----------------------------------------------------------
+
+
+@needs_cc
+def test_exported_c_flies_the_python_pid_trajectory(default_rocket, flight_sitl, python_pid_flight):
+    res = run_sitl(default_rocket, [str(flight_sitl)], rng=np.random.default_rng(0))
+    ref = python_pid_flight
+    th, th_ref = res.flight.channel("theta_rad", 0), ref.channel("theta_rad", 0)
+    assert th.shape == th_ref.shape == (1001,)
+    assert np.max(np.abs(th - th_ref)) <= 1e-9  # measured: 0.0 (bit for bit)
+    for name in ("q_rad_s", "altitude_m", "actuator_rad"):
+        assert np.max(np.abs(res.flight.channel(name, 0) - ref.channel(name, 0))) <= 1e-9
+    # the servo command differs only by the degree round trip of the protocol (~1e-16 rad)
+    assert np.max(np.abs(res.flight.channel("actuator_cmd_rad", 0) - ref.channel("actuator_cmd_rad", 0))) < 1e-12
+    assert res.stop_reason == "duration" and res.exit_code == 0 and res.period_s == 0.01
+    # the accelerometer saw the gusts the physics flew (reproduced from the same Generator state)
+    assert np.array_equal(res.ticks["wind_m_s"], ref.channel("wind_m_s", 0)[:-1])
+    assert res.ticks["acc_x_g"][0] == pytest.approx(1.0)  # on the pad: 1 g along the axis
+    assert np.max(res.ticks["acc_x_g"]) > 2.0  # boost
+
+
+@needs_cc
+def test_exported_c_torque_controller_step_setpoint_and_own_period(tmp_path):
+    """Torque scaling with the thrust curve, a step setpoint, damping and a 20 ms loop period
+    declared in the handshake ('A,20000')."""
+    rocket = load_rocket("tvc", ["controller.torque_controller=true", 'controller.setpoint="step:5@0.5"',
+                                 "controller.k_damping=0.02", "simulation.controller_dt_s=0.02",
+                                 "motor.ignition_delay_s=0.25"])
+    exe = build_c(rocket, tmp_path)
+    base = load_rocket("tvc", ["controller.torque_controller=true", 'controller.setpoint="step:5@0.5"',
+                               "controller.k_damping=0.02", "motor.ignition_delay_s=0.25"])  # 10 ms in the file
+    res = run_sitl(base, [str(exe)], rng=np.random.default_rng(3), duration_s=4.0)
+    assert res.period_s == 0.02
+    ref = simulate(rocket, SeedPID.for_rocket(rocket), rng=np.random.default_rng(3), duration_s=4.0)
+    assert np.max(np.abs(res.flight.channel("theta_rad", 0) - ref.channel("theta_rad", 0))) <= 1e-9
+    assert res.flight.channel("t_s", 0).shape == (201,)
+
+
+@needs_cc
+@pytest.mark.slow
+def test_exported_c_canards_and_no_anti_windup(tmp_path):
+    """Active canards ahead of the CG (the gain sign flip, S0-CONV-8), anti-windup off,
+    derivative on the measurement, a ramp setpoint."""
+    rocket = load_rocket("active_fins", ["controller.anti_windup=false", 'controller.derivative_on="measurement"',
+                                         'controller.setpoint="ramp:3@0.2"'])
+    exe = build_c(rocket, tmp_path)
+    res = run_sitl(rocket, [str(exe)], rng=np.random.default_rng(1))
+    ref = simulate(rocket, SeedPID.for_rocket(rocket), rng=np.random.default_rng(1))
+    assert np.max(np.abs(res.flight.channel("theta_rad", 0) - ref.channel("theta_rad", 0))) <= 1e-9
+    assert "sign flipped" in (tmp_path / "rocket_pid.c").read_text()
+
+
+@needs_cc
+def test_seed_protocol_plots_and_parachute(default_rocket, flight_sitl):
+    """The seed's flight computer: 'A', 'R' (4 fields), attitude from the gyro; the parachute
+    flag ends the flight; P lines become plots."""
+    res = run_sitl(default_rocket, [str(flight_sitl), "--seed-protocol", "--plot", "--parachute-drop", "1"],
+                   rng=np.random.default_rng(0))
+    assert res.stop_reason == "parachute"
+    t = res.flight.channel("t_s", 0)
+    apogee = res.flight.event_times(0)["apogee"]
+    assert apogee < t[-1] < apogee + 2.0
+    assert res.ticks["parachute"][-1] == 1.0 and np.all(res.ticks["parachute"][:-1] == 0.0)
+    assert set(res.plots) == {"p_term_deg", "i_term_deg", "d_term_deg"}
+    assert res.plots["p_term_deg"][0].shape == res.ticks["t_s"].shape
+    assert math.degrees(res.summary()["max_abs_theta_burn_rad"]) < 5.0  # the gyro-integrating PID holds it
+
+
+# --- Python flight modules ------------------------------------------------------------------------
+
+
+def test_python_flight_module_equals_the_python_pid(default_rocket, python_pid_flight):
+    res = run_sitl(default_rocket, SeedPIDFlight(default_rocket), rng=np.random.default_rng(0))
+    assert np.max(np.abs(res.flight.channel("theta_rad", 0) - python_pid_flight.channel("theta_rad", 0))) <= 1e-9
+
+
+def test_python_flight_module_api():
+    rocket = load_rocket("tvc", CALM)
+    mod = types.SimpleNamespace(LOOP_PERIOD_S=0.02, seen=[])
+
+    def setup(api: FlightAPI) -> None:
+        api.print("setup at", api.millis())
+
+    def loop(api: FlightAPI) -> None:
+        s = api.read_sensors()
+        mod.seen.append((api.micros(), api.millis(), s.t_s))
+        api.plot("alt", s.alt_m)
+        api.command(-5.0 * s.theta_deg, parachute=api.millis() >= 1000)
+
+    mod.setup, mod.loop = setup, loop
+    res = run_sitl(rocket, mod)
+    assert res.period_s == 0.02 and res.stop_reason == "parachute"
+    assert res.flight.channel("t_s", 0)[-1] == pytest.approx(1.0)
+    assert mod.seen[1] == (20000, 20, 0.02) and res.log == ["setup at 0"]
+    assert res.plots["alt"][0].shape == (51,)
+
+
+def test_python_flight_module_exception_keeps_the_log():
+    rocket = load_rocket("tvc", CALM)
+
+    def loop(api):
+        if api.millis() >= 300:
+            raise ZeroDivisionError("flight code bug")
+        api.command(0.0)
+
+    with pytest.raises(SitlError, match=r"loop\(\) raised ZeroDivisionError: flight code bug at t = 0.300 s") as ei:
+        run_sitl(rocket, types.SimpleNamespace(setup=lambda api: None, loop=loop))
+    assert ei.value.kind == "exception"
+    assert ei.value.flight.channel("t_s", 0)[-1] == pytest.approx(0.3)
+
+
+# --- misbehaving programs ------------------------------------------------------------------------
+
+FAKE_PROGRAM = textwrap.dedent("""
+    import sys, time
+    def say(s):
+        sys.stdout.write(s + "\\n"); sys.stdout.flush()
+    mode, n = sys.argv[1], int(sys.argv[2])
+    say("# fake flight computer")
+    say("A")
+    for k in range(n):
+        say("R"); sys.stdin.readline(); say("0,0")
+    say("R2"); sys.stdin.readline()
+    if mode == "malformed":
+        say("12.5;0"); sys.stdin.read()
+    elif mode == "hang":
+        time.sleep(60)
+    elif mode == "crash":
+        sys.stderr.write("boom: flight computer fault\\n"); sys.stderr.flush(); sys.exit(3)
+    elif mode == "handshake":
+        pass
+""")
+
+
+@pytest.fixture(scope="module")
+def fake(tmp_path_factory):
+    path = tmp_path_factory.mktemp("fake") / "fake_fc.py"
+    path.write_text(FAKE_PROGRAM)
+    return lambda mode, n: [sys.executable, "-u", str(path), mode, str(n)]
+
+
+@pytest.fixture(scope="module")
+def calm_zero_flight():
+    """The calm rocket flown with a zero command: what the fake program flies before it fails."""
+    rocket = load_rocket("tvc", CALM)
+    return rocket, simulate(rocket, None, duration_s=1.0)
+
+
+def _check_partial(err: SitlError, ref, ticks: int) -> None:
+    f = err.flight
+    assert f is not None and f.channel("t_s", 0).shape == (ticks + 1,)
+    assert f.channel("t_s", 0)[-1] == pytest.approx(ticks * 0.01)
+    assert np.array_equal(f.channel("theta_rad", 0), ref.channel("theta_rad", 0)[: ticks + 1])
+    assert err.result is not None and err.result.ticks["t_s"].shape == (ticks,)
+
+
+def test_malformed_line_quotes_it_and_keeps_the_log(fake, calm_zero_flight):
+    rocket, ref = calm_zero_flight
+    with pytest.raises(SitlError) as ei:
+        run_sitl(rocket, fake("malformed", 40))
+    err = ei.value
+    assert err.kind == "malformed" and err.line == "12.5;0"
+    msg = str(err)
+    assert "malformed line '12.5;0' at t = 0.400 s (tick 40)" in msg and "servo_deg,parachute" in msg
+    _check_partial(err, ref, 40)
+    assert err.result.log == ["fake flight computer"]
+
+
+def test_hang_times_out_and_the_program_is_stopped(fake, calm_zero_flight):
+    rocket, ref = calm_zero_flight
+    t0 = time.monotonic()
+    with pytest.raises(SitlError) as ei:
+        run_sitl(rocket, fake("hang", 25), timeout_s=1.0)
+    assert time.monotonic() - t0 < 10.0
+    err = ei.value
+    assert err.kind == "timeout"
+    assert "no line within the 1 s timeout at t = 0.250 s (tick 25)" in str(err)
+    assert "after its request 'R2'" in str(err) and "last line received: 'R2'" in str(err)
+    _check_partial(err, ref, 25)
+    assert err.result.exit_code is not None  # stopped, not left running
+
+
+def test_crash_reports_exit_code_and_stderr(fake, calm_zero_flight):
+    rocket, ref = calm_zero_flight
+    with pytest.raises(SitlError) as ei:
+        run_sitl(rocket, fake("crash", 10))
+    err = ei.value
+    assert err.kind == "exited"
+    assert "exited with code 3 at t = 0.100 s (tick 10), before the flight ended" in str(err)
+    assert "boom: flight computer fault" in str(err)
+    _check_partial(err, ref, 10)
+    assert err.result.exit_code == 3
+
+
+def test_exit_without_handshake_and_bad_handshakes(tmp_path, calm_zero_flight):
+    rocket, _ = calm_zero_flight
+    with pytest.raises(SitlError, match="exited with code 0 at t = 0.000 s") as ei:
+        run_sitl(rocket, [sys.executable, "-c", "pass"])
+    assert ei.value.flight is None
+    for line, what in (("hello", "malformed handshake 'hello'"), ("A,1500", "not a whole multiple")):
+        with pytest.raises(SitlError, match=what) as ei:
+            run_sitl(rocket, [sys.executable, "-c", f"print({line!r}, flush=True); import sys; sys.stdin.read()"])
+        assert ei.value.kind == "handshake"
+    with pytest.raises(SitlError, match="cannot start the flight program"):
+        run_sitl(rocket, [str(tmp_path / "no_such_program")])
+
+
+def test_sensor_noise_is_seeded():
+    rocket = load_rocket("tvc", CALM)
+    noise = SensorNoise(attitude_sd_rad=math.radians(0.5), gyro_sd_rad_s=0.01, accel_sd_g=0.05, altitude_sd_m=0.3)
+    runs = [run_sitl(rocket, SeedPIDFlight(rocket), noise=noise, noise_rng=np.random.default_rng(7),
+                     duration_s=1.0) for _ in range(2)]
+    assert np.array_equal(runs[0].flight.channel("theta_rad", 0), runs[1].flight.channel("theta_rad", 0))
+    true_alt = runs[0].flight.channel("altitude_m", 0)[:-1]
+    assert 0.15 < np.std(runs[0].ticks["altitude_m"] - true_alt) < 0.5
+    with pytest.raises(ValueError, match="noise_rng"):
+        run_sitl(rocket, SeedPIDFlight(rocket), noise=noise)
+    with pytest.raises(ValueError, match="gyro_sd_rad_s"):
+        SensorNoise(gyro_sd_rad_s=-1.0)
+
+
+@needs_cc
+def test_realtime_mode(default_rocket, flight_sitl):
+    """The seed's mode: the simulator paces itself to the wall clock, the program keeps its own."""
+    t0 = time.monotonic()
+    res = run_sitl(default_rocket, [str(flight_sitl), "--realtime"], mode="realtime", duration_s=0.5,
+                   rng=np.random.default_rng(0))
+    assert time.monotonic() - t0 >= 0.45
+    assert res.stop_reason == "duration" and res.flight.channel("t_s", 0)[-1] == pytest.approx(0.5)
+    assert np.any(res.ticks["servo_cmd_rad"] != 0.0)  # its commands reached the servo
+
+
+# --- serial transport (a fake pyserial and a fake board) ------------------------------------------
+
+
+class _FakeBoard:
+    """A pyserial ``Serial`` whose other end is a board flying a P controller on the seed protocol."""
+
+    def __init__(self, port, baudrate, timeout=None):
+        self.port, self.baudrate, self.timeout = port, baudrate, timeout
+        self._to_host: list[bytes] = [b"# booting\r\nA\r\n"]
+        self._lock = threading.Condition()
+        self._rx = b""
+        self._sent_request = False
+        self.closed = False
+        self._send_request()
+
+    def _send_request(self):
+        self._to_host.append(b"R2\r\n")
+
+    def read(self, size=1):
+        with self._lock:
+            if not self._to_host:
+                self._lock.wait(self.timeout)
+            if not self._to_host:
+                return b""
+            return self._to_host.pop(0)
+
+    @property
+    def in_waiting(self):
+        return 0
+
+    def write(self, data: bytes):
+        self._rx += data
+        while b"\n" in self._rx:
+            line, self._rx = self._rx.split(b"\n", 1)
+            fields = line.decode().split(",")
+            theta_deg = float(fields[4])
+            with self._lock:
+                self._to_host.append(f"{-2.0 * theta_deg:.6f},0\r\n".encode())
+                self._send_request()
+                self._lock.notify_all()
+        return len(data)
+
+    def close(self):
+        self.closed = True
+
+
+def test_serial_transport_with_a_fake_board(monkeypatch):
+    monkeypatch.setitem(sys.modules, "serial", types.SimpleNamespace(Serial=_FakeBoard))
+    rocket = load_rocket("tvc", CALM + ['controller.setpoint="step:2@0.1"'])
+    link = SerialTransport("/dev/ttyFAKE", 1_000_000)
+    assert link.description == "serial /dev/ttyFAKE @ 1000000 baud"
+    res = run_sitl(rocket, link, duration_s=0.5)
+    assert res.stop_reason == "duration" and res.log == ["booting"]
+    assert link._ser.closed
+
+
+def test_serial_transport_needs_pyserial(monkeypatch):
+    monkeypatch.setitem(sys.modules, "serial", None)
+    with pytest.raises(ValueError, match="pip install pyserial"):
+        SerialTransport("/dev/ttyUSB0")
+
+
+# --- export ----------------------------------------------------------------------------------------
+
+
+def test_gains_validation(tmp_path):
+    assert validate_gains({"gains": {"kp": 1, "ki": 0.1, "kd": 0.3, "anti_windup": False}}) == \
+        {"kp": 1.0, "ki": 0.1, "kd": 0.3, "anti_windup": False}
+    assert validate_gains({"kp": 1, "ki": 0, "kd": 0, "cost": 3.2})["kp"] == 1.0  # a plain object
+    bad = [
+        ({"gains": {"kp": "0.6", "ki": 0, "kd": 0}}, r"gains\.kp = '0\.6': must be a finite number"),
+        ({"gains": {"kp": True, "ki": 0, "kd": 0}}, r"gains\.kp = True: must be a finite number"),
+        ({"gains": {"kp": 0.6, "ki": 0}}, r"missing gains\.kd"),
+        ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "kq": 1}}, r"unknown key gains\.kq; allowed: kp, ki"),
+        ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "derivative_on": "rate"}}, r"gains\.derivative_on = 'rate'"),
+        ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "reference_thrust_n": 0}}, r"reference_thrust_n = 0: must be"),
+        ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "anti_windup": 1}}, r"anti_windup = 1: must be true or false"),
+        ({"gains": [0.6, 0, 0]}, r"'gains' must be an object"),
+        ({"result": 1}, r"no 'gains' object"),
+    ]
+    for raw, msg in bad:
+        with pytest.raises(GainsFileError, match=msg):
+            validate_gains(raw, "tune.json")
+    path = tmp_path / "tune.json"
+    path.write_text("{not json")
+    with pytest.raises(GainsFileError, match="tune.json: not valid JSON"):
+        load_gains(path)
+    with pytest.raises(GainsFileError, match="no such gains file"):
+        load_gains(tmp_path / "missing.json")
+    path.write_text(json.dumps({"gains": {"kp": 1, "ki": 0, "kd": 0.1}, "rocket_file": "active_fins",
+                                "overrides": ["actuator.max_angle=20"]}))
+    assert load_gains(path) == ({"kp": 1.0, "ki": 0.0, "kd": 0.1}, "active_fins", ["actuator.max_angle=20"])
+
+
+@needs_cc
+def test_cli_export_then_sitl_end_to_end(tmp_path, capsys):
+    gains = {"gains": {"kp": 0.45, "ki": 0.02, "kd": 0.15, "k_damping": 0.01}, "cost": 12.5}
+    (tmp_path / "tune.json").write_text(json.dumps(gains))
+    out = tmp_path / "fc"
+    assert main(["export", "--gains", str(tmp_path / "tune.json"), "--lang", "all", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "wrote" in text and (out / "rocket_pid" / "rocket_pid.ino").is_file()
+    assert "0.45, /* kp */" in (out / "rocket_pid.c").read_text()
+    exe = out / "flight_sitl"
+    subprocess.run([CC, *C_FLAGS, "-o", str(exe), str(out / "flight_sitl.c"), str(out / "rocket_pid.c"), "-lm"],
+                   check=True)
+    js = tmp_path / "sitl.json"
+    assert main(["sitl", "tvc", "--json", str(js), "--duration", "3", "--", str(exe), "--plot"]) == 0
+    text = capsys.readouterr().out
+    assert "program     :" in text and "plotted     : p_term_deg" in text
+    doc = json.loads(js.read_text())
+    fly_json = tmp_path / "fly.json"
+    assert main(["fly", "--kp", "0.45", "--ki", "0.02", "--kd", "0.15", "--k-damping", "0.01", "--set",
+                 "simulation.duration_s=3", "--json", str(fly_json), "--plot", "none"]) == 0
+    ref = json.loads(fly_json.read_text())
+    assert set(doc) - set(ref) == {"sitl"} and set(doc["series"]) == set(ref["series"])
+    assert np.max(np.abs(np.array(doc["series"]["theta_deg"]) - ref["series"]["theta_deg"])) <= 1e-9
+    assert doc["apogee_m"] == ref["apogee_m"] and doc["sitl"]["mode"] == "lockstep"
+
+
+def test_cli_sitl_errors(tmp_path, capsys, fake):
+    js = tmp_path / "partial.json"
+    rc = main(["sitl", "--set", "environment.gust_sd=0", "--json", str(js), "--", *fake("crash", 12)])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "exited with code 3" in err and "flight log kept up to t = 0.120 s" in err
+    doc = json.loads(js.read_text())
+    assert len(doc["series"]["t_s"]) == 13 and "exited with code 3" in doc["sitl"]["error"]
+    assert main(["sitl", "tvc"]) == 2  # no program
+    assert "exactly one flight program" in capsys.readouterr().err
+    assert main(["export", "--gains", str(tmp_path / "nope.json")]) == 2
+    assert "no such gains file" in capsys.readouterr().err
+
+
+# --- the Arduino sketch, compiled against a stdio stand-in for the Arduino core -------------------
+
+ARDUINO_STUB = textwrap.dedent("""
+    #include <stdio.h>
+    #include <stdlib.h>
+    struct FakeSerial {
+        void begin(long) { setvbuf(stdout, NULL, _IOLBF, 0); }
+        int available() { return 1; }
+        int read() { int c = getchar(); if (c == EOF) exit(0); return c; }
+        void print(const char *s) { fputs(s, stdout); }
+        void print(long v) { printf("%ld", v); }
+        void print(int v) { printf("%d", v); }
+        void print(double v, int digits) { printf("%.*f", digits, v); }
+        void println(const char *s) { printf("%s\\n", s); }
+        void println(long v) { printf("%ld\\n", v); }
+        void println(int v) { printf("%d\\n", v); }
+    };
+    static FakeSerial Serial;
+    static unsigned long micros() { return 0; }
+""")
+
+
+@needs_cc
+@needs_cxx
+def test_arduino_sketch_compiles_and_flies_the_same(tmp_path, default_rocket, python_pid_flight):
+    export_flight_code(default_rocket, tmp_path, lang="arduino")
+    sketch = tmp_path / "rocket_pid"
+    (tmp_path / "Arduino.h").write_text(ARDUINO_STUB)
+    (tmp_path / "main.cpp").write_text("void setup();\nvoid loop();\nint main() { setup(); for (;;) loop(); }\n")
+    cxx = [CXX, "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
+    subprocess.run([CC, *C_FLAGS, "-c", "-o", str(tmp_path / "pid.o"), str(sketch / "rocket_pid.c")], check=True)
+    subprocess.run([*cxx, f"-I{tmp_path}", "-include", "Arduino.h", "-x", "c++", "-c", "-o",
+                    str(tmp_path / "sketch.o"), str(sketch / "rocket_pid.ino")], check=True)
+    exe = tmp_path / "sketch"
+    subprocess.run([*cxx, "-o", str(exe), str(tmp_path / "main.cpp"), str(tmp_path / "sketch.o"),
+                    str(tmp_path / "pid.o"), "-lm"], check=True)
+    res = run_sitl(default_rocket, [str(exe)], rng=np.random.default_rng(0))
+    assert np.max(np.abs(res.flight.channel("theta_rad", 0) - python_pid_flight.channel("theta_rad", 0))) <= 1e-9

@@ -143,6 +143,112 @@ class SeedPID:
         return self.servo_command(obs.t_s, obs.theta_rad, obs.q_rad_s, obs.setpoint_rad) / self.reduction
 
 
+class StateFeedbackController:
+    """Gain-scheduled state feedback with an observer, as a flight computer would run it.
+
+    The flight computer measures only theta (its attitude estimate) and Q (gyro); the rest of the
+    linear model's state (airspeed w, servo position and rate, delay states) is estimated by a
+    current-estimator observer on the same scheduled discrete model (predict with the command it
+    sent, correct with theta and Q). The law is u = -K (x_hat - x_ref) - k_i z, with x_ref =
+    (theta_sp, dtheta_sp/dt, 0, ...) and z the integral of (theta - theta_sp) (optional, with
+    conditional integration at saturation). Matrices are interpolated linearly in time since
+    ignition between the schedule points and held outside them. Batched over N rockets; radians.
+    """
+
+    def __init__(
+        self,
+        times_s: np.ndarray,
+        K: np.ndarray,
+        Ad: np.ndarray,
+        Bd: np.ndarray,
+        C: np.ndarray,
+        L: np.ndarray,
+        max_angle_rad: float,
+        period_s: float,
+        k_i: np.ndarray | None = None,
+        ignition_delay_s: float = 0.0,
+        name: str = "state feedback",
+    ):
+        self.times_s = np.atleast_1d(np.asarray(times_s, dtype=float))
+        m = self.times_s.shape[0]
+        self.K = np.asarray(K, dtype=float).reshape(m, -1)
+        n = self.K.shape[1]
+        self.Ad = np.asarray(Ad, dtype=float).reshape(m, n, n)
+        self.Bd = np.asarray(Bd, dtype=float).reshape(m, n)
+        self.C = np.asarray(C, dtype=float).reshape(2, n)
+        self.L = np.asarray(L, dtype=float).reshape(m, n, 2)
+        self.k_i = np.zeros(m) if k_i is None else np.asarray(k_i, dtype=float).reshape(m)
+        for label, arr in (("K", self.K), ("Ad", self.Ad), ("Bd", self.Bd), ("L", self.L), ("k_i", self.k_i)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"StateFeedbackController: {label} holds non-finite values")
+        if m > 1 and np.any(np.diff(self.times_s) <= 0.0):
+            raise ValueError("StateFeedbackController: times_s must increase")
+        if not max_angle_rad > 0.0:
+            raise ValueError(f"StateFeedbackController: max_angle_rad = {max_angle_rad!r} must be > 0")
+        self.max_angle_rad = float(max_angle_rad)
+        self.period_s = float(period_s)
+        self.ignition_delay_s = float(ignition_delay_s)
+        self.name = name
+        self.reset(1)
+
+    @property
+    def n_states(self) -> int:
+        return self.K.shape[1]
+
+    def reset(self, n: int) -> None:
+        self.x_hat = np.zeros((n, self.n_states))
+        self.z = np.zeros(n)
+        self.u_prev = np.zeros(n)
+        self.sp_prev: np.ndarray | None = None
+        self.started = False
+
+    def _at(self, t_s: float):
+        t = t_s - self.ignition_delay_s
+        ts = self.times_s
+        if ts.shape[0] == 1 or t <= ts[0]:
+            j, f = 0, 0.0
+        elif t >= ts[-1]:
+            j, f = ts.shape[0] - 2, 1.0
+        else:
+            j = int(np.searchsorted(ts, t) - 1)
+            f = (t - ts[j]) / (ts[j + 1] - ts[j])
+        if ts.shape[0] == 1:
+            return self.K[0], self.Ad[0], self.Bd[0], self.L[0], self.k_i[0]
+
+        def mix(a):
+            return (1.0 - f) * a[j] + f * a[j + 1]
+
+        return mix(self.K), mix(self.Ad), mix(self.Bd), mix(self.L), mix(self.k_i)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        theta = np.asarray(obs.theta_rad, dtype=float)
+        if self.x_hat.shape[0] != theta.shape[0]:
+            self.reset(theta.shape[0])
+        sp = np.zeros_like(theta) if obs.setpoint_rad is None else np.asarray(obs.setpoint_rad, dtype=float)
+        K, Ad, Bd, L, k_i = self._at(obs.t_s)
+        y = np.stack([theta, np.asarray(obs.q_rad_s, dtype=float)], axis=1)
+        if self.started:  # predict with the command sent last period, then correct
+            pred = self.x_hat @ Ad.T + self.u_prev[:, None] * Bd[None, :]
+        else:
+            pred = np.zeros_like(self.x_hat)
+            pred[:, 0], pred[:, 1] = y[:, 0], y[:, 1]
+        self.x_hat = pred + (y - pred @ self.C.T) @ L.T
+        sp_rate = np.zeros_like(sp) if self.sp_prev is None else (sp - self.sp_prev) / self.period_s
+        x_err = self.x_hat.copy()
+        x_err[:, 0] -= sp
+        x_err[:, 1] -= sp_rate
+        u_raw = -(x_err @ K) - k_i * self.z
+        u = np.clip(u_raw, -self.max_angle_rad, self.max_angle_rad)
+        dz = (theta - sp) * self.period_s
+        # conditional integration: hold z while saturated and integrating would push further
+        pushing = (np.abs(u_raw) >= self.max_angle_rad) & (np.sign(-k_i * dz) == np.sign(u_raw))
+        self.z = np.where(pushing, self.z, self.z + dz)
+        self.u_prev = u
+        self.sp_prev = sp
+        self.started = True
+        return u
+
+
 def canards_ahead_of_cg(rocket: Rocket) -> bool:
     """True when the control fins' CP lies ahead of the liftoff CG: the PID gains must flip sign
     (S0-CONV-8) or the loop has positive feedback."""
@@ -156,4 +262,4 @@ def canards_ahead_of_cg(rocket: Rocket) -> bool:
     return g.cp_m < rocket.mass.cg_liftoff_m
 
 
-__all__ = ["Controller", "SeedPID", "canards_ahead_of_cg"]
+__all__ = ["Controller", "SeedPID", "StateFeedbackController", "canards_ahead_of_cg"]

@@ -1,0 +1,153 @@
+"""``rocket-env linearize``: the rocket's linear model at a time of its burn, the loop with a PID,
+the scheduled LQR or the robust gain, its margins (Nyquist-based, valid for the open-loop-unstable
+TVC rocket) and the sample-rate check, as text, JSON and Bode / Nyquist / root-locus plots."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _cplx(values) -> list[list[float]]:
+    return [[float(np.real(v)), float(np.imag(v))] for v in values]
+
+
+def _fmt_poles(values) -> str:
+    return ", ".join(f"{v.real:.4g}{v.imag:+.4g}j" if abs(v.imag) > 1e-12 else f"{v.real:.4g}" for v in values)
+
+
+def _controller(args: argparse.Namespace, rocket):
+    """(name, controller object, loop builder) from the flags."""
+    from rocket_env.control import SeedPID
+    from rocket_env.loops import pid_loop, state_feedback_loop
+
+    if args.lqr or args.robust:
+        if args.lqr:
+            from tuners.lqr import design_lqr
+
+            sched = design_lqr(rocket, servo_delay=not args.no_servo_delay, integral_weight=args.integral_weight)
+            ctrl, name = sched.controller(), "scheduled LQR"
+            extra = {"K": sched.K.tolist(), "k_i": sched.k_i.tolist(), "times_s": sched.times_s.tolist()}
+        else:
+            from tuners.robust import design_robust
+
+            res = design_robust(rocket, servo_delay=not args.no_servo_delay)
+            if not res.feasible:
+                raise ValueError(f"the robust LMIs are infeasible ({res.status}); no gain to analyse")
+            ctrl, name, extra = res.controller(), "robust LMI gain", res.as_dict()
+        return name, extra, lambda lm: state_feedback_loop(lm, ctrl, lm.point.t_s - rocket.motor.ignition_delay_s)
+    over = {k: getattr(args, k) for k in ("kp", "ki", "kd", "k_damping") if getattr(args, k) is not None}
+    pid = SeedPID.for_rocket(rocket, **over)
+    gains = {"kp": float(pid.kp), "ki": float(pid.ki), "kd": float(pid.kd), "k_all": float(pid.k_all),
+             "k_damping": float(pid.k_damping), "torque_controller": pid.torque_controller}
+    return "seed PID", gains, lambda lm: pid_loop(lm, pid)
+
+
+def cmd_linearize(args: argparse.Namespace) -> int:
+    from experiments.cli import _finite_json
+    from rocket_env.config import load_rocket
+    from rocket_env.linear_rocket import burn_times, linear_model, tilt_response
+    from rocket_env.margins import loop_margins, plot_bode, plot_nyquist, plot_root_locus, sample_rate_check
+
+    rocket = load_rocket(args.rocket, args.set)
+    if not (math.isfinite(args.t) and args.t >= 0.0):
+        raise ValueError(f"--t {args.t}: allowed: a time >= 0 s")
+    lm = linear_model(rocket, args.t, servo_delay=not args.no_servo_delay)
+    op = lm.point
+    np.set_printoptions(precision=5, suppress=False, linewidth=120)
+    print(f"{rocket.name}: linear model at t = {op.t_s:g} s (nominal flight: calm air, no misalignment, the PID)")
+    print(f"  operating point: u {op.u_m_s:.3f} m/s, altitude {op.altitude_m:.2f} m, thrust {op.thrust_n:.2f} N, "
+          f"mass {op.mass_kg:.4f} kg, Iy {op.iy_kg_m2:.5f} kg m2, CG {op.cg_m:.4f} m, CP {op.cp_m:.4f} m, "
+          f"Mach {op.mach:.3f}")
+    print(f"  states: {', '.join(lm.state_names)}; input: actuator command (rad); outputs: theta, Q")
+    for label, m in (("A", lm.A), ("B", lm.B), ("C", lm.C), ("D", lm.D)):
+        print(f"  {label} =\n{textwrap.indent(np.array2string(m), '    ')}")
+    print(f"  open-loop poles (continuous): {_fmt_poles(lm.poles())}")
+    print(f"  zeros (command -> theta):     {_fmt_poles(lm.zeros())}")
+    check = tilt_response(rocket, args.t, dtheta_rad=math.radians(0.3), horizon_s=0.2)
+    k = len(check["t_s"]) - 1
+    nonlin, lin = math.degrees(check["dtheta_rad"][k]), math.degrees(check["linear_dtheta_rad"][k])
+    print(f"  check against the simulator (0.3 deg tilt, 0.2 s, command held): dtheta {nonlin:.4f} deg nonlinear"
+          f" vs {lin:.4f} deg linear")
+
+    name, gains, make_loop = _controller(args, rocket)
+    loop = make_loop(lm)
+    mg = loop_margins(loop)
+    rates = {"controller": 1.0 / rocket.simulation.controller_dt_s, "servo": 1.0 / rocket.actuator.servo_period_s}
+    xo = mg.max_crossover_hz if math.isfinite(mg.max_crossover_hz) else mg.crossover_hz
+    rate_check = sample_rate_check(xo, rates) if math.isfinite(xo) else {}
+    print(f"\nloop with the {name} (broken at the actuator command, ZOH at {rocket.simulation.controller_dt_s:g} s"
+          f"{', servo latch delay as Pade' if not args.no_servo_delay else ''})")
+    verdict = "STABLE" if mg.stable else "UNSTABLE"
+    nyq = "agrees" if mg.nyquist_agrees else "DISAGREES"
+    print(f"  closed loop: {verdict} (Nyquist {nyq}; open-loop unstable poles {mg.open_loop_unstable})")
+    print(f"  phase margin {mg.phase_margin_deg:.2f} deg at {mg.crossover_hz:.3f} Hz; gain margin "
+          f"+{mg.gain_margin_db:.2f} dB / {mg.gain_margin_lower_db:.2f} dB (the loop gain may rise or fall by these);"
+          f" delay margin {mg.delay_margin_s * 1e3:.1f} ms")
+    print(f"  least-damped closed-loop pole: wn {mg.least_damped_wn_rad_s:.3g} rad/s, zeta {mg.least_damped_zeta:.3f}")
+    for rname, r in rate_check.items():
+        print(f"  {rname} rate {r['rate_hz']:g} Hz = {r['ratio']:.1f} x crossover: {r['status']}"
+              + (" (" + "; ".join(r["warnings"]) + ")" if r.get("warnings") else ""))
+    across = []
+    if args.across_burn:
+        print("\n  across the burn:   t_s   PM_deg  GM_dB  GMlow_dB  xover_Hz  stable")
+        for t in burn_times(rocket, args.across_burn):
+            lmt = linear_model(rocket, float(t), servo_delay=not args.no_servo_delay)
+            mt = loop_margins(make_loop(lmt))
+            across.append({"t_s": float(t), "phase_margin_deg": mt.phase_margin_deg,
+                           "gain_margin_db": mt.gain_margin_db, "gain_margin_lower_db": mt.gain_margin_lower_db,
+                           "crossover_hz": mt.crossover_hz, "stable": mt.stable})
+            print(f"                 {t:5.2f} {mt.phase_margin_deg:8.2f} {mt.gain_margin_db:6.2f} "
+                  f"{mt.gain_margin_lower_db:9.2f} {mt.crossover_hz:9.3f}  {mt.stable}")
+    if args.plot:
+        out = Path(args.plot)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = [plot_bode(loop, out / "bode.png"), plot_nyquist(loop, out / "nyquist.png"),
+                 plot_root_locus(loop, out / "root_locus.png")]
+        print(f"\nplots: {', '.join(str(p) for p in paths)}")
+    if args.json:
+        ad, bd, c, d = lm.discrete()
+        doc: dict[str, Any] = {
+            "rocket": rocket.name, "t_s": op.t_s, "operating_point": op.__dict__, "state_names": list(lm.state_names),
+            "A": lm.A.tolist(), "B": lm.B.tolist(), "C": lm.C.tolist(), "D": lm.D.tolist(),
+            "Ad": ad.tolist(), "Bd": bd.tolist(), "controller_dt_s": lm.controller_dt_s,
+            "open_loop_poles": _cplx(lm.poles()), "discrete_open_loop_poles": _cplx(lm.poles(discrete=True)),
+            "zeros_theta": _cplx(lm.zeros()), "controller": {"name": name, **gains},
+            "closed_loop_poles": _cplx(mg.closed_loop_poles), "stable": mg.stable,
+            "phase_margin_deg": mg.phase_margin_deg, "gain_margin_db": mg.gain_margin_db,
+            "gain_margin_lower_db": mg.gain_margin_lower_db, "crossover_hz": mg.crossover_hz,
+            "delay_margin_s": mg.delay_margin_s, "margins": mg.as_dict(), "sample_rate": rate_check,
+            "across_burn": across,
+            "tilt_check": {k2: v.tolist() for k2, v in check.items()},
+        }
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(_finite_json(doc), indent=1, default=str))
+        print(f"json: {args.json}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("linearize", help="linear model, loop margins and plots at a time of the burn")
+    p.add_argument("rocket", nargs="?", default=None, help="rocket .toml file or built-in name (default: tvc)")
+    p.add_argument("--t", type=float, default=1.0, help="time of the nominal flight, s (default 1.0)")
+    for flag in ("kp", "ki", "kd", "k_damping"):
+        p.add_argument(f"--{flag.replace('_', '-')}", dest=flag, type=float,
+                       help=f"PID {flag} (rad/rad units, before the reduction; default: the rocket file's)")
+    p.add_argument("--lqr", action="store_true", help="analyse the scheduled LQR (with its observer) instead")
+    p.add_argument("--robust", action="store_true", help="analyse the robust LMI gain (with the observer) instead")
+    p.add_argument("--integral-weight", dest="integral_weight", type=float, default=0.0,
+                   help="LQR integral-state weight (default 0: none)")
+    p.add_argument("--no-servo-delay", dest="no_servo_delay", action="store_true",
+                   help="leave the servo latch's hold delay out of the model")
+    p.add_argument("--across-burn", dest="across_burn", type=int, default=0, metavar="N",
+                   help="also list the margins at N times over the burn")
+    p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="override a rocket-file field")
+    p.add_argument("--json", metavar="PATH")
+    p.add_argument("--plot", metavar="DIR", help="write bode.png, nyquist.png and root_locus.png here")
+    p.set_defaults(func=cmd_linearize)

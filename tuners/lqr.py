@@ -1,0 +1,141 @@
+"""Discrete LQR baseline on the rocket's own linear models, scheduled along the burn (issue 4).
+
+The weights are the shared cost's (:mod:`rocket_env.cost`): per flight-computer period the env
+charges dt (w_att e^2 + w_rate Q^2 + w_act (u/u_max)^2), so the discrete LQR takes exactly
+Q_d = dt diag(w_att, w_rate, 0, ...) on the state and R_d = dt w_act / u_max^2 on the command;
+the LQR optimises the same yardstick every other controller is scored by. Optional integral
+action on the attitude error (weight ``integral_weight`` per rad^2 s^2 per second).
+
+What the controller measures: theta (the flight computer's attitude estimate) and Q (gyro), and
+the clock; the airspeed w and the servo states come from a steady-state Kalman observer on the
+same model (:class:`rocket_env.control.StateFeedbackController`), never from the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from rocket_env.config import Rocket
+from rocket_env.control import StateFeedbackController
+from rocket_env.cost import CostWeights
+from rocket_env.linear_rocket import RocketLinearModel, burn_times, linear_model, nominal_rocket
+from rocket_env.physics.model import build_model
+
+# Observer noise model (per controller period): what the Kalman gain is designed for.
+MEASUREMENT_SD = (2e-3, 5e-3)  # theta rad, Q rad/s: an attitude estimate and a MEMS gyro
+PROCESS_SD = {"q_rad_s": 5e-3, "w_m_s": 0.1, "actuator_rad": 1e-4, "actuator_rate_rad_s": 1e-2}
+
+
+@dataclass
+class Schedule:
+    """Gains and observer along the burn (times since ignition)."""
+
+    times_s: np.ndarray
+    K: np.ndarray  # (m, n)
+    k_i: np.ndarray  # (m,)
+    Ad: np.ndarray  # (m, n, n)
+    Bd: np.ndarray  # (m, n)
+    C: np.ndarray  # (2, n)
+    L: np.ndarray  # (m, n, 2)
+    max_angle_rad: float
+    period_s: float
+    ignition_delay_s: float
+    state_names: tuple[str, ...]
+    models: list[RocketLinearModel] = field(repr=False, default_factory=list)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def controller(self, name: str = "LQR (scheduled)") -> StateFeedbackController:
+        return StateFeedbackController(self.times_s, self.K, self.Ad, self.Bd, self.C, self.L, self.max_angle_rad,
+                                       self.period_s, k_i=self.k_i, ignition_delay_s=self.ignition_delay_s, name=name)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "times_s": self.times_s.tolist(), "K": self.K.tolist(), "k_i": self.k_i.tolist(),
+            "state_names": list(self.state_names), "max_angle_rad": self.max_angle_rad, "period_s": self.period_s,
+            **self.meta,
+        }
+
+
+def lqr_weights(weights: CostWeights, n: int, dt_s: float, max_angle_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Q_d, R_d): the shared cost per period on (theta, Q, ...) and the command (module docstring)."""
+    q = np.zeros((n, n))
+    q[0, 0] = dt_s * weights.attitude
+    q[1, 1] = dt_s * weights.rate
+    r = np.array([[dt_s * weights.actuator / max_angle_rad**2]])
+    return q, r
+
+
+def dlqr(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Discrete LQR gain K (u = -K x) from the Riccati equation."""
+    p = solve_discrete_are(ad, bd, q, r)
+    return np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
+
+
+def kalman_gain(ad: np.ndarray, c: np.ndarray, state_names: tuple[str, ...]) -> np.ndarray:
+    """Steady-state current-estimator gain L (x_hat = x_pred + L (y - C x_pred))."""
+    n = ad.shape[0]
+    w = np.full(n, 1e-6)
+    for k, name in enumerate(state_names):
+        w[k] = PROCESS_SD.get(name, 1e-6) ** 2
+    v = np.diag(np.square(MEASUREMENT_SD))
+    p = solve_discrete_are(ad.T, c.T, np.diag(w), v)  # a-priori covariance
+    return p @ c.T @ np.linalg.inv(c @ p @ c.T + v)
+
+
+def design_lqr(
+    rocket: Rocket,
+    times_s: np.ndarray | None = None,
+    weights: CostWeights | None = None,
+    integral_weight: float = 0.0,
+    servo_delay: bool = True,
+    n_points: int = 8,
+) -> Schedule:
+    """A discrete LQR gain and observer at each schedule time (default: ``n_points`` over the burn).
+
+    ``integral_weight`` > 0 adds the integral of the attitude error as a state (rejects the
+    constant torque of a motor misalignment).
+    """
+    w = weights or CostWeights()
+    if not np.isfinite(integral_weight) or integral_weight < 0.0:
+        raise ValueError(f"integral_weight = {integral_weight!r}; allowed: a number >= 0")
+    times = burn_times(rocket, n_points) if times_s is None else np.atleast_1d(np.asarray(times_s, dtype=float))
+    model = build_model(nominal_rocket(rocket))
+    dt = rocket.simulation.controller_dt_s
+    umax = rocket.actuator.max_angle_rad
+    ks, kis, ads, bds, ls, models = [], [], [], [], [], []
+    for t in times:
+        lm = linear_model(rocket, float(t) + rocket.motor.ignition_delay_s, servo_delay=servo_delay, model=model)
+        ad, bd, c, _ = lm.discrete()
+        n = ad.shape[0]
+        q, r = lqr_weights(w, n, dt, umax)
+        if integral_weight > 0.0:  # z_{k+1} = z_k + dt theta_k
+            aa = np.block([[ad, np.zeros((n, 1))], [dt * c[:1], np.ones((1, 1))]])
+            ba = np.vstack([bd, np.zeros((1, 1))])
+            qa = np.zeros((n + 1, n + 1))
+            qa[:n, :n] = q
+            qa[n, n] = dt * integral_weight
+            ka = dlqr(aa, ba, qa, r)
+            k, ki = ka[0, :n], ka[0, n]
+        else:
+            k, ki = dlqr(ad, bd, q, r)[0], 0.0
+        ks.append(k)
+        kis.append(ki)
+        ads.append(ad)
+        bds.append(bd[:, 0])
+        ls.append(kalman_gain(ad, c, lm.state_names))
+        models.append(lm)
+    return Schedule(
+        times_s=times, K=np.array(ks), k_i=np.array(kis), Ad=np.array(ads), Bd=np.array(bds), C=models[0].C,
+        L=np.array(ls), max_angle_rad=umax, period_s=dt, ignition_delay_s=rocket.motor.ignition_delay_s,
+        state_names=models[0].state_names, models=models,
+        meta={"method": "discrete LQR on the shared cost's weights", "weights": w.as_dict(),
+              "integral_weight": integral_weight, "servo_delay": servo_delay,
+              "measured": ["theta_rad (attitude estimate)", "q_rad_s (gyro)", "time since ignition"]},
+    )
+
+
+__all__ = ["Schedule", "design_lqr", "dlqr", "kalman_gain", "lqr_weights"]

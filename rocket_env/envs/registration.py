@@ -21,9 +21,11 @@ ENV_KWARGS: dict[str, dict[str, Any]] = {
         name="TVCHold", rocket="tvc", task="hold", setpoint="zero", episode_end="burnout", after_burnout_s=0.5,
         wind_speed_m_s=(0.0, 4.0), randomize={**_START, "misalignment_rad": (-2.0 * _DEG, 2.0 * _DEG)},
     ),
-    # follow a step or ramp drawn per episode (or fixed with setpoint="step:10@0.5")
+    # follow a step or ramp drawn per episode (or fixed with setpoint="step:10@0.5") until burnout:
+    # after it a finless rocket has no authority, and one tilted by the program diverges whatever
+    # the controller did (the hold task's extra half second measures how it is left at burnout)
     "TVCTrack-v0": dict(
-        name="TVCTrack", rocket="tvc", task="track", setpoint="random", episode_end="burnout", after_burnout_s=0.5,
+        name="TVCTrack", rocket="tvc", task="track", setpoint="random", episode_end="burnout", after_burnout_s=0.0,
         wind_speed_m_s=(0.0, 4.0), randomize={**_START, "misalignment_rad": (-2.0 * _DEG, 2.0 * _DEG)},
     ),
     # the active-fin rocket follows a setpoint until apogee (fins keep authority after burnout)

@@ -1,0 +1,111 @@
+"""``rocket-env tune``: PID gains for a rocket file, by grid or Bayesian search over batched
+flights, validated on held-out episodes and compared with the seed's example gains."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+SCENARIOS_DIR = Path(__file__).parent / "scenarios"
+DEFAULT_SCENARIOS = {"tvc": "tvc_default.toml", "fin": "fins_step.toml"}
+
+
+def scenario_path(name: str | None, rocket) -> Path:
+    """A scenario file path, a built-in set's name (``tvc_default``, ``fins_step``, ``tiny``) or the
+    default set for the rocket's actuator."""
+    if name is None:
+        return SCENARIOS_DIR / DEFAULT_SCENARIOS.get(rocket.actuator.kind, "tvc_default.toml")
+    p = Path(name)
+    if p.is_file():
+        return p
+    builtin = SCENARIOS_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
+    if p.parent == Path(".") and builtin.is_file():
+        return builtin
+    known = ", ".join(sorted(q.stem for q in SCENARIOS_DIR.glob("*.toml")))
+    raise ValueError(f"--scenarios {name}: not a file nor a built-in set ({known})")
+
+
+def _bounds(items: list[str] | None) -> dict[str, tuple[float, float]]:
+    out = {}
+    for item in items or []:
+        name, _, rng = item.partition("=")
+        lo, _, hi = rng.partition(":")
+        try:
+            out[name.strip()] = (float(lo), float(hi))
+        except ValueError:
+            raise ValueError(f"--bounds {item!r}: expected NAME=LOW:HIGH, e.g. kp=0.1:5") from None
+    return out
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from experiments.tune_plots import tune_plots
+    from rocket_env.config import load_rocket
+    from rocket_env.envs.scenarios import load_scenarios
+    from tuners.tune import tune, write_result
+
+    rocket = load_rocket(args.rocket, args.set)
+    scen_file = scenario_path(args.scenarios, rocket)
+    scenarios = load_scenarios(scen_file, rocket=args.rocket if args.rocket else None)
+    names = tuple(n.strip() for n in args.tune.split(","))
+    constraints = {}
+    if args.min_phase_margin is not None:
+        constraints["min_phase_margin_deg"] = args.min_phase_margin
+    if args.min_gain_margin is not None:
+        constraints["min_gain_margin_db"] = args.min_gain_margin
+    if args.max_overshoot is not None:
+        constraints["max_overshoot_pct"] = args.max_overshoot
+    folder = Path(args.resume or args.out)
+    if args.resume and not (folder / "evaluations.jsonl").is_file():
+        raise ValueError(f"--resume {folder}: no evaluations.jsonl there to resume from")
+    print(f"tuning {', '.join(names)} of {rocket.name} by {args.method} search on {scenarios.name} "
+          f"({scen_file}); checkpoint in {folder}")
+    res = tune(rocket, scenarios, method=args.method, budget=args.budget, seed=args.seed, names=names,
+               bounds=_bounds(args.bounds), constraints=constraints or None, folder=folder, q=args.q,
+               progress=not args.quiet)
+    g = res["gains"]
+    print("\ngains (flight-computer convention: rad in, rad out, before the x reduction):")
+    print("  " + "  ".join(f"{k} {g[k]:.5g}" for k in ("kp", "ki", "kd", "k_damping", "k_all")))
+    print(f"  reduction {g['reduction']:g}, max angle {math.degrees(g['max_angle_rad']):g} deg, period "
+          f"{g['controller_dt_s']:g} s, anti-windup {g['anti_windup']}, torque controller {g['torque_controller']}")
+    print(f"validation cost {res['validation_cost']:.4g} (pass rate {100 * res['validation_pass_rate']:.0f} %) vs "
+          f"the seed's example gains {res['baseline_cost']:.4g} "
+          f"({100 * res['improvement_over_baseline']:.0f} % lower)")
+    print(f"margins along the burn: phase >= {res['phase_margin_deg']:.1f} deg, gain +{res['gain_margin_db']:.1f} dB /"
+          f" {res['gain_margin_lower_db']:.1f} dB, stable throughout: {res['stable_across_burn']}")
+    print(f"{res['evaluations']} evaluations, {res['wall_time_s']:.1f} s of search")
+    for sc, sb in zip(res["validation"]["scenarios"], res["baseline"]["scenarios"], strict=True):
+        print(f"  {sc['name']:<28s} cost {sc['cost']:8.3f} (seed {sb['cost']:8.3f})  failures "
+              f"{100 * sc['failure_rate']:.0f} % (seed {100 * sb['failure_rate']:.0f} %)")
+    out = Path(args.out if not args.resume else args.resume)
+    json_path = write_result(res, args.json or out / "result.json")
+    print(f"result: {json_path}")
+    if not args.no_plots:
+        paths = tune_plots(res, res["_objective"], out, landscape=not args.no_landscape)
+        print("plots: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("tune", help="tune the PID gains (grid or Bayesian search), validated, with plots")
+    p.add_argument("rocket", nargs="?", default=None, help="rocket .toml file or built-in name (default: tvc)")
+    p.add_argument("--method", choices=("grid", "bayes"), default="bayes")
+    p.add_argument("--budget", type=int, help="evaluations (default: 512 grid, 64 bayes)")
+    p.add_argument("--scenarios", metavar="FILE", help="scenario file or built-in set (default: the rocket's)")
+    p.add_argument("--tune", default="kp,ki,kd", help="gains to tune (default kp,ki,kd; k_damping may be added)")
+    p.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH",
+                   help="search bounds of one gain (default: from the rocket's LQR gains)")
+    p.add_argument("--min-phase-margin", dest="min_phase_margin", type=float, metavar="DEG",
+                   help="penalise gains whose phase margin along the burn falls below this")
+    p.add_argument("--min-gain-margin", dest="min_gain_margin", type=float, metavar="DB")
+    p.add_argument("--max-overshoot", dest="max_overshoot", type=float, metavar="PCT")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--q", type=int, default=8, help="candidates per Bayesian round (default 8)")
+    p.add_argument("--out", default="out/tune", help="folder for the checkpoint, result.json and plots")
+    p.add_argument("--resume", metavar="DIR", help="continue the search checkpointed in DIR")
+    p.add_argument("--json", metavar="PATH", help="also write the result here")
+    p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="override a rocket-file field")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-landscape", action="store_true", help="skip the landscape slice (81 more evaluations)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_tune)

@@ -1,0 +1,123 @@
+"""Plots of a tune (issue 5): responses before and after, convergence, a cost-landscape slice and
+the margins along the burn. Degrees only here, at the edge."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (9.0, 5.0)):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, constrained_layout=True)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    return fig, axes
+
+
+def plot_responses(result: dict[str, Any], path: Path) -> Path:
+    """The first validation episode of every scenario, seed gains against tuned gains."""
+    tuned, base = result["_rollouts"]["tuned"], result["_rollouts"]["baseline"]
+    scen = result["validation"]["scenarios"]
+    n = len(scen)
+    fig, axes = _figure(n, 1, (9.0, 2.2 * n + 0.5))
+    row = 0
+    for k, sc in enumerate(scen):
+        ax = axes[k, 0]
+        t = tuned.t_s
+        for ro, label, style in ((base, "seed gains", "--"), (tuned, "tuned", "-")):
+            steps = int(ro.steps[row])
+            ax.plot(t[: steps + 1], np.degrees(ro.theta_rad[row, : steps + 1]), style, label=f"theta, {label}")
+        steps = int(tuned.steps[row])
+        ax.plot(t[: steps + 1], np.degrees(tuned.setpoint_rad[row, : steps + 1]), ":", color="k", label="setpoint")
+        ax.set_ylabel("deg")
+        ax.set_title(f"{sc['name']}: cost {sc['cost']:.3g} tuned vs "
+                     f"{result['baseline']['scenarios'][k]['cost']:.3g} seed", fontsize=9)
+        ax.grid(alpha=0.3)
+        if k == 0:
+            ax.legend(fontsize=8, loc="best")
+        row += int(sc["episodes"])
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def plot_convergence(result: dict[str, Any], path: Path) -> Path:
+    conv = result["convergence"]
+    best = np.array(conv["best_cost"])
+    wall = np.array(conv["wall_s"])
+    fig, axes = _figure(1, 2, (10.0, 3.8))
+    axes[0, 0].plot(np.arange(1, best.size + 1), best)
+    axes[0, 0].set_xlabel("evaluations")
+    axes[0, 1].plot(wall, best)
+    axes[0, 1].set_xlabel("wall time (s)")
+    for ax in axes[0]:
+        ax.set_ylabel("best cost")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+        ax.axhline(result["baseline_cost"], color="r", ls="--", lw=0.8, label="seed gains (validation)")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{result['method']} search on {result['scenarios']}", fontsize=10)
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def plot_landscape(objective, result: dict[str, Any], path: Path, n: int = 9) -> Path:
+    """Cost over a log grid of kp and kd with the other tuned gains at their best (tune split)."""
+    names = list(objective.names)
+    if "kp" not in names or "kd" not in names:
+        raise ValueError("the landscape slice needs kp and kd among the tuned gains")
+    best = np.array([result["gains"][k] for k in names])
+    b = result["bounds"]
+    kp = np.exp(np.linspace(math.log(b["kp"][0]), math.log(b["kp"][1]), n))
+    kd = np.exp(np.linspace(math.log(b["kd"][0]), math.log(b["kd"][1]), n))
+    grid = np.tile(best, (n * n, 1))
+    grid[:, names.index("kp")] = np.repeat(kp, n)
+    grid[:, names.index("kd")] = np.tile(kd, n)
+    cost = objective.evaluate(grid).cost.reshape(n, n)
+    fig, axes = _figure(1, 1, (6.0, 5.0))
+    ax = axes[0, 0]
+    im = ax.pcolormesh(kd, kp, np.log10(cost), shading="nearest", cmap="viridis")
+    fig.colorbar(im, ax=ax, label="log10 cost")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.plot(result["gains"]["kd"], result["gains"]["kp"], "r*", ms=12, label="tuned")
+    ax.plot(result["baseline_gains"]["kd"], result["baseline_gains"]["kp"], "wo", label="seed gains")
+    ax.set_xlabel("kd (rad/(rad/s))")
+    ax.set_ylabel("kp (rad/rad)")
+    others = [f"{k} = {result['gains'][k]:.3g}" for k in names if k not in ("kp", "kd")]
+    ax.set_title("cost slice" + (f" at {', '.join(others)}" if others else ""), fontsize=9)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def plot_margins(result: dict[str, Any], path: Path) -> Path:
+    rows = result["margins_across_burn"]
+    t = [r["t_s"] for r in rows]
+    fig, axes = _figure(1, 2, (10.0, 3.6))
+    axes[0, 0].plot(t, [r["phase_margin_deg"] for r in rows], "o-")
+    axes[0, 0].set_ylabel("phase margin (deg)")
+    axes[0, 1].plot(t, [r["gain_margin_db"] for r in rows], "o-", label="upper")
+    axes[0, 1].plot(t, [r["gain_margin_lower_db"] for r in rows], "s-", label="lower (gain reduction)")
+    axes[0, 1].set_ylabel("gain margin (dB)")
+    axes[0, 1].legend(fontsize=8)
+    for ax in axes[0]:
+        ax.set_xlabel("t (s)")
+        ax.grid(alpha=0.3)
+    fig.suptitle("tuned PID on the linear model along the burn (servo and sample delays included)", fontsize=10)
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def tune_plots(result: dict[str, Any], objective, folder: str | Path, landscape: bool = True) -> list[Path]:
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [plot_responses(result, out / "responses.png"), plot_convergence(result, out / "convergence.png"),
+             plot_margins(result, out / "margins.png")]
+    if landscape and "kp" in objective.names and "kd" in objective.names:
+        paths.append(plot_landscape(objective, result, out / "landscape.png"))
+    return paths

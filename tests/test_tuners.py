@@ -1,0 +1,176 @@
+"""PID tuning (issue 5): the searches find known optima, resume without re-flying, reproduce from
+the seed; the objective flies candidates x scenarios in one batch; the CLI end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
+
+from experiments.cli import main
+from rocket_env.config import load_rocket
+from rocket_env.envs.scenarios import load_scenarios, scenario_set_from_dict
+from tuners.objective import Objective
+from tuners.search import bayes_search, grid_search
+from tuners.tune import default_bounds
+
+TINY = "experiments/scenarios/tiny.toml"
+
+# A linear pitch plant, theta'' = b u, sampled at 10 ms, under u = -(kp theta + kd Q): the optimal
+# (kp, kd) for the cost sum dt (w theta^2 + r u^2) from a unit tilt is the discrete LQR gain.
+DT, B_GAIN, W_THETA, R_U = 0.01, 80.0, 400.0, 0.4
+AD = np.array([[1.0, DT], [0.0, 1.0]])
+BD = np.array([[0.5 * B_GAIN * DT**2], [B_GAIN * DT]])
+QD = DT * np.diag([W_THETA, 0.0])
+RD = np.array([[DT * R_U]])
+
+
+def linear_cost(x: np.ndarray) -> dict[str, np.ndarray]:
+    out = []
+    for kp, kd in np.atleast_2d(x):
+        k = np.array([[kp, kd]])
+        acl = AD - BD @ k
+        if np.max(np.abs(np.linalg.eigvals(acl))) >= 1.0:
+            out.append(1e3)
+            continue
+        p = solve_discrete_lyapunov(acl.T, QD + k.T @ RD @ k)
+        out.append(float(p[0, 0]))
+    return {"cost": np.array(out)}
+
+
+def lqr_optimum() -> np.ndarray:
+    p = solve_discrete_are(AD, BD, QD, RD)
+    return np.linalg.solve(RD + BD.T @ p @ BD, BD.T @ p @ AD)[0]
+
+
+BOUNDS = [(0.5, 50.0), (0.05, 5.0)]
+
+
+@pytest.mark.slow
+def test_grid_and_bayes_find_the_lqr_gains_of_a_linear_pitch_plant():
+    k_opt = lqr_optimum()
+    best_cost = linear_cost(k_opt)["cost"][0]
+    g = grid_search(linear_cost, BOUNDS, 400, ("kp", "kd"), progress=False)
+    gx, gc = g.best()
+    b = bayes_search(linear_cost, BOUNDS, 60, ("kp", "kd"), seed=1, progress=False)
+    bx, bc = b.best()
+    for x, c in ((gx, gc), (bx, bc)):
+        assert c == pytest.approx(best_cost, rel=0.01)
+        np.testing.assert_allclose(x, k_opt, rtol=0.1)
+    assert g.n == 400 and b.n == 60
+
+
+class Counting:
+    def __init__(self, fail_after: int | None = None):
+        self.calls = 0
+        self.flown = 0
+        self.fail_after = fail_after
+
+    def __call__(self, x):
+        if self.fail_after is not None and self.calls >= self.fail_after:
+            raise KeyboardInterrupt("killed")
+        self.calls += 1
+        self.flown += np.atleast_2d(x).shape[0]
+        return linear_cost(x)
+
+
+@pytest.mark.parametrize("method", ["grid", pytest.param("bayes", marks=pytest.mark.slow)])
+def test_a_killed_search_resumes_without_reflying_and_ends_the_same(tmp_path, method):
+    def run(evaluate, folder):
+        if method == "grid":
+            return grid_search(evaluate, BOUNDS, 60, ("kp", "kd"), folder=folder, progress=False)
+        return bayes_search(evaluate, BOUNDS, 40, ("kp", "kd"), seed=3, q=4, folder=folder, progress=False)
+
+    whole = run(Counting(), tmp_path / "whole")
+    first = Counting(fail_after=3)
+    with pytest.raises(KeyboardInterrupt):
+        run(first, tmp_path / "cut")
+    second = Counting()
+    resumed = run(second, tmp_path / "cut")
+    assert first.flown + second.flown == resumed.n == whole.n  # nothing flown twice
+    np.testing.assert_allclose(resumed.x, whole.x, rtol=1e-9)
+    assert resumed.best()[1] == whole.best()[1]
+    again = Counting()
+    run(again, tmp_path / "cut")
+    assert again.flown == 0  # a finished search re-flies nothing
+
+
+@pytest.mark.slow
+def test_bayes_is_reproducible_from_its_seed():
+    a = bayes_search(linear_cost, BOUNDS, 24, ("kp", "kd"), seed=7, progress=False)
+    b = bayes_search(linear_cost, BOUNDS, 24, ("kp", "kd"), seed=7, progress=False)
+    c = bayes_search(linear_cost, BOUNDS, 24, ("kp", "kd"), seed=8, progress=False)
+    assert a.x == b.x and a.cost == b.cost and a.x != c.x
+
+
+def test_resume_with_other_settings_is_refused(tmp_path):
+    grid_search(linear_cost, BOUNDS, 9, ("kp", "kd"), folder=tmp_path, progress=False, meta={"budget": 9})
+    with pytest.raises(ValueError, match="other settings"):
+        grid_search(linear_cost, BOUNDS, 9, ("kp", "kd"), folder=tmp_path, progress=False, meta={"budget": 10})
+
+
+@pytest.mark.parametrize("bounds", [[(0.0, 1.0), (0.1, 1.0)], [(2.0, 1.0), (0.1, 1.0)], [(0.1, math.inf), (0.1, 1.0)]])
+def test_bad_bounds_are_refused(bounds):
+    with pytest.raises(ValueError, match="bounds for kp"):
+        grid_search(linear_cost, bounds, 9, ("kp", "kd"), progress=False)
+
+
+def test_objective_flies_candidates_by_scenarios_in_one_batch_and_matches_single_flights():
+    rocket = load_rocket()
+    scen = load_scenarios(TINY)
+    ob = Objective(rocket, scen)
+    x = np.array([[0.6, 0.05, 0.2], [2.0, 0.2, 0.4]])
+    both = ob.evaluate(x)
+    for g in range(2):
+        one = ob.evaluate(x[g : g + 1])
+        assert one.cost[0] == both.cost[g]
+        np.testing.assert_array_equal(one.scenario_cost[0], both.scenario_cost[g])
+    assert both.scenario_cost.shape == (2, 2) and np.all(both.failure_rate == 0.0)
+    with pytest.raises(ValueError, match="tuned gains"):
+        Objective(rocket, scen, names=("kp", "gain"))
+
+
+def test_scenario_seeds_for_tuning_and_validation_never_meet():
+    scen = load_scenarios("experiments/scenarios/tvc_default.toml")
+    assert not set(scen.seeds("tune")) & set(scen.seeds("validation"))
+    raw = {"tune_seed0": 0, "validation_seed0": 10, "scenario": [{"env": "TVCHold-v0"}]}
+    with pytest.raises(ValueError, match="too close"):
+        scenario_set_from_dict(raw)
+    with pytest.raises(ValueError, match="env = 'Nope'"):
+        scenario_set_from_dict({"scenario": [{"env": "Nope"}]})
+    with pytest.raises(ValueError, match="unknown key"):
+        scenario_set_from_dict({"scenario": [{"env": "TVCHold-v0", "episode": 3}]})
+    with pytest.raises(ValueError, match="wind_speed_m_s"):
+        scenario_set_from_dict({"scenario": [{"env": "TVCHold-v0", "kwargs": {"wind_speed_m_s": [3, 1]}}]})
+
+
+def test_default_bounds_come_from_the_lqr_scale_and_hold_the_seed_gains():
+    b = default_bounds(load_rocket(), ("kp", "ki", "kd"))
+    assert b["kp"][0] < 0.6 < b["kp"][1] and b["kd"][0] < 0.2 < b["kd"][1] and b["ki"][0] < 0.05 < b["ki"][1]
+
+
+def test_cli_tune_end_to_end_and_resume(tmp_path, capsys):
+    out = tmp_path / "tune"
+    rc = main(["tune", "--method", "grid", "--budget", "8", "--scenarios", TINY, "--out", str(out), "--quiet",
+               "--no-landscape"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "gains (flight-computer convention" in text and "validation cost" in text
+    doc = json.loads((out / "result.json").read_text())
+    for key in ("gains", "validation_cost", "baseline_cost", "evaluations", "wall_time_s", "phase_margin_deg",
+                "gain_margin_db"):
+        assert key in doc, key
+    assert set(doc["gains"]) >= {"kp", "ki", "kd", "k_damping", "k_all", "reduction"}
+    assert doc["evaluations"] == 8 and 0.0 <= doc["validation_pass_rate"] <= 1.0
+    assert len(doc["validation"]["scenarios"]) == 2
+    for name in ("responses.png", "convergence.png", "margins.png"):
+        assert (out / name).stat().st_size > 1000
+    lines = (out / "evaluations.jsonl").read_text().splitlines()
+    rc = main(["tune", "--method", "grid", "--budget", "8", "--scenarios", TINY, "--resume", str(out), "--quiet",
+               "--no-plots"])
+    assert rc == 0 and (out / "evaluations.jsonl").read_text().splitlines() == lines  # nothing re-flown
+    assert main(["tune", "--scenarios", "nope", "--quiet"]) == 2
+    assert main(["tune", "--bounds", "kp=1", "--scenarios", TINY, "--quiet"]) == 2

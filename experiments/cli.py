@@ -1,4 +1,5 @@
-"""The ``rocket-env`` command line: ``fly``, ``servo-test`` and ``perf``.
+"""The ``rocket-env`` command line: ``fly``, ``servo-test`` and ``perf`` here; ``bench``, ``tune``,
+``linearize``, ``train``/``evaluate``, ``sitl``/``export`` in the modules of ``COMMAND_MODULES``.
 
 Degrees and millimetres live at this edge; everything passed inward is SI and radians.
 """
@@ -171,6 +172,11 @@ def cmd_perf(args: argparse.Namespace) -> int:
     if args.what == "env":
         res = env_benchmark(num_envs=args.batch, quick=args.quick)
         print(format_env(res))
+    elif args.what == "all":
+        from experiments.perf import format_all, perf_all
+
+        res = perf_all(quick=args.quick, batch=args.batch)
+        print(format_all(res))
     else:
         res = physics_benchmark(batch=args.batch, quick=args.quick, startup=not args.no_startup)
         print(format_physics(res))
@@ -219,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.set_defaults(func=cmd_servo_test)
 
     pf = sub.add_parser("perf", help="speed benchmarks")
-    pf.add_argument("what", nargs="?", default="physics", choices=("physics", "env"))
+    pf.add_argument("what", nargs="?", default="all", choices=("all", "physics", "env"),
+                    help="all (default): physics, env and tuner figures with their references")
     pf.add_argument("--batch", type=int, default=1024, help="rockets in the batch / vector env (default 1024)")
     pf.add_argument("--quick", action="store_true", help="shorter runs (noisier figures)")
     pf.add_argument("--no-startup", action="store_true", help="skip the compile / start-up timing")
@@ -237,6 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
 # their heavy imports (torch, cvxpy, ...) happen only when the command runs.
 COMMAND_MODULES: tuple[str, ...] = (
     "experiments.cli_sitl", "experiments.cli_linear", "experiments.cli_tune",
+    "experiments.bench",
 )
 
 

@@ -49,9 +49,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     scenarios = load_scenarios(scen_file, rocket=args.rocket if args.rocket else None)
     names = tuple(n.strip() for n in args.tune.split(","))
     constraints = {}
-    if args.min_phase_margin is not None:
+    if not args.no_margin_constraints:
         constraints["min_phase_margin_deg"] = args.min_phase_margin
-    if args.min_gain_margin is not None:
         constraints["min_gain_margin_db"] = args.min_gain_margin
     if args.max_overshoot is not None:
         constraints["max_overshoot_pct"] = args.max_overshoot
@@ -95,9 +94,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tune", default="kp,ki,kd", help="gains to tune (default kp,ki,kd; k_damping may be added)")
     p.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH",
                    help="search bounds of one gain (default: from the rocket's LQR gains)")
-    p.add_argument("--min-phase-margin", dest="min_phase_margin", type=float, metavar="DEG",
-                   help="penalise gains whose phase margin along the burn falls below this")
-    p.add_argument("--min-gain-margin", dest="min_gain_margin", type=float, metavar="DB")
+    p.add_argument("--min-phase-margin", dest="min_phase_margin", type=float, metavar="DEG", default=30.0,
+                   help="penalise gains whose phase margin along the burn falls below this (default 30)")
+    p.add_argument("--min-gain-margin", dest="min_gain_margin", type=float, metavar="DB", default=6.0,
+                   help="penalise gains whose upper gain margin along the burn falls below this (default 6)")
+    p.add_argument("--no-margin-constraints", dest="no_margin_constraints", action="store_true",
+                   help="tune on the flight cost alone")
     p.add_argument("--max-overshoot", dest="max_overshoot", type=float, metavar="PCT")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--q", type=int, default=8, help="candidates per Bayesian round (default 8)")

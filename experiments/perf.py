@@ -195,3 +195,71 @@ def format_env(res: dict) -> str:
         f"  CartPole-v1 (gymnasium.make): {res['cartpole_steps_per_s']:>10,.0f} steps/s      (reference, same run)",
         "  floors: " + ("met" if ok else "NOT MET"),
     ])
+
+
+# --- references and the tuner (issue 7) -----------------------------------------------------------
+
+_PLAIN = (
+    "import time\n"
+    "import numpy as np\n"
+    "from experiments.perf import _kernel_rate\n"
+    "print(_kernel_rate(1, False, {n}, 1))\n"
+)
+
+
+def plain_python_rate(n_substeps: int = 300) -> float:
+    """Substeps/s of the very same physics code run as plain Python + numpy (numba's JIT off, in a
+    fresh interpreter): the reference the compiled kernel is measured against."""
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    res = subprocess.run([sys.executable, "-c", _PLAIN.format(n=n_substeps)], env=env, check=True,
+                         capture_output=True, text=True)
+    return float(res.stdout.strip().splitlines()[-1])
+
+
+def tuner_speed(candidates: int = 32, quick: bool = False) -> dict[str, float]:
+    """Objective throughput: a generation of PID candidates x the default scenario set's tuning
+    episodes, flown as one batch (candidate evaluations/s and episode-steps/s)."""
+    from experiments.cli_tune import scenario_path
+    from rocket_env.config import load_rocket
+    from rocket_env.envs.scenarios import load_scenarios
+    from tuners.objective import Objective
+
+    rocket = load_rocket(None)
+    scen = load_scenarios(scenario_path(None, rocket))
+    ob = Objective(rocket, scen)
+    n = 8 if quick else candidates
+    rng = np.random.default_rng(0)
+    x = np.exp(rng.uniform(np.log([0.3, 0.02, 0.05]), np.log([3.0, 1.0, 0.6]), (n, 3)))
+    ob.evaluate(x[:1])  # warm
+    t0 = time.perf_counter()
+    ob.evaluate(x)
+    wall = time.perf_counter() - t0
+    tasks, _, _ = scen.rows("tune")
+    steps = n * sum(t.episode_ticks for t in tasks)
+    return {"tuner_candidates": float(n), "tuner_episodes_per_candidate": float(len(tasks)),
+            "tuner_evaluations_per_s": n / wall, "tuner_env_steps_per_s": steps / wall, "tuner_generation_s": wall}
+
+
+def perf_all(quick: bool = False, batch: int = 1024) -> dict:
+    """Every speed figure of the project in one run, each beside its reference."""
+    res: dict = {"physics": physics_benchmark(batch=batch, quick=quick, startup=not quick)}
+    res["physics"]["plain_python_substeps_per_s"] = plain_python_rate(150 if quick else 400)
+    res["physics"]["single_over_plain_python"] = (res["physics"]["single_substeps_per_s"]
+                                                  / res["physics"]["plain_python_substeps_per_s"])
+    res["env"] = env_benchmark(num_envs=batch, quick=quick)
+    res["tuner"] = tuner_speed(quick=quick)
+    res["tuner"]["env_steps_over_cartpole"] = res["tuner"]["tuner_env_steps_per_s"] / res["env"]["cartpole_steps_per_s"]
+    return res
+
+
+def format_all(res: dict) -> str:
+    p, t = res["physics"], res["tuner"]
+    lines = [format_physics(p),
+             f"  plain Python+numpy : {p['plain_python_substeps_per_s']:>12,.0f} substeps/s   (the same code, JIT off;"
+             f" compiled single rocket x{p['single_over_plain_python']:.0f})",
+             "", format_env(res["env"]), "",
+             "tuner objective (one generation of PID candidates x the default set's tuning episodes, one batch)",
+             f"  {int(t['tuner_candidates'])} candidates x {int(t['tuner_episodes_per_candidate'])} episodes in "
+             f"{t['tuner_generation_s']:.2f} s: {t['tuner_evaluations_per_s']:.1f} candidate evaluations/s, "
+             f"{t['tuner_env_steps_per_s']:,.0f} env-steps/s (x{t['env_steps_over_cartpole']:.2f} CartPole)"]
+    return "\n".join(lines)

@@ -150,7 +150,8 @@ class StateFeedbackController:
     linear model's state (airspeed w, servo position and rate, delay states) is estimated by a
     current-estimator observer on the same scheduled discrete model (predict with the command it
     sent, correct with theta and Q). The law is u = -K (x_hat - x_ref) - k_i z, with x_ref =
-    (theta_sp, dtheta_sp/dt, 0, ...) and z the integral of (theta - theta_sp) (optional, with
+    (theta_sp, dtheta_sp/dt, 0, ...) (the rate from the env's observation when flown through the
+    env core, else 0) and z the integral of (theta - theta_sp) (optional, with
     conditional integration at saturation). Matrices are interpolated linearly in time since
     ignition between the schedule points and held outside them. Batched over N rockets; radians.
     """
@@ -199,7 +200,6 @@ class StateFeedbackController:
         self.x_hat = np.zeros((n, self.n_states))
         self.z = np.zeros(n)
         self.u_prev = np.zeros(n)
-        self.sp_prev: np.ndarray | None = None
         self.started = False
 
     def _at(self, t_s: float):
@@ -233,7 +233,10 @@ class StateFeedbackController:
             pred = np.zeros_like(self.x_hat)
             pred[:, 0], pred[:, 1] = y[:, 0], y[:, 1]
         self.x_hat = pred + (y - pred @ self.C.T) @ L.T
-        sp_rate = np.zeros_like(sp) if self.sp_prev is None else (sp - self.sp_prev) / self.period_s
+        # the setpoint program's own rate (the env's observation column 3): a finite difference
+        # would turn a step into a one-period rate spike; without features, steps are assumed
+        feats = getattr(obs, "features", None)
+        sp_rate = np.asarray(feats[:, 3], dtype=float) if feats is not None else np.zeros_like(sp)
         x_err = self.x_hat.copy()
         x_err[:, 0] -= sp
         x_err[:, 1] -= sp_rate
@@ -244,7 +247,6 @@ class StateFeedbackController:
         pushing = (np.abs(u_raw) >= self.max_angle_rad) & (np.sign(-k_i * dz) == np.sign(u_raw))
         self.z = np.where(pushing, self.z, self.z + dz)
         self.u_prev = u
-        self.sp_prev = sp
         self.started = True
         return u
 

@@ -26,6 +26,9 @@ PARAMS = ("kp", "ki", "kd", "k_damping")
 CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad", "min_phase_margin_deg",
                "min_gain_margin_db")
 CONSTRAINT_PENALTY = 10.0  # cost units per unit of (relative) violation
+# What a first flight needs from the linear model along the burn (servo and sample delays in):
+# the classical 30 deg / 6 dB. The tuners apply them unless told otherwise.
+DEFAULT_CONSTRAINTS = {"min_phase_margin_deg": 30.0, "min_gain_margin_db": 6.0}
 
 
 @dataclass
@@ -37,6 +40,7 @@ class Evaluation:
     scenario_cost: np.ndarray  # (G, S) mean episode cost per scenario
     failure_rate: np.ndarray  # (G, S)
     penalty: np.ndarray  # (G,) constraint penalty included in cost
+    shared_cost: np.ndarray  # (G,) the shared cost alone (weighted mean episode cost, no penalties)
     rollouts: list[tuple[np.ndarray, Rollout]] = field(default_factory=list, repr=False)  # (candidate rows, rollout)
 
 
@@ -116,6 +120,7 @@ class Objective:
         idx = np.asarray(index)
         per_chunk = max(1, self.max_rows // n_ep)
         costs = np.zeros((x.shape[0], n_ep))
+        raw = np.zeros((x.shape[0], n_ep))
         failed = np.zeros((x.shape[0], n_ep), dtype=bool)
         kept = []
         for c0 in range(0, x.shape[0], per_chunk):
@@ -123,6 +128,7 @@ class Objective:
             rows = np.repeat(chunk, n_ep, axis=0)
             ro = rollout(tasks[0], self.controller(rows), seeds * chunk.shape[0], tasks=tasks * chunk.shape[0])
             costs[c0 : c0 + chunk.shape[0]] = ro.episode_cost.reshape(chunk.shape[0], n_ep)
+            raw[c0 : c0 + chunk.shape[0]] = costs[c0 : c0 + chunk.shape[0]]
             failed[c0 : c0 + chunk.shape[0]] = ro.failed.reshape(chunk.shape[0], n_ep)
             penalty_rows = self._flight_penalty(ro)
             if penalty_rows is not None:
@@ -134,9 +140,10 @@ class Objective:
         scen = np.stack([costs[:, idx == k].mean(axis=1) for k in range(s)], axis=1)
         fail = np.stack([failed[:, idx == k].mean(axis=1) for k in range(s)], axis=1)
         cost = scen @ weights / weights.sum()
-        penalty = self._margin_penalty(x)
-        return Evaluation(gains=x, cost=cost + penalty, scenario_cost=scen, failure_rate=fail, penalty=penalty,
-                          rollouts=kept)
+        shared = np.stack([raw[:, idx == k].mean(axis=1) for k in range(s)], axis=1) @ weights / weights.sum()
+        penalty = self._margin_penalty(x) + (cost - shared)
+        return Evaluation(gains=x, cost=shared + penalty, scenario_cost=scen, failure_rate=fail, penalty=penalty,
+                          shared_cost=shared, rollouts=kept)
 
     # -- constraints ------------------------------------------------------------------------------
     def _flight_penalty(self, ro: Rollout) -> np.ndarray | None:
@@ -196,4 +203,4 @@ class Objective:
         return rows
 
 
-__all__ = ["CONSTRAINTS", "Evaluation", "Objective", "PARAMS"]
+__all__ = ["CONSTRAINTS", "DEFAULT_CONSTRAINTS", "Evaluation", "Objective", "PARAMS"]

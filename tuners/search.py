@@ -9,7 +9,8 @@ there, so a killed tune resumes where it stopped and ends with the same answer.
   span shrinking each round, until the budget is spent.
 * Bayesian: a Gaussian process (BoTorch ``SingleTaskGP``, inputs scaled to the unit cube, outcome
   log(cost) standardised) with batch acquisition (q-log noisy expected improvement): q candidates a
-  round, flown in one batched simulation; a scrambled Sobol design starts it.
+  round, flown in one batched simulation; a scrambled Sobol design starts it, and the second half
+  of the budget searches a trust region around the best point (see ``TR_AFTER``).
 """
 
 from __future__ import annotations
@@ -251,10 +252,19 @@ def _bayes_rounds(runner: _Runner, lo: np.ndarray, hi: np.ndarray, d: int, n0: i
 
     u0 = qmc.Sobol(d, scramble=True, seed=seed).random(n0)
     runner.run(np.exp(lo + u0 * (hi - lo)))
-    unit = torch.tensor(np.stack([np.zeros(d), np.ones(d)]), dtype=torch.float64)
     round_no = 0
+    budget = runner.budget
+    side = TR_START  # trust-region side (unit cube) once the local phase starts
+    best_before = min(runner.hist.cost)
     while runner.left > 0:
         round_no += 1
+        local = runner.hist.n >= TR_AFTER * budget
+        if local:  # a box around the incumbent, halved after a round without improvement
+            cx = (np.log(runner.hist.best()[0]) - lo) / (hi - lo)
+            box = np.stack([np.clip(cx - side / 2, 0.0, 1.0), np.clip(cx + side / 2, 0.0, 1.0)])
+        else:
+            box = np.stack([np.zeros(d), np.ones(d)])
+        unit = torch.tensor(box, dtype=torch.float64)
         torch.manual_seed(seed * 1000 + round_no)
         xs = (np.log(np.array(runner.hist.x)) - lo) / (hi - lo)
         ys = -np.log(np.maximum(np.array(runner.hist.cost), 1e-12))  # maximise -log cost
@@ -268,7 +278,19 @@ def _bayes_rounds(runner: _Runner, lo: np.ndarray, hi: np.ndarray, d: int, n0: i
                                 options={"seed": seed * 1000 + round_no, "maxiter": 100})
         u = cand.detach().numpy().clip(0.0, 1.0)
         runner.run(np.exp(lo + u * (hi - lo)))
+        best_now = min(runner.hist.cost)
+        if local:
+            side = min(side * 2.0, TR_START) if best_now < best_before * (1 - 1e-3) else max(side / 2.0, TR_MIN)
+        best_before = best_now
     return runner.hist
+
+
+# The local phase of the Bayesian search (TuRBO-like, Eriksson et al. 2019): after this share of
+# the budget the acquisition is optimised in a box around the best point so far, which keeps a
+# rugged landscape (saturation, failures) from leaving the search stuck in a far basin.
+TR_AFTER = 0.5
+TR_START = 0.4
+TR_MIN = 0.025
 
 
 __all__ = ["Checkpoint", "SearchHistory", "bayes_search", "grid_search"]

@@ -14,7 +14,7 @@ import numpy as np
 
 from rocket_env.config import Rocket
 from rocket_env.envs.scenarios import ScenarioSet
-from tuners.objective import Objective
+from tuners.objective import DEFAULT_CONSTRAINTS, Objective
 from tuners.search import SearchHistory, bayes_search, grid_search
 
 METHODS = ("grid", "bayes")
@@ -55,7 +55,8 @@ def _metric_means(ro, rows: np.ndarray) -> dict[str, float]:
 
 
 def score(objective: Objective, gains: dict[str, float], split: str = "validation") -> dict[str, Any]:
-    """A gain set on every episode of ``split``: cost, per-scenario figures, pass rate."""
+    """A gain set on every episode of ``split``: the shared cost (no constraint penalty; that is
+    reported beside it), per-scenario figures, pass rate (episodes without a failure)."""
     x = np.array([[gains[n] for n in objective.names]])
     saved = dict(objective.fixed)
     objective.fixed.update({k: v for k, v in gains.items() if k in objective.fixed})
@@ -71,8 +72,9 @@ def score(objective: Objective, gains: dict[str, float], split: str = "validatio
         rows = np.flatnonzero(idx == k)
         if rows.size:
             per.append({"name": sc.name, **_metric_means(ro, rows)})
-    return {"gains": {k: float(v) for k, v in gains.items()}, "cost": float(ev.cost[0]),
-            "pass_rate": float(1.0 - np.mean(ro.failed)), "scenarios": per, "rollout": ro}
+    return {"gains": {k: float(v) for k, v in gains.items()}, "cost": float(ev.shared_cost[0]),
+            "constraint_penalty": float(ev.penalty[0]), "pass_rate": float(1.0 - np.mean(ro.failed)),
+            "scenarios": per, "rollout": ro}
 
 
 def tune(
@@ -83,14 +85,17 @@ def tune(
     seed: int = 0,
     names: tuple[str, ...] = ("kp", "ki", "kd"),
     bounds: dict[str, tuple[float, float]] | None = None,
-    constraints: dict[str, float] | None = None,
+    constraints: dict[str, float] | None = DEFAULT_CONSTRAINTS,
     folder: str | Path | None = None,
     q: int = 8,
     progress: bool = True,
     refine: bool = True,
 ) -> dict[str, Any]:
     """Tune, validate, compare and summarise (the keys of the JSON result; the rollouts of the
-    tuned and seed gains on the validation set are under ``_rollouts`` for the plots)."""
+    tuned and seed gains on the validation set are under ``_rollouts`` for the plots).
+
+    ``constraints`` default to :data:`DEFAULT_CONSTRAINTS` (phase margin >= 30 deg and gain
+    margin >= 6 dB along the burn); pass ``{}`` or None to tune on the cost alone."""
     if method not in METHODS:
         raise ValueError(f"method = {method!r}; allowed: {', '.join(METHODS)}")
     budget = DEFAULT_BUDGET[method] if budget is None else int(budget)

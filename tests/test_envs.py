@@ -408,3 +408,39 @@ def test_episode_gif_export_headless(tmp_path):
         assert im.n_frames == 31 and im.size == (96, 96)
     with pytest.raises(ValueError, match="render_mode='rgb_array'"):
         record_episode(gym.make("RocketEnv/TVCHold-v0"), tmp_path / "x.gif")
+
+
+@pytest.mark.parametrize("estimator", ["gyro", "complementary", "kalman"])
+def test_attitude_estimators_feed_the_observation_from_sensed_gyro_and_accel(estimator):
+    # a gyro bias drawn per episode; the rocket sits still on the pad until the thrust lifts it
+    # (no initial rate: the filters take the bias from the pad samples, as a flight computer does)
+    kw = dict(rocket_env.envs.ENV_KWARGS["TVCHold-v0"], gyro_noise_sd_rad_s=0.002, accel_noise_sd_g=0.002,
+              gyro_bias_sd_rad_s=math.radians(0.5), attitude_estimator=estimator,
+              randomize={"theta0_rad": (-0.03, 0.03)})
+    env = RocketEnv(**kw)
+    assert env.task.estimator > 0
+    obs, info = env.reset(seed=4)
+    bias = env.batch.ep[0, 5]  # EP_BIAS: this episode's gyro bias
+    assert abs(bias) > math.radians(0.1)
+    pid = SeedPID.for_rocket(env.task.rocket)
+    pid.reset(1)
+    errors = []
+    k = 0
+    while True:
+        sp = obs[2]
+        theta_fc = sp - obs[0]  # what the flight computer believes
+        errors.append(theta_fc - info["theta_rad"])
+        o = Observation(t_s=k * 0.01, theta_rad=np.array([theta_fc], dtype=float), q_rad_s=np.array([obs[1]], float),
+                        altitude_m=None, vx_m_s=None, vz_m_s=None, actuator_rad=None, active=None)
+        obs, _, te, tr, info = env.step(pid.act(o) / env.task.rocket.actuator.max_angle_rad)
+        k += 1
+        if te or tr:
+            break
+    err = np.array(errors, dtype=float)
+    burn = int(env.task.rocket.motor.motor.burn_time_s / 0.01)
+    if estimator == "gyro":  # integration drifts with the bias: bias x time over the burn
+        assert err[burn] - err[20] == pytest.approx(bias * (burn - 20) * 0.01, rel=0.1)
+    else:  # the bias is taken out on the pad (complementary) or estimated (Kalman): within a degree
+        assert np.max(np.abs(err[:burn])) < math.radians(1.0)
+    with pytest.raises(ValueError, match="attitude_estimator = 'sextant'"):
+        RocketEnv(attitude_estimator="sextant")

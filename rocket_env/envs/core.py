@@ -17,9 +17,10 @@ from numba import njit, prange
 
 from rocket_env.cost import N_COST, failure_cost, stage_cost
 from rocket_env.envs.task import Task, draw_episode, gust_samples
+from rocket_env.estimators import N_EST_STATE, estimator_init, estimator_rate, estimator_step
 from rocket_env.physics.constants import G0
 from rocket_env.physics.dynamics import forces, motor_state
-from rocket_env.physics.model import P_DMAX, P_G, P_IGN_DELAY, P_WIND
+from rocket_env.physics.model import P_DMAX, P_G, P_IGN_DELAY, P_RAIL_ANGLE, P_WIND
 from rocket_env.sim import (
     E_APOGEE,
     E_CRASH,
@@ -79,8 +80,8 @@ OUT_NAMES = ("cost_attitude", "cost_rate", "cost_actuator", "cost_actuator_rate"
 N_OUT = len(OUT_NAMES)
 
 # --- scalar settings passed to the kernel -----------------------------------------------------------
-(CF_DT, CF_NSUB, CF_CDT, CF_INTEG, CF_APOGEE) = range(5)
-N_CF = 5
+(CF_DT, CF_NSUB, CF_CDT, CF_INTEG, CF_APOGEE, CF_EST) = range(6)
+N_CF = 6
 
 
 @njit(cache=True)
@@ -114,9 +115,10 @@ def _sense(st, p, gust, t, nz, sd, bias, comps, fins, mq, mt, mf, mi, cdm, h):
 
 
 @njit(cache=True)
-def _observe(st, p, p_nom, gust, ep, noise, sd, hist, tick, first, cf, comps, fins, mq, mt, mf, mi, cdm, max_thrust,
-             lo, hi, obs, h):
-    """Sensor sample of tick ``tick``, latency ring, error integral and the observation row."""
+def _observe(st, p, p_nom, gust, ep, noise, sd, hist, est, est_p, tick, first, cf, comps, fins, mq, mt, mf, mi, cdm,
+             max_thrust, lo, hi, obs, h):
+    """Sensor sample of tick ``tick``, latency ring, the attitude estimator (when one is set: it
+    sees only the delayed gyro and accelerometer samples), error integral and the observation row."""
     t = tick * cf[CF_NSUB] * cf[CF_DT]
     k = min(tick, noise.shape[0] - 1)
     _sense(st, p, gust, t, noise[k], sd, ep[EP_BIAS], comps, fins, mq, mt, mf, mi, cdm, h)
@@ -129,8 +131,18 @@ def _observe(st, p, p_nom, gust, ep, noise, sd, hist, tick, first, cf, comps, fi
         for c in range(4):
             hist[tick % n_ring, c] = h[c]
     m = hist[(tick + 1) % n_ring]  # the sample of tick - latency (the reset sample before that)
+    kind = int(cf[CF_EST])
+    if kind == 0:  # the true attitude (+ noise) and the raw gyro
+        theta_fc, rate_fc = m[0], m[1]
+    else:
+        if first:  # on the pad: the rail angle the flight computer is told, levelled by the accelerometer
+            estimator_init(kind, est, est_p, p_nom[P_RAIL_ANGLE], m[1], m[2], m[3])
+            theta_fc = est[0]
+        else:
+            theta_fc = estimator_step(kind, est, est_p, m[1], m[2], m[3], cf[CF_CDT])
+        rate_fc = estimator_rate(kind, est, m[1])
     sp, sp_rate = setpoint_at(ep[EP_SPK], ep[EP_SPV], ep[EP_SPT], t)
-    e = sp - m[0]
+    e = sp - theta_fc
     if first:
         ep[EP_INT] = 0.0
     else:
@@ -139,7 +151,7 @@ def _observe(st, p, p_nom, gust, ep, noise, sd, hist, tick, first, cf, comps, fi
     ep[EP_EPREV] = e
     thrust_nom, _ = motor_state(t, p_nom, mt, mf, mi)
     obs[O_ERR] = e
-    obs[O_GYRO] = m[1]
+    obs[O_GYRO] = rate_fc
     obs[O_SP] = sp
     obs[O_SPRATE] = sp_rate
     obs[O_INT] = ep[EP_INT]
@@ -153,8 +165,8 @@ def _observe(st, p, p_nom, gust, ep, noise, sd, hist, tick, first, cf, comps, fi
 
 
 @njit(cache=True)
-def _step_row(st, p, p_nom, gust, ev, ep, noise, sd, hist, a, obs, out, cf, w, comps, fins, mq, mt, mf, mi, cdm,
-              max_thrust, lo, hi, y, prev, h):
+def _step_row(st, p, p_nom, gust, ev, ep, noise, sd, hist, est, est_p, a, obs, out, cf, w, comps, fins, mq, mt, mf, mi,
+              cdm, max_thrust, lo, hi, y, prev, h):
     """One flight-computer period of one rocket (see the module docstring)."""
     if ep[EP_DONE] > 0.0:
         return
@@ -188,8 +200,8 @@ def _step_row(st, p, p_nom, gust, ev, ep, noise, sd, hist, a, obs, out, cf, w, c
     ep[EP_TRUNC] = 1.0 if truncated else 0.0
     if terminated or truncated:
         ep[EP_DONE] = 1.0
-    _observe(st, p, p_nom, gust, ep, noise, sd, hist, tick, False, cf, comps, fins, mq, mt, mf, mi, cdm, max_thrust,
-             lo, hi, obs, h)
+    _observe(st, p, p_nom, gust, ep, noise, sd, hist, est, est_p, tick, False, cf, comps, fins, mq, mt, mf, mi, cdm,
+             max_thrust, lo, hi, obs, h)
     _true_state(st, p, gust, t, sp, out)
 
 
@@ -205,37 +217,37 @@ def _true_state(st, p, gust, t, sp, out):
 
 
 @njit(cache=True)
-def step_serial(states, params, p_nom, gusts, events, ep, noise, sd, hist, actions, obs, out, cf, w, comps, fins,
-                mq, mt, mf, mi, cdm, max_thrust, lo, hi):
+def step_serial(states, params, p_nom, gusts, events, ep, noise, sd, hist, est, est_p, actions, obs, out, cf, w, comps,
+                fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi):
     """Step every row on one thread."""
     y = np.empty(6)
     prev = np.empty(3)
     h = np.empty(4)
     for i in range(states.shape[0]):
-        _step_row(states[i], params[i], p_nom, gusts[i], events[i], ep[i], noise[i], sd, hist[i], actions[i], obs[i],
-                  out[i], cf, w, comps, fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi, y, prev, h)
+        _step_row(states[i], params[i], p_nom, gusts[i], events[i], ep[i], noise[i], sd, hist[i], est[i], est_p,
+                  actions[i], obs[i], out[i], cf, w, comps, fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi, y, prev, h)
 
 
 @njit(cache=True, parallel=True)
-def step_parallel(states, params, p_nom, gusts, events, ep, noise, sd, hist, actions, obs, out, cf, w, comps, fins,
-                  mq, mt, mf, mi, cdm, max_thrust, lo, hi):
+def step_parallel(states, params, p_nom, gusts, events, ep, noise, sd, hist, est, est_p, actions, obs, out, cf, w,
+                  comps, fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi):
     """As :func:`step_serial`, rows shared over all cores."""
     for i in prange(states.shape[0]):
         y = np.empty(6)
         prev = np.empty(3)
         h = np.empty(4)
-        _step_row(states[i], params[i], p_nom, gusts[i], events[i], ep[i], noise[i], sd, hist[i], actions[i], obs[i],
-                  out[i], cf, w, comps, fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi, y, prev, h)
+        _step_row(states[i], params[i], p_nom, gusts[i], events[i], ep[i], noise[i], sd, hist[i], est[i], est_p,
+                  actions[i], obs[i], out[i], cf, w, comps, fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi, y, prev, h)
 
 
 @njit(cache=True)
-def reset_rows_kernel(rows, states, params, p_nom, gusts, ep, noise, sd, hist, obs, out, cf, comps, fins, mq, mt, mf,
-                      mi, cdm, max_thrust, lo, hi):
+def reset_rows_kernel(rows, states, params, p_nom, gusts, ep, noise, sd, hist, est, est_p, obs, out, cf, comps, fins,
+                      mq, mt, mf, mi, cdm, max_thrust, lo, hi):
     """Initial sensor sample and observation of the rows just reset."""
     h = np.empty(4)
     for i in rows:
-        _observe(states[i], params[i], p_nom, gusts[i], ep[i], noise[i], sd, hist[i], 0, True, cf, comps, fins, mq,
-                 mt, mf, mi, cdm, max_thrust, lo, hi, obs[i], h)
+        _observe(states[i], params[i], p_nom, gusts[i], ep[i], noise[i], sd, hist[i], est[i], est_p, 0, True, cf, comps,
+                 fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi, obs[i], h)
         sp, _ = setpoint_at(ep[i, EP_SPK], ep[i, EP_SPV], ep[i, EP_SPT], 0.0)
         for j in range(N_COST + 1):
             out[i, j] = 0.0
@@ -293,6 +305,9 @@ class RocketBatch:
         self.ep[:, EP_DONE] = 1.0  # nothing to step before the first reset
         self.noise = np.zeros((n, n_noise, 4))
         self.hist = np.zeros((n, task.sensor_latency_steps + 1, 4))
+        self.cf[CF_EST] = task.estimator
+        self.est = np.zeros((n, N_EST_STATE))
+        self.est_p = np.ascontiguousarray(task.estimator_params, dtype=np.float64)
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
         self.obs64 = np.zeros((n, OBS_DIM))
         self.out = np.zeros((n, N_OUT))
@@ -319,6 +334,7 @@ class RocketBatch:
                 self.noise[i, : d.noise.shape[0]] = d.noise
                 self.noise[i, d.noise.shape[0]:] = 0.0
             self.events[i] = -1.0
+            self.est[i] = 0.0
             self.states[i] = initial_states(d.params[None, :])[0]
             ep = self.ep[i]
             ep[:] = 0.0
@@ -326,8 +342,8 @@ class RocketBatch:
             ep[EP_SPK], ep[EP_SPV], ep[EP_SPT] = d.setpoint
             ep[EP_BIAS] = d.gyro_bias_rad_s
         reset_rows_kernel(rows, self.states, self.params, self.p_nom, self.gusts, self.ep, self.noise, self.sd,
-                          self.hist, self.obs64, self.out, self.cf, *self._tables, self.max_thrust_n, self.low,
-                          self.high)
+                          self.hist, self.est, self.est_p, self.obs64, self.out, self.cf, *self._tables,
+                          self.max_thrust_n, self.low, self.high)
         self.obs[rows] = self.obs64[rows]
 
     def _fit(self, name: str, length: int) -> None:
@@ -346,8 +362,8 @@ class RocketBatch:
     def step_rows(self, actions: np.ndarray) -> None:
         """:meth:`step` without refreshing the float32 ``obs`` (``obs64`` holds the result)."""
         self._kernel(self.states, self.params, self.p_nom, self.gusts, self.events, self.ep, self.noise, self.sd,
-                     self.hist, actions, self.obs64, self.out, self.cf, self.w, *self._tables, self.max_thrust_n,
-                     self.low, self.high)
+                     self.hist, self.est, self.est_p, actions, self.obs64, self.out, self.cf, self.w, *self._tables,
+                     self.max_thrust_n, self.low, self.high)
 
     # -- views ------------------------------------------------------------------------------------
     @property

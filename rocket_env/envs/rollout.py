@@ -195,7 +195,8 @@ def _check_compatible(base: Task, other: Task) -> None:
         other.rocket == base.rocket and other.episode_end == base.episode_end
         and np.array_equal(other.noise_sd, base.noise_sd) and other.gyro_bias_sd_rad_s == base.gyro_bias_sd_rad_s
         and other.sensor_latency_steps == base.sensor_latency_steps and other.cost_weights == base.cost_weights
-        and other.gust_period_s == base.gust_period_s
+        and other.gust_period_s == base.gust_period_s and other.estimator == base.estimator
+        and np.array_equal(other.estimator_params, base.estimator_params)
     )
     if not same:
         raise ValueError(f"rollout: task {other.name!r} differs from {base.name!r} in the rocket, clock, episode end, "

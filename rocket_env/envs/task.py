@@ -93,6 +93,8 @@ class Task:
     sensor_latency_steps: int
     cost_weights: CostWeights
     model: RocketModel = field(repr=False, compare=False)
+    estimator: int = 0  # rocket_env.estimators EST_*: 0 = the true attitude (+ attitude noise)
+    estimator_params: np.ndarray = field(default_factory=lambda: np.zeros(12), repr=False, compare=False)
 
     @property
     def controller_dt_s(self) -> float:
@@ -183,6 +185,8 @@ def make_task(
     controller_dt_s: float | None = None,
     integrator: str | None = None,
     cost_weights: CostWeights | Mapping[str, float] | None = None,
+    attitude_estimator: str = "true",
+    estimator_params: np.ndarray | None = None,
 ) -> Task:
     """Validate the env kwargs into a :class:`Task` (every error names the kwarg, the value and
     what is allowed).
@@ -196,7 +200,11 @@ def make_task(
     value or a (low, high) range drawn per episode (None: the rocket file's). ``randomize``: a
     mapping of :data:`RANDOMIZABLE` names to (low, high) ranges. Sensor noise SDs are white noise
     per flight-computer sample; the gyro bias is drawn once per episode; ``sensor_latency_steps``
-    delays every sensed value by whole controller periods.
+    delays every sensed value by whole controller periods. ``attitude_estimator``: where the
+    flight computer's attitude comes from: ``"true"`` (the true pitch angle + attitude noise),
+    or an estimator fed only by the sensed gyro and accelerometer (:mod:`rocket_env.estimators`:
+    ``"gyro"`` integration, ``"complementary"``, ``"kalman"``); ``estimator_params`` replaces its
+    default parameter row. With an estimator the observation's gyro is its bias-corrected rate.
     """
     if task not in TASKS:
         raise ValueError(f"task = {task!r}; allowed: {', '.join(TASKS)}")
@@ -266,6 +274,19 @@ def make_task(
     if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or not 0 <= latency <= 100:
         raise ValueError(f"sensor_latency_steps = {latency!r}; allowed: an integer in [0, 100]")
     t_max = sim.duration_s if max_time_s is None else _positive("max_time_s", max_time_s)
+    from rocket_env.estimators import N_EST_PARAM, default_params, estimator_code
+
+    try:
+        est_kind = estimator_code(attitude_estimator)
+    except ValueError as exc:
+        raise ValueError(f"attitude_estimator = {attitude_estimator!r}: {exc}") from None
+    if estimator_params is None:
+        est_row = default_params(est_kind)
+    else:
+        est_row = np.asarray(estimator_params, dtype=float).reshape(-1)
+        if est_row.shape != (N_EST_PARAM,) or not np.all(np.isfinite(est_row)):
+            raise ValueError(f"estimator_params: shape {est_row.shape}; allowed: {N_EST_PARAM} finite numbers "
+                             "(build them with rocket_env.estimators.*_params)")
     return Task(
         name=name, rocket=r, task=task, setpoint=sp, setpoint_kinds=kinds,
         setpoint_step_rad=_range("setpoint_step_rad", setpoint_step_rad, 0.0, math.pi),
@@ -279,7 +300,7 @@ def make_task(
         accel_noise_sd_g=_nonneg("accel_noise_sd_g", accel_noise_sd_g),
         sensor_latency_steps=int(latency), cost_weights=CostWeights.from_any(
             dict(cost_weights) if isinstance(cost_weights, Mapping) else cost_weights),
-        model=build_model(r),
+        model=build_model(r), estimator=est_kind, estimator_params=est_row,
     )
 
 

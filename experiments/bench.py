@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from rocket_env.jsonio import finite_json
+
 Z95 = 1.959963984540054
 
 
@@ -186,18 +188,6 @@ def scenario_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _clean(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _clean(obj.item())
-    return obj
-
-
 def cmd_bench(args: argparse.Namespace) -> int:
     doc = run_bench(args.rocket, args.scenarios, args.grid_result, args.bayes_result, args.policy,
                     grid_budget=args.grid_budget, bayes_budget=args.bayes_budget, out=args.out, seed=args.seed,
@@ -218,7 +208,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     (out / "table.md").write_text(doc["table_markdown"] + "\n\n" + scenario_table(rows) + "\n")
     json_path = Path(args.json) if args.json else out / "bench.json"
     json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(_clean(doc), indent=1))
+    json_path.write_text(json.dumps(finite_json(doc), indent=1))
     print(f"\ntable: {out / 'table.md'}   json: {json_path}   plots: {', '.join(doc['plots'])}")
     print(f"wall time {doc['wall_time_s']:.0f} s")
     return 0

@@ -12,11 +12,11 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from rocket_env.config import RocketFileError, load_rocket
+from rocket_env.jsonio import finite_json
 
 _DEG_SUFFIXES = (("_rad_s", "_deg_s"), ("_rad", "_deg"))
 
@@ -29,14 +29,7 @@ def _to_edge_units(name: str, values: np.ndarray) -> tuple[str, np.ndarray]:
     return name, values
 
 
-def _finite_json(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite_json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite_json(v) for v in obj]
-    return obj
+_finite_json = finite_json  # the name the sub-command modules import
 
 
 # --- fly -----------------------------------------------------------------------------------------

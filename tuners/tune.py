@@ -179,20 +179,11 @@ def _strip(scored: dict[str, Any]) -> dict[str, Any]:
 
 def write_result(result: dict[str, Any], path: str | Path) -> Path:
     """The JSON result (private entries dropped, non-finite numbers as null)."""
-    def clean(obj):
-        if isinstance(obj, float):
-            return obj if math.isfinite(obj) else None
-        if isinstance(obj, dict):
-            return {k: clean(v) for k, v in obj.items() if not str(k).startswith("_")}
-        if isinstance(obj, list | tuple):
-            return [clean(v) for v in obj]
-        if isinstance(obj, np.generic):
-            return clean(obj.item())
-        return obj
+    from rocket_env.jsonio import finite_json
 
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(clean(result), indent=1))
+    p.write_text(json.dumps(finite_json(result, drop_private=True), indent=1))
     return p
 
 

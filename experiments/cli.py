@@ -236,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
 # Sub-commands that live in modules of their own (each has ``register(subparsers)``), so that
 # their heavy imports (torch, cvxpy, ...) happen only when the command runs.
 COMMAND_MODULES: tuple[str, ...] = (
-    "experiments.cli_sitl", "experiments.cli_linear", "experiments.cli_tune",
+    "experiments.cli_agents", "experiments.cli_sitl", "experiments.cli_linear", "experiments.cli_tune",
     "experiments.bench",
 )
 

@@ -1,0 +1,99 @@
+"""``rocket-env train`` and ``rocket-env evaluate``: stable-baselines3 agents (issue 6).
+
+torch and SB3 are imported only when a command runs, so ``rocket-env --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+
+def _finite_json(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite_json(v) for v in obj]
+    return obj
+
+
+def _seed_list(text: str) -> list[int]:
+    """``A..B`` (inclusive) or ``A,B,C``."""
+    try:
+        if ".." in text:
+            a, b = (int(x) for x in text.split(".."))
+            seeds = list(range(a, b + 1))
+        else:
+            seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}; allowed: A..B (inclusive) or A,B,C (integers >= 0)") from None
+    if not seeds or min(seeds) < 0:
+        raise ValueError(f"--seeds {text!r}; allowed: A..B (inclusive) or A,B,C (integers >= 0)")
+    return seeds
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from agents.train import train
+
+    res = train(args.algo, args.env, timesteps=args.timesteps, n_envs=args.n_envs, seed=args.seed,
+                config=args.config, out=args.out, resume=args.resume, progress=not args.no_progress,
+                verbose=1 if args.verbose else 0)
+    run = res.config["run"]
+    print(f"trained     : {run['algo']} on {run['env']}, {res.num_timesteps:,} steps ({res.wall_s:.1f} s this call)")
+    print(f"run folder  : {res.run_dir}  (model.zip, vecnormalize.pkl, policy.json, config.json/.toml, "
+          "progress.csv)")
+    if res.best_eval:
+        b = res.best_eval
+        print(f"best eval   : mean cost {b['mean_cost']:.4g}, failure rate {b['failure_rate']:.3g} at "
+              f"{b['num_timesteps']:,} steps -> {res.run_dir / 'best'}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from agents.evaluate import evaluate
+
+    seeds = _seed_list(args.seeds) if args.seeds else None
+    res = evaluate(args.policy, args.scenarios, seeds)
+    print(f"policy      : {res['policy']} ({res['algo']}, {res['num_timesteps']:,} steps, {res['env']})")
+    for sc in res["scenarios"]:
+        m = sc["metrics"]
+        print(f"  {sc['name']:<16}: {sc['n_episodes']} episodes, mean cost {sc['mean_cost']:.4g} (median "
+              f"{sc['median_cost']:.4g}), failures {100 * sc['failure_rate']:.1f} %, attitude RMSE "
+              f"{math.degrees(m['attitude_rmse_rad']):.3f} deg, max deflection "
+              f"{math.degrees(m['max_deflection_rad']):.2f} deg, saturated {m['time_in_saturation_s']:.3f} s")
+    print(f"mean_cost   : {res['mean_cost']:.6g} over {res['n_episodes']} episodes, failure rate "
+          f"{res['failure_rate']:.3g}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(_finite_json(res), indent=1))
+        print(f"json        : {args.json}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``train`` and ``evaluate`` to the ``rocket-env`` parser."""
+    tr = sub.add_parser("train", help="train a PPO or SAC attitude controller (stable-baselines3)")
+    tr.add_argument("--algo", choices=("ppo", "sac"), default=None, help="algorithm (default ppo)")
+    tr.add_argument("--env", default=None, help="env id, e.g. RocketEnv/TVCHold-v0 (the default)")
+    tr.add_argument("--timesteps", type=int, help="total env steps (default: the config's)")
+    tr.add_argument("--n-envs", dest="n_envs", type=int, help="rockets stepped at once (default: the config's)")
+    tr.add_argument("--seed", type=int, help="seed of the env rows and the networks (default: the config's)")
+    tr.add_argument("--config", metavar="FILE", help="TOML file overriding agents/configs/{algo}_{env}.toml")
+    tr.add_argument("--out", metavar="DIR", help="run folder (default out/agents/{algo}_{env}_seed{seed})")
+    tr.add_argument("--resume", metavar="DIR", help="continue a run from its newest checkpoint")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.add_argument("--verbose", action="store_true", help="print SB3's log table at every update")
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("evaluate", help="score a trained policy: mean cost and the standard metrics")
+    ev.add_argument("--policy", required=True, metavar="DIR", help="run folder, checkpoint folder or best/")
+    ev.add_argument("--scenarios", metavar="FILE", help="TOML of [[scenario]] tables (default: the training env "
+                    "on the held-out seeds 10000..10099)")
+    ev.add_argument("--seeds", metavar="A..B", help="seeds for the training env instead of 10000..10099")
+    ev.add_argument("--json", metavar="PATH", help="write the summary (mean_cost, failure_rate, metrics) as JSON")
+    ev.set_defaults(func=cmd_evaluate)

@@ -1,0 +1,314 @@
+"""RL agents (issue 6): configs, PPO and SAC smoke runs that train, save, reload, evaluate and
+resume, the loaded policy as a Controller, and the ``train`` / ``evaluate`` commands."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.config import ConfigError, load_config, read_config_file, save_config, to_toml
+from rocket_env.envs.registration import ENV_KWARGS
+from rocket_env.envs.task import make_task
+from rocket_env.sim import Observation
+
+HOLD = "RocketEnv/TVCHold-v0"
+ROOT = Path(__file__).resolve().parents[1]
+# tiny nets and short updates: a smoke run is about structure, not skill
+PPO_SMALL = {
+    "run": {"checkpoint_every": 1024, "eval_every": 1024, "eval_episodes": 3, "n_envs": 4},
+    "algo": {"n_steps": 128, "batch_size": 256, "n_epochs": 2},
+    "policy": {"net_arch": [16, 16]},
+}
+SAC_SMALL = {
+    "run": {"checkpoint_every": 480, "eval_every": 0, "n_envs": 4},  # 16 steps per train_freq
+    "algo": {"learning_starts": 200, "buffer_size": 5000, "batch_size": 64, "train_freq": 4, "gradient_steps": 1},
+    "policy": {"net_arch": [16, 16]},
+}
+
+
+def _obs_batch(n: int = 6, steps: int = 40) -> np.ndarray:
+    """Observations as the SB3 adapter returns them, from a few random-action steps."""
+    from rocket_env.envs import make_sb3_vec_env
+
+    env = make_sb3_vec_env(HOLD, n_envs=n, seed=7)
+    rng = np.random.default_rng(7)
+    obs = [env.reset()]
+    for _ in range(steps):
+        o, *_ = env.step(rng.uniform(-1, 1, (n, 1)).astype(np.float32))
+        obs.append(o)
+    return np.concatenate(obs)
+
+
+def _csv_rows(path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+# --- configs (fast) --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("env", ["TVCHold-v0", "TVCTrack-v0", "FinsTrack-v0"])
+def test_every_default_config_loads_and_builds_its_task(algo, env):
+    cfg = load_config(algo, env)
+    assert cfg["run"]["algo"] == algo and cfg["run"]["env"] == f"RocketEnv/{env}"
+    make_task(**{**ENV_KWARGS[env], **cfg.get("env", {})})
+
+
+def test_user_config_overrides_keys_and_flags_override_the_file(tmp_path):
+    f = tmp_path / "my.toml"
+    f.write_text("[run]\nn_envs = 8\ntimesteps = 5000\n[algo]\ngamma = 0.98\n[env]\nwind_speed_m_s = [0.0, 1.0]\n")
+    cfg = load_config("ppo", "TVCHold-v0", f, timesteps=777)
+    assert cfg["run"]["n_envs"] == 8 and cfg["run"]["timesteps"] == 777 and cfg["algo"]["gamma"] == 0.98
+    assert cfg["algo"]["learning_rate"] == 3e-4  # untouched defaults stay
+    assert cfg["env"] == {"wind_speed_m_s": [0.0, 1.0]}
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("[algo]\nlearnin_rate = 0.1\n", r"unknown key \[algo\] 'learnin_rate' for ppo; allowed: .*learning_rate"),
+    ("[algo]\nbuffer_size = 10\n", r"unknown key \[algo\] 'buffer_size' for ppo"),
+    ("[polcy]\nnet_arch = [8]\n", r"unknown table \[polcy\]"),
+    ("[run]\nn_envs = 0\n", r"\[run\] n_envs = 0; allowed: an integer >= 1"),
+    ("[algo]\ngamma = 1.5\n", r"\[algo\] gamma = 1.5; allowed: a finite number > 0 <= 1"),
+    ("[policy]\nnet_arch = [64, -1]\n", r"\[policy\] net_arch = \[64, -1\]"),
+    ("[policy]\nactivation = 'sigmoid'\n", r"activation = 'sigmoid'; allowed: one of 'tanh'"),
+    ("[env]\nwind = 3\n", r"unknown env kwarg \[env\] 'wind'; allowed: .*wind_speed_m_s"),
+    ("[run]\nalgo = 'sac'\n", r"algo = 'sac' but the run trains 'ppo'"),
+    ("[algo]\nbatch_size = 100000\n", r"batch_size = 100000 is larger than n_steps x n_envs"),
+    ("[run\n", r"cannot parse"),
+])
+def test_bad_config_values_name_the_key_and_what_is_allowed(tmp_path, text, match):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=match) as exc:
+        load_config("ppo", "TVCHold-v0", f)
+    assert "bad.toml" in str(exc.value)
+
+
+def test_bad_algo_or_env_is_an_error():
+    with pytest.raises(ConfigError, match="algo = 'dqn'; allowed: ppo, sac"):
+        load_config("dqn", "TVCHold-v0")
+    with pytest.raises(ConfigError, match="env = 'Nope-v0'; allowed: RocketEnv/TVCHold-v0"):
+        load_config("ppo", "Nope-v0")
+
+
+def test_saved_config_toml_reads_back_as_the_json(tmp_path):
+    cfg = load_config("sac", "TVCHold-v0", {"env": {"randomize": {"theta0_rad": [-0.01, 0.01]},
+                                                    "setpoint": "zero", "gust_sd_m_s": 0.2}})
+    save_config(cfg, tmp_path)
+    assert json.loads((tmp_path / "config.json").read_text()) == cfg
+    assert tomllib.loads((tmp_path / "config.toml").read_text()) == cfg
+    assert read_config_file(tmp_path / "config.toml") == cfg
+    assert "inf" in to_toml({"run": {"x": math.inf}})
+
+
+def test_policy_controller_needs_the_env_features_and_zeroes_inactive_rows():
+    from agents.policy import PolicyController
+
+    class Fixed:  # stands in for an SB3 model
+        observation_space = type("S", (), {"shape": (10,)})()
+
+        def predict(self, x, deterministic=False):
+            assert deterministic
+            return np.full((x.shape[0], 1), 0.5, dtype=np.float32), None
+
+    pc = PolicyController(Fixed(), None, max_angle_rad=0.2)
+    n = 3
+    obs = Observation(t_s=0.0, theta_rad=np.zeros(n), q_rad_s=np.zeros(n), altitude_m=np.zeros(n),
+                      vx_m_s=np.zeros(n), vz_m_s=np.zeros(n), actuator_rad=np.zeros(n),
+                      active=np.array([True, False, True]))
+    with pytest.raises(ValueError, match="Observation.features.*rollout"):
+        pc.act(obs)
+    obs.features = np.zeros((n, 10), dtype=np.float32)
+    np.testing.assert_array_equal(pc.act(obs), [0.1, 0.0, 0.1])
+    assert pc(np.zeros(10)).shape == (1,)
+    with pytest.raises(ValueError, match="max_angle_rad"):
+        PolicyController(Fixed(), None, max_angle_rad=0.0)
+
+
+def test_scenario_file_reading(tmp_path):
+    from agents.evaluate import read_scenarios
+
+    f = tmp_path / "sc.toml"
+    f.write_text('[[scenario]]\nname = "calm"\nwind_speed_m_s = 0.0\nseeds = [1, 2]\n'
+                 '[[scenario]]\nn_episodes = 3\nseed0 = 50\n')
+    a, b = read_scenarios(f, HOLD, {"gust_sd_m_s": 0.0})
+    assert (a.name, a.seeds, a.env_kwargs) == ("calm", [1, 2], {"gust_sd_m_s": 0.0, "wind_speed_m_s": 0.0})
+    assert b.seeds == [50, 51, 52] and b.env == HOLD
+    f.write_text("[[scenario]]\nweight = 0\n")
+    with pytest.raises(ConfigError, match="weight = 0; allowed: a number > 0"):
+        read_scenarios(f, HOLD)
+    f.write_text("[[scenario]]\nwnd = 1\n")
+    with pytest.raises(ConfigError, match=r"scenario 1: unknown key\(s\) \['wnd'\]"):
+        read_scenarios(f, HOLD)
+    f.write_text("[[scenario]]\nseeds = []\n")
+    with pytest.raises(ConfigError, match="seeds = \\[\\]; allowed: a non-empty list"):
+        read_scenarios(f, HOLD)
+
+
+# --- PPO: train, save, reload, evaluate, resume -------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    from agents.train import train
+
+    out = tmp_path_factory.mktemp("ppo") / "run"
+    res = train("ppo", HOLD, timesteps=2048, seed=3, config=PPO_SMALL, out=out, progress=False)
+    return res
+
+
+@pytest.mark.slow
+def test_ppo_smoke_run_saves_a_complete_run_folder(ppo_run):
+    d = ppo_run.run_dir
+    assert ppo_run.num_timesteps == 2048
+    for name in ("model.zip", "vecnormalize.pkl", "policy.json", "config.json", "config.toml", "progress.csv",
+                 "eval.csv"):
+        assert (d / name).is_file(), name
+    assert json.loads((d / "config.json").read_text()) == ppo_run.config
+    meta = json.loads((d / "policy.json").read_text())
+    assert meta["num_timesteps"] == 2048 and meta["algo"] == "ppo" and meta["env"] == HOLD
+    assert meta["max_angle_rad"] == pytest.approx(math.radians(10.0))
+    ckpts = sorted(p.name for p in (d / "checkpoints").iterdir())
+    assert ckpts == ["step_0000001024"]  # taken at the start of the second rollout
+    assert (d / "best" / "policy.json").is_file()
+    evals = _csv_rows(d / "eval.csv")
+    assert [int(r["total_timesteps"]) for r in evals] == [1024, 2048]
+    rows = _csv_rows(d / "progress.csv")
+    assert [int(r["time/total_timesteps"]) for r in rows] == [512, 1024, 1536, 2048]
+    assert "eval/mean_cost" in rows[0] and "train/episode_cost" in rows[0]
+
+
+@pytest.mark.slow
+def test_loaded_ppo_policy_acts_exactly_as_the_in_memory_model(ppo_run):
+    from agents.policy import PolicyController
+    from rocket_env.envs.rollout import rollout
+
+    loaded = PolicyController.load(ppo_run.run_dir)
+    obs = _obs_batch()
+    expected, _ = ppo_run.model.predict(ppo_run.vecnormalize.normalize_obs(obs), deterministic=True)
+    np.testing.assert_array_equal(loaded.actions(obs), expected.reshape(-1))
+    # flown by the rollout harness: the same episodes, to the bit
+    task = make_task(**ENV_KWARGS["TVCHold-v0"])
+    mem = PolicyController(ppo_run.model, ppo_run.vecnormalize, math.radians(10.0))
+    a, b = rollout(task, mem, [1, 2, 3]), rollout(task, loaded, [1, 2, 3])
+    np.testing.assert_array_equal(a.theta_rad, b.theta_rad)
+    np.testing.assert_array_equal(a.episode_cost, b.episode_cost)
+
+
+@pytest.mark.slow
+def test_evaluate_a_saved_ppo_policy(ppo_run):
+    from agents.evaluate import evaluate
+
+    res = evaluate(ppo_run.run_dir, seeds=[10_000, 10_001])
+    assert res["n_episodes"] == 2 and math.isfinite(res["mean_cost"]) and 0.0 <= res["failure_rate"] <= 1.0
+    m = res["scenarios"][0]["metrics"]
+    for key in ("cost", "attitude_rmse_rad", "max_deflection_rad", "time_in_saturation_s", "cost_attitude"):
+        assert key in m
+    assert res["mean_cost"] == pytest.approx(m["cost"])
+
+
+@pytest.mark.slow
+def test_resume_continues_the_step_count(ppo_run, tmp_path):
+    import shutil
+
+    from agents.train import latest_policy_dir, train
+
+    d = tmp_path / "run"
+    shutil.copytree(ppo_run.run_dir, d)
+    # a run killed after its checkpoint: no final policy, the newest checkpoint is where it goes on
+    for name in ("model.zip", "vecnormalize.pkl", "policy.json"):
+        (d / name).unlink()
+    assert latest_policy_dir(d) == d / "checkpoints" / "step_0000001024"
+    res = train(resume=d, timesteps=2560, progress=False)
+    assert res.num_timesteps == 2560
+    assert json.loads((d / "policy.json").read_text())["num_timesteps"] == 2560
+    assert json.loads((d / "config.json").read_text())["run"]["timesteps"] == 2560
+    steps = [int(r["time/total_timesteps"]) for r in _csv_rows(d / "progress.csv")]
+    assert steps == [512, 1024, 1536, 2048, 2560]  # rows after the checkpoint were replaced, then continued
+    assert [int(r["total_timesteps"]) for r in _csv_rows(d / "eval.csv")] == [1024, 2048, 2560]
+    with pytest.raises(ConfigError, match="already has 2560 steps"):
+        train(resume=d, progress=False)
+    with pytest.raises(ConfigError, match="n_envs = 8 differs"):
+        train(resume=d, timesteps=4000, n_envs=8, progress=False)
+    with pytest.raises(ConfigError, match="already holds a run"):
+        train("ppo", HOLD, timesteps=100, out=d, progress=False)
+
+
+# --- SAC ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_sac_smoke_run_trains_saves_reloads_evaluates_and_resumes(tmp_path):
+    from agents.evaluate import evaluate
+    from agents.policy import PolicyController
+    from agents.train import train
+
+    d = tmp_path / "sac"
+    res = train("sac", HOLD, timesteps=960, seed=1, config=SAC_SMALL, out=d, progress=False)
+    assert res.num_timesteps == 960 and (d / "vecnormalize.pkl").is_file()
+    ckpt = d / "checkpoints" / "step_0000000480"
+    assert (ckpt / "replay_buffer.pkl").is_file()
+    loaded = PolicyController.load(d)
+    obs = _obs_batch(n=4, steps=10)
+    expected, _ = res.model.predict(res.vecnormalize.normalize_obs(obs), deterministic=True)
+    np.testing.assert_array_equal(loaded.actions(obs), expected.reshape(-1))
+    ev = evaluate(d, seeds=[10_000])
+    assert math.isfinite(ev["mean_cost"]) and ev["algo"] == "sac"
+    res2 = train(resume=d, timesteps=1440, progress=False)  # from the final policy (960), not the checkpoint
+    assert res2.num_timesteps == 1440 and res2.model.replay_buffer.size() == 1440 // 4  # the buffer went on too
+
+
+# --- the command line --------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_cli_train_then_evaluate_json(tmp_path, monkeypatch, capsys):
+    from experiments.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    cfg = tmp_path / "small.toml"
+    cfg.write_text("[run]\neval_every = 0\ncheckpoint_every = 0\n[algo]\nn_steps = 128\nbatch_size = 256\n"
+                   "n_epochs = 2\n[policy]\nnet_arch = [16, 16]\n")
+    rc = main(["train", "--algo", "ppo", "--env", HOLD, "--timesteps", "2048", "--n-envs", "8", "--config", str(cfg),
+               "--out", "run", "--no-progress"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "2,048 steps" in out and (tmp_path / "run" / "model.zip").is_file()
+    sc = tmp_path / "sc.toml"
+    sc.write_text('[[scenario]]\nname = "calm"\nwind_speed_m_s = 0.0\nseeds = [5, 6]\n'
+                  '[[scenario]]\nname = "windy"\nwind_speed_m_s = 4.0\nseeds = [5]\n')
+    rc = main(["evaluate", "--policy", "run", "--scenarios", str(sc), "--json", "ev.json"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    doc = json.loads((tmp_path / "ev.json").read_text())
+    assert doc["n_episodes"] == 3 and [s["name"] for s in doc["scenarios"]] == ["calm", "windy"]
+    calm, windy = (np.mean(s["episode_cost"]) for s in doc["scenarios"])
+    assert doc["mean_cost"] == pytest.approx((calm + windy) / 2)  # each scenario weighs the same
+    assert "mean_cost" in out and "calm" in out
+    # an issue-7 scenario set: its validation episodes are flown
+    rc = main(["evaluate", "--policy", "run", "--scenarios", str(ROOT / "experiments" / "scenarios" / "tiny.toml"),
+               "--json", "tiny.json"])
+    assert rc == 0, capsys.readouterr().err
+    doc = json.loads((tmp_path / "tiny.json").read_text())
+    assert [s["seeds"] for s in doc["scenarios"]] == [[100000, 100001, 100002], [101000, 101001, 101002]]
+
+
+def test_cli_errors_exit_2_with_a_message(tmp_path, monkeypatch, capsys):
+    from experiments.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", "--env", "Nope-v0", "--timesteps", "10"]) == 2
+    assert "allowed: RocketEnv/TVCHold-v0" in capsys.readouterr().err
+    assert main(["evaluate", "--policy", "missing"]) == 2
+    assert "not a folder" in capsys.readouterr().err
+    assert main(["train", "--resume", "missing"]) == 2
+    assert "not a run folder" in capsys.readouterr().err
+    assert main(["evaluate", "--policy", ".", "--seeds", "x"]) == 2
+    assert "--seeds 'x'" in capsys.readouterr().err

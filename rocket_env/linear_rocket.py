@@ -33,14 +33,12 @@ from rocket_env.linear import discretize_zoh, linearize
 from rocket_env.physics.constants import SERVO_LATCH_DESYNC_S
 from rocket_env.physics.dynamics import forces
 from rocket_env.physics.model import (
-    MODE_FIN,
     P_CG0,
     P_CG1,
     P_I0,
     P_I1,
     P_M0,
     P_M1,
-    P_MODE,
     P_THRUST_SCALE,
     RocketModel,
     build_model,
@@ -283,10 +281,6 @@ def burn_times(rocket: Rocket, n: int = 8, start_s: float = 0.2, margin_s: float
     if t1 <= t0:
         raise ValueError(f"the burn ({m.motor.burn_time_s:g} s) is too short for a schedule starting at {start_s:g} s")
     return np.linspace(t0, t1, n)
-
-
-def is_fin_rocket(model: RocketModel) -> bool:
-    return model.params[P_MODE] == MODE_FIN
 
 
 __all__ = ["OperatingPoint", "RocketLinearModel", "burn_times", "linear_model", "nominal_rocket", "operating_point",

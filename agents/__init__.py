@@ -1,1 +1,7 @@
-"""agents: see issues; filled by later work."""
+"""RL agents (issue 6): stable-baselines3 PPO / SAC on the rocket envs.
+
+``agents.config`` (per algo x env TOML configs, merged and validated), ``agents.train`` (``train``,
+run folders, checkpoints, resume), ``agents.policy`` (``PolicyController``: a saved policy as a
+Controller), ``agents.evaluate`` (mean cost and the standard metrics on a scenario set). Nothing is
+imported here, so ``import agents`` stays light (torch and SB3 load when training or loading).
+"""

@@ -406,12 +406,18 @@ def train(
         if int(prior["num_timesteps"]) >= int(cfg["run"]["timesteps"]):
             raise ConfigError(f"--resume {str(resume)!r}: the run already has {prior['num_timesteps']} steps of "
                               f"timesteps = {cfg['run']['timesteps']}; pass a larger --timesteps to train on")
-        save_config(cfg, run_dir)
     else:
         cfg = load_config(algo or "ppo", env or "RocketEnv/TVCHold-v0", config, timesteps=timesteps, n_envs=n_envs,
                           seed=seed)
         run_dir = _resolve_out(out, cfg)
-        save_config(cfg, run_dir)
+    from rocket_env.envs.task import make_task
+
+    env_kwargs = {**registered_env_kwargs(cfg["run"]["env"]), **cfg.get("env", {})}
+    try:
+        eval_task = make_task(**env_kwargs)  # checks the [env] kwargs before anything is written
+    except TypeError as exc:
+        raise ConfigError(f"[env]: {exc}") from None
+    save_config(cfg, run_dir)
 
     import torch
 
@@ -422,10 +428,6 @@ def train(
         torch.set_num_threads(int(run["torch_threads"]))
     cls = _algo_class(algo)
     device = run.get("device", "cpu")
-    env_kwargs = {**registered_env_kwargs(run["env"]), **cfg.get("env", {})}
-    from rocket_env.envs.task import make_task
-
-    eval_task = make_task(**env_kwargs)
     meta = {
         "format": POLICY_FORMAT, "algo": algo, "env": run["env"], "env_kwargs": cfg.get("env", {}),
         "max_angle_rad": float(eval_task.rocket.actuator.max_angle_rad),

@@ -304,6 +304,11 @@ def test_cli_errors_exit_2_with_a_message(tmp_path, monkeypatch, capsys):
     from experiments.cli import main
 
     monkeypatch.chdir(tmp_path)
+    bad = tmp_path / "bad_env.toml"
+    bad.write_text("[env]\nwind_speed_m_s = -500.0\n")
+    assert main(["train", "--config", str(bad), "--out", "r", "--timesteps", "10"]) == 2
+    assert "wind_speed_m_s = -500.0" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "config.json").exists()  # nothing written for a bad config
     assert main(["train", "--env", "Nope-v0", "--timesteps", "10"]) == 2
     assert "allowed: RocketEnv/TVCHold-v0" in capsys.readouterr().err
     assert main(["evaluate", "--policy", "missing"]) == 2

@@ -186,6 +186,19 @@ class LineTransport(Protocol):
 _EOF = object()
 
 
+def _next_line(lines: queue.Queue, timeout_s: float) -> str | None:
+    """The next line a reader thread queued (None on timeout); TransportClosed after its EOF mark,
+    which stays queued so later reads are closed too."""
+    try:
+        item = lines.get(timeout=max(timeout_s, 0.0))
+    except queue.Empty:
+        return None
+    if item is _EOF:
+        lines.put(_EOF)
+        raise TransportClosed()
+    return item
+
+
 class ProcessTransport:
     """A flight program as a subprocess on pipes; its stdout lines and stderr tail are read by two
     daemon threads so that every wait has a timeout."""
@@ -226,14 +239,7 @@ class ProcessTransport:
             raise TransportClosed() from None
 
     def recv(self, timeout_s: float) -> str | None:
-        try:
-            item = self._lines.get(timeout=max(timeout_s, 0.0))
-        except queue.Empty:
-            return None
-        if item is _EOF:
-            self._lines.put(_EOF)  # stay closed for later reads
-            raise TransportClosed()
-        return item
+        return _next_line(self._lines, timeout_s)
 
     def close(self, grace_s: float = 1.0) -> int | None:
         if not self._closed:
@@ -326,14 +332,7 @@ class SerialTransport:
             raise TransportClosed() from None
 
     def recv(self, timeout_s: float) -> str | None:
-        try:
-            item = self._lines.get(timeout=max(timeout_s, 0.0))
-        except queue.Empty:
-            return None
-        if item is _EOF:
-            self._lines.put(_EOF)
-            raise TransportClosed()
-        return item
+        return _next_line(self._lines, timeout_s)
 
     def close(self, grace_s: float = 1.0) -> int | None:
         self._stop.set()

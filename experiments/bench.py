@@ -71,9 +71,9 @@ def run_bench(
 ) -> dict[str, Any]:
     from experiments.cli_tune import scenario_path
     from rocket_env.config import load_rocket
-    from rocket_env.control import SeedPID
     from rocket_env.envs.rollout import rollout
     from rocket_env.envs.scenarios import load_scenarios
+    from rocket_env.flight_computer.controllers import SeedPID
     from tuners.lqr import design_lqr
     from tuners.robust import design_robust
     from tuners.tune import SEED_EXAMPLE, tune, write_result

@@ -21,7 +21,7 @@ from rocket_env.jsonio import finite_json
 _DEG_SUFFIXES = (("_rad_s", "_deg_s"), ("_rad", "_deg"))
 
 
-def _to_edge_units(name: str, values: np.ndarray) -> tuple[str, np.ndarray]:
+def to_edge_units(name: str, values: np.ndarray) -> tuple[str, np.ndarray]:
     """Channel name and values with radians converted to degrees (the one conversion at the edge)."""
     for si, edge in _DEG_SUFFIXES:
         if name.endswith(si):
@@ -29,7 +29,6 @@ def _to_edge_units(name: str, values: np.ndarray) -> tuple[str, np.ndarray]:
     return name, values
 
 
-_finite_json = finite_json  # the name the sub-command modules import
 
 
 # --- fly -----------------------------------------------------------------------------------------
@@ -55,9 +54,11 @@ def _controller_overrides(args: argparse.Namespace) -> list[str]:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     from rocket_env.config import parse_setpoint
-    from rocket_env.control import SeedPID
-    from rocket_env.physics.model import P_STATIC_CP, build_model, static_margin_calibers
-    from rocket_env.sim import LOG_CHANNELS, simulate
+    from rocket_env.flight_computer.controllers import SeedPID
+    from rocket_env.physics.model import build_model, static_margin_calibers
+    from rocket_env.physics.params import P_STATIC_CP
+    from rocket_env.sim import simulate
+    from rocket_env.sim.state import LOG_CHANNELS
 
     rocket = load_rocket(args.rocket, list(args.set or []) + _controller_overrides(args))
     model = build_model(rocket)
@@ -68,7 +69,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     margin = static_margin_calibers(model)
     series: dict[str, np.ndarray] = {}
     for name in LOG_CHANNELS:
-        key, vals = _to_edge_units(name, flight.channel(name, 0))
+        key, vals = to_edge_units(name, flight.channel(name, 0))
         series[key] = vals
     series["setpoint_deg"] = np.degrees(setpoint.at(series["t_s"]))
 
@@ -104,7 +105,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if args.json:
         doc = dict(out, series={k: v.tolist() for k, v in series.items()})
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(_finite_json(doc), indent=1))
+        Path(args.json).write_text(json.dumps(finite_json(doc), indent=1))
         print(f"json        : {args.json}")
     if args.plot != "none":
         from experiments.plots import plot_flight

@@ -9,17 +9,8 @@ import argparse
 import json
 import math
 from pathlib import Path
-from typing import Any
 
-
-def _finite_json(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite_json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite_json(v) for v in obj]
-    return obj
+from rocket_env.jsonio import finite_json
 
 
 def _seed_list(text: str) -> list[int]:
@@ -70,7 +61,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
           f"{res['failure_rate']:.3g}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(_finite_json(res), indent=1))
+        Path(args.json).write_text(json.dumps(finite_json(res), indent=1))
         print(f"json        : {args.json}")
     return 0
 

@@ -24,8 +24,8 @@ def _fmt_poles(values) -> str:
 
 def _controller(args: argparse.Namespace, rocket):
     """(name, controller object, loop builder) from the flags."""
-    from rocket_env.control import SeedPID
-    from rocket_env.loops import pid_loop, state_feedback_loop
+    from rocket_env.flight_computer.controllers import SeedPID
+    from rocket_env.linear.loops import pid_loop, state_feedback_loop
 
     if args.lqr or args.robust:
         if args.lqr:
@@ -50,10 +50,16 @@ def _controller(args: argparse.Namespace, rocket):
 
 
 def cmd_linearize(args: argparse.Namespace) -> int:
-    from experiments.cli import _finite_json
     from rocket_env.config import load_rocket
-    from rocket_env.linear_rocket import burn_times, linear_model, tilt_response
-    from rocket_env.margins import loop_margins, plot_bode, plot_nyquist, plot_root_locus, sample_rate_check
+    from rocket_env.jsonio import finite_json
+    from rocket_env.linear.margins import (
+        loop_margins,
+        plot_bode,
+        plot_nyquist,
+        plot_root_locus,
+        sample_rate_check,
+    )
+    from rocket_env.linear.rocket_model import burn_times, linear_model, tilt_response
 
     rocket = load_rocket(args.rocket, args.set)
     if not (math.isfinite(args.t) and args.t >= 0.0):
@@ -127,7 +133,7 @@ def cmd_linearize(args: argparse.Namespace) -> int:
             "tilt_check": {k2: v.tolist() for k2, v in check.items()},
         }
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(_finite_json(doc), indent=1, default=str))
+        Path(args.json).write_text(json.dumps(finite_json(doc), indent=1, default=str))
         print(f"json: {args.json}")
     return 0
 

@@ -50,16 +50,16 @@ class _SitlParser(argparse.ArgumentParser):
 
 def _flight_doc(rocket, model, flight, seed: int | None, stop_reason: str) -> tuple[dict[str, Any], dict]:
     """The summary and series exactly as ``fly --json`` writes them (keys, units, order)."""
-    from experiments.cli import _to_edge_units
+    from experiments.cli import to_edge_units
     from rocket_env.config import parse_setpoint
     from rocket_env.physics.model import static_margin_calibers
-    from rocket_env.sim import LOG_CHANNELS
+    from rocket_env.sim.state import LOG_CHANNELS
 
     summary = flight.summary(0)
     setpoint = parse_setpoint(rocket.controller.setpoint)
     series: dict[str, np.ndarray] = {}
     for name in LOG_CHANNELS:
-        key, vals = _to_edge_units(name, flight.channel(name, 0))
+        key, vals = to_edge_units(name, flight.channel(name, 0))
         series[key] = vals
     series["setpoint_deg"] = np.degrees(setpoint.at(series["t_s"]))
     out = {
@@ -89,7 +89,7 @@ def _sitl_section(res, error: str | None) -> dict[str, Any]:
 
 
 def _write_json(path: str, res, seed: int | None, error: str | None) -> None:
-    from experiments.cli import _finite_json
+    from rocket_env.jsonio import finite_json
     from rocket_env.physics.model import build_model
 
     doc: dict[str, Any] = {}
@@ -101,7 +101,7 @@ def _write_json(path: str, res, seed: int | None, error: str | None) -> None:
                "stop_reason": res.stop_reason, "series": {}}
     doc["sitl"] = _sitl_section(res, error)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(_finite_json(doc), indent=1))
+    Path(path).write_text(json.dumps(finite_json(doc), indent=1))
 
 
 def _print_flight(res) -> None:
@@ -126,7 +126,9 @@ def _check_nonneg(name: str, value: float | None) -> float:
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
-    from rocket_env.sitl import SensorNoise, SerialTransport, SitlError, run_sitl
+    from rocket_env.sitl.protocol import SensorNoise, SitlError
+    from rocket_env.sitl.runner import run_sitl
+    from rocket_env.sitl.transports import SerialTransport
 
     rocket = load_rocket(args.rocket, list(args.set or []))
     sources = [bool(args.program), args.python is not None, args.serial is not None]
@@ -145,7 +147,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         altitude_sd_m=_check_nonneg("--noise-alt", args.noise_alt),
     )
     if args.python is not None:
-        from rocket_env.sitl_python import load_flight_module
+        from rocket_env.sitl.python_flight import load_flight_module
 
         program: Any = load_flight_module(args.python)
     elif args.serial is not None:
@@ -191,7 +193,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from rocket_env.flight_code import export_flight_code, load_gains
+    from rocket_env.sitl.export import export_flight_code, load_gains
 
     gains, rocket_ref, overrides = (None, None, [])
     source = "the rocket file's [controller]"

@@ -18,8 +18,10 @@ FLOOR_BATCH = 600_000
 def _kernel_rate(n: int, parallel: bool, n_sub: int, reps: int, t_start_s: float = 0.2) -> float:
     """Rocket-substeps per second of the compiled kernel on the default rocket in powered flight."""
     from rocket_env.config import load_rocket
-    from rocket_env.physics.model import P_WIND, build_model
-    from rocket_env.sim import N_EVENTS, N_LOG, advance_parallel, advance_serial, initial_states
+    from rocket_env.physics.model import build_model
+    from rocket_env.physics.params import P_WIND
+    from rocket_env.sim.kernel import advance_parallel, advance_serial
+    from rocket_env.sim.state import N_EVENTS, N_LOG, initial_states
 
     model = build_model(load_rocket(None))
     p = model.batch_params(n, theta0_rad=np.linspace(-0.02, 0.02, n))
@@ -44,7 +46,7 @@ def _kernel_rate(n: int, parallel: bool, n_sub: int, reps: int, t_start_s: float
 _STARTUP = (
     "import time, sys; t0 = time.perf_counter()\n"
     "from rocket_env.config import load_rocket\n"
-    "from rocket_env.control import SeedPID\n"
+    "from rocket_env.flight_computer.controllers import SeedPID\n"
     "from rocket_env.sim import simulate\n"
     "import numpy as np\n"
     "r = load_rocket(None)\n"

@@ -36,8 +36,8 @@ TRAIN_SEEDS = list(range(32))  # PID grid search; the held-out seeds start at 10
 def grid_tune_pid(task: Any, seeds: list[int] = TRAIN_SEEDS) -> dict[str, Any]:
     """The grid point of (kp, ki, kd) with the lowest mean cost on ``seeds`` (all candidates x seeds
     in one batched rollout, per-row gains)."""
-    from rocket_env.control import SeedPID
     from rocket_env.envs.rollout import rollout
+    from rocket_env.flight_computer.controllers import SeedPID
 
     cands = list(itertools.product(GRID["kp"], GRID["ki"], GRID["kd"]))
     n = len(seeds)
@@ -69,9 +69,9 @@ def run_benchmark(timesteps: int = 1_000_000, out: str | Path = "out/rl_benchmar
     from agents.evaluate import default_scenarios, evaluate_controller, held_out_seeds
     from agents.policy import PolicyController
     from agents.train import train
-    from rocket_env.control import SeedPID
     from rocket_env.envs.registration import ENV_KWARGS
     from rocket_env.envs.task import make_task
+    from rocket_env.flight_computer.controllers import SeedPID
 
     t_start = time.time()
     out = Path(out)

@@ -22,7 +22,7 @@ from rocket_env.config import (
     parse_setpoint,
     rocket_from_dict,
 )
-from rocket_env.motor import BUILTIN_MOTOR_DIR
+from rocket_env.config.motor import BUILTIN_MOTOR_DIR
 
 TVC = (ROCKETS_DIR / "tvc.toml").read_text(encoding="utf-8")
 ACTIVE = (ROCKETS_DIR / "active_fins.toml").read_text(encoding="utf-8")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rocket_env.config import load_rocket
-from rocket_env.control import SeedPID, canards_ahead_of_cg
+from rocket_env.flight_computer.controllers import SeedPID, canards_ahead_of_cg
 
 DMAX = math.radians(10)
 

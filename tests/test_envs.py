@@ -15,10 +15,10 @@ from gymnasium.vector import AutoresetMode
 
 import rocket_env  # noqa: F401  (registers the ids)
 from rocket_env.config import load_rocket
-from rocket_env.control import SeedPID
-from rocket_env.cost import COST_COMPONENTS, CostWeights, trajectory_cost
 from rocket_env.envs import ENV_IDS, RocketEnv, RocketSB3VecEnv, RocketVectorEnv
 from rocket_env.envs.core import OBS_NAMES
+from rocket_env.envs.cost import COST_COMPONENTS, CostWeights, trajectory_cost
+from rocket_env.flight_computer.controllers import SeedPID
 from rocket_env.sim import Observation, simulate
 
 SHORT = dict(max_time_s=0.4)  # 40-step episodes, so autoresets happen within a test
@@ -298,7 +298,7 @@ def test_sensor_noise_has_the_stated_sd():
 def test_randomisation_draws_from_the_stated_ranges():
     env = RocketEnv(randomize={"mass_scale": (0.9, 1.1), "thrust_scale": (0.8, 0.8), "cg_offset_m": (-0.02, 0.02)},
                     wind_speed_m_s=(1.0, 3.0))
-    from rocket_env.physics.model import P_CG0, P_M0, P_THRUST_SCALE, P_WIND
+    from rocket_env.physics.params import P_CG0, P_M0, P_THRUST_SCALE, P_WIND
 
     base = env.task.model.params
     masses, winds = [], []

@@ -13,8 +13,8 @@ import pytest
 from scipy.linalg import solve_discrete_are
 
 from rocket_env.config import load_rocket
-from rocket_env.control import SeedPID
-from rocket_env.estimators import (
+from rocket_env.flight_computer.controllers import SeedPID
+from rocket_env.flight_computer.estimators import (
     EST_COMPLEMENTARY,
     EST_GYRO,
     EST_KALMAN,
@@ -42,7 +42,7 @@ from rocket_env.estimators import (
     observer_gain,
     wrap_angle,
 )
-from rocket_env.sensors import MPU6050_BMP280, Sensors, SensorSpec
+from rocket_env.flight_computer.sensors import MPU6050_BMP280, Sensors, SensorSpec
 from rocket_env.sim import simulate
 
 DT = 0.01

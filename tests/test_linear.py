@@ -1,4 +1,4 @@
-"""rocket_env.linear: trim, numerical linearisation, ZOH discretisation.
+"""rocket_env.linear.numerical: trim, numerical linearisation, ZOH discretisation.
 
 Reference vectors from ../shared/reference/seed-003-simulation-tools.md (transport aircraft, §4.1/4.2;
 T2 Table 3.6-1, T3, T4 Example 3.7-1, T5 Example 3.8-5; algorithms §1.6 trim, §1.7 LINZE, pitfalls 8
@@ -17,7 +17,7 @@ import scipy.linalg
 import scipy.signal
 from fixtures.transport import CBAR, CDCLS, CLA, CMADOT, IYY, MASS, RTOD, S, adc, transp
 
-from rocket_env.linear import LinearModel, discretize_zoh, linearize, poles, trim
+from rocket_env.linear.numerical import LinearModel, discretize_zoh, linearize, poles, trim
 
 
 def half_unit(printed: str) -> float:

@@ -11,14 +11,14 @@ from scipy.signal import cont2discrete
 
 from experiments.cli import main
 from rocket_env.config import load_rocket
-from rocket_env.control import SeedPID, StateFeedbackController
-from rocket_env.cost import CostWeights
+from rocket_env.envs.cost import CostWeights
 from rocket_env.envs.registration import ENV_KWARGS
 from rocket_env.envs.rollout import rollout
 from rocket_env.envs.task import make_task
-from rocket_env.linear_rocket import linear_model, tilt_response
-from rocket_env.loops import pid_loop, state_feedback_loop
-from rocket_env.margins import loop_margins
+from rocket_env.flight_computer.controllers import SeedPID, StateFeedbackController
+from rocket_env.linear.loops import pid_loop, state_feedback_loop
+from rocket_env.linear.margins import loop_margins
+from rocket_env.linear.rocket_model import linear_model, tilt_response
 from rocket_env.physics.constants import G0
 from rocket_env.sim import Observation
 from tuners.lqr import design_lqr, dlqr, lqr_weights

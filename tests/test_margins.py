@@ -1,4 +1,4 @@
-"""rocket_env.margins: Nyquist-based stability margins of LTI loops (issue 4).
+"""rocket_env.linear.margins: Nyquist-based stability margins of LTI loops (issue 4).
 
 Reference vectors: ../shared/reference/seed-002-control-estimation.md §2.5 (TV-24, TV-29, TV-30, TV-31, with
 errata 23 and 31), seed-003-simulation-tools.md T14 (Ex. 3.9-1, 3.9-4, 3.9-5, 3.9-6) and
@@ -15,7 +15,7 @@ import control
 import numpy as np
 import pytest
 
-from rocket_env.margins import (
+from rocket_env.linear.margins import (
     Margins,
     loop_margins,
     margins_across,

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rocket_env.motor import (
+from rocket_env.config.motor import (
     BUILTIN_MOTOR_DIR,
     Motor,
     MotorFileError,

@@ -1,4 +1,4 @@
-"""The 2-D pitch-plane renderer (rocket_env.render): geometry, frame contents, video files, human viewer."""
+"""The 2-D pitch-plane renderer (rocket_env.envs.drawing): geometry, frame contents, video files, human viewer."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from PIL import Image
 
 from rocket_env import render
 from rocket_env.config import load_rocket
-from rocket_env.render import (
+from rocket_env.envs.drawing import (
     ROCKET_FRACTION,
     FrameState,
     HumanViewer,

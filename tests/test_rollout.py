@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from rocket_env.control import SeedPID
 from rocket_env.envs import RocketEnv
 from rocket_env.envs.registration import ENV_KWARGS
 from rocket_env.envs.rollout import rollout, step_response_metrics
 from rocket_env.envs.task import make_task
+from rocket_env.flight_computer.controllers import SeedPID
 from rocket_env.sim import Observation
 
 TRACK = dict(ENV_KWARGS["TVCTrack-v0"], gyro_noise_sd_rad_s=0.01, max_time_s=1.5)

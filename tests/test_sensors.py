@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 
 from rocket_env.config import load_rocket
-from rocket_env.envs.core import _sense
-from rocket_env.physics.model import build_model
-from rocket_env.sensors import (
+from rocket_env.envs.core import sense
+from rocket_env.flight_computer.sensors import (
     IDEAL,
     MPU6050_BMP280,
     MPU6050_BMP280_NEO6M,
@@ -20,7 +19,9 @@ from rocket_env.sensors import (
     sensor_spec,
     specific_force_from_acceleration,
 )
-from rocket_env.sim import S_Q, initial_states, simulate
+from rocket_env.physics.model import build_model
+from rocket_env.sim import simulate
+from rocket_env.sim.state import S_Q, initial_states
 
 CALM = ["environment.wind_speed=0", "environment.gust_sd=0"]
 
@@ -59,7 +60,7 @@ def test_in_flight_the_truth_is_the_env_cores_sense_and_thrust_reads_positive(mo
     m = model
     h = np.empty(4)
     for i in range(2):
-        _sense(st[i], p[i], gusts[i], 1.0, np.zeros(4), np.zeros(4), 0.0, m.components, m.fins, m.pitch_damping,
+        sense(st[i], p[i], gusts[i], 1.0, np.zeros(4), np.zeros(4), 0.0, m.components, m.fins, m.pitch_damping,
                m.motor_t, m.motor_f, m.motor_impulse, m.cd_mach, h)
         assert r["gyro_rad_s"][i] == h[1] == st[i, S_Q]
         assert r["accel_x_g"][i] == pytest.approx(h[2], abs=1e-12)

@@ -10,10 +10,12 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from rocket_env.config import load_rocket
-from rocket_env.control import SeedPID
+from rocket_env.flight_computer.controllers import SeedPID
 from rocket_env.physics.dynamics import aerodynamics
-from rocket_env.physics.model import P_AREF, build_model, static_margin_calibers
-from rocket_env.sim import E_APOGEE, E_BURNOUT, E_CRASH, E_MACH, E_NONFINITE, E_TUMBLE, simulate
+from rocket_env.physics.model import build_model, static_margin_calibers
+from rocket_env.physics.params import P_AREF
+from rocket_env.sim import simulate
+from rocket_env.sim.state import E_APOGEE, E_BURNOUT, E_CRASH, E_MACH, E_NONFINITE, E_TUMBLE
 
 CALM = ["environment.wind_speed=0", "environment.gust_sd=0", "actuator.misalignment=0"]
 

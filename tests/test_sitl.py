@@ -22,11 +22,13 @@ import pytest
 
 from experiments.cli import main
 from rocket_env.config import load_rocket
-from rocket_env.control import SeedPID
-from rocket_env.flight_code import GainsFileError, export_flight_code, load_gains, validate_gains
+from rocket_env.flight_computer.controllers import SeedPID
 from rocket_env.sim import simulate
-from rocket_env.sitl import SensorNoise, SerialTransport, SitlError, run_sitl
-from rocket_env.sitl_python import FlightAPI, SeedPIDFlight
+from rocket_env.sitl.export import GainsFileError, export_flight_code, load_gains, validate_gains
+from rocket_env.sitl.protocol import SensorNoise, SitlError
+from rocket_env.sitl.python_flight import FlightAPI, SeedPIDFlight
+from rocket_env.sitl.runner import run_sitl
+from rocket_env.sitl.transports import SerialTransport
 
 CC = shutil.which("cc") or shutil.which("gcc")
 CXX = shutil.which("c++") or shutil.which("g++")

@@ -1,6 +1,6 @@
 """Discrete LQR baseline on the rocket's own linear models, scheduled along the burn (issue 4).
 
-The weights are the shared cost's (:mod:`rocket_env.cost`): per flight-computer period the env
+The weights are the shared cost's (:mod:`rocket_env.envs.cost`): per flight-computer period the env
 charges dt (w_att e^2 + w_rate Q^2 + w_act (u/u_max)^2), so the discrete LQR takes exactly
 Q_d = dt diag(w_att, w_rate, 0, ...) on the state and R_d = dt w_act / u_max^2 on the command;
 the LQR optimises the same yardstick every other controller is scored by. Optional integral
@@ -8,7 +8,7 @@ action on the attitude error (weight ``integral_weight`` per rad^2 s^2 per secon
 
 What the controller measures: theta (the flight computer's attitude estimate) and Q (gyro), and
 the clock; the airspeed w and the servo states come from a steady-state Kalman observer on the
-same model (:class:`rocket_env.control.StateFeedbackController`), never from the simulator.
+same model (:class:`rocket_env.flight_computer.controllers.StateFeedbackController`), never from the simulator.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from rocket_env.config import Rocket
-from rocket_env.control import StateFeedbackController
-from rocket_env.cost import CostWeights
-from rocket_env.linear_rocket import RocketLinearModel, burn_times, linear_model, nominal_rocket
+from rocket_env.envs.cost import CostWeights
+from rocket_env.flight_computer.controllers import StateFeedbackController
+from rocket_env.linear.rocket_model import RocketLinearModel, burn_times, linear_model, nominal_rocket
 from rocket_env.physics.model import build_model
 
 # Observer noise model (per controller period): what the Kalman gain is designed for.

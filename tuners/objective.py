@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rocket_env.config import Rocket
-from rocket_env.control import SeedPID
 from rocket_env.envs.rollout import Rollout, rollout
 from rocket_env.envs.scenarios import ScenarioSet
+from rocket_env.flight_computer.controllers import SeedPID
 
 PARAMS = ("kp", "ki", "kd", "k_damping")
 CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad", "min_phase_margin_deg",
@@ -179,9 +179,9 @@ class Objective:
 
     def margins(self, x: np.ndarray, n_times: int = 6) -> list[dict]:
         """PM / GM of the candidate PID on the rocket's linear models along the burn."""
-        from rocket_env.linear_rocket import burn_times, linear_model
-        from rocket_env.loops import pid_loop
-        from rocket_env.margins import loop_margins
+        from rocket_env.linear.loops import pid_loop
+        from rocket_env.linear.margins import loop_margins
+        from rocket_env.linear.rocket_model import burn_times, linear_model
 
         if self._margin_models is None:
             times = burn_times(self.rocket, n_times, margin_s=0.3)

@@ -1,6 +1,6 @@
 """Robust state feedback from LMIs (cvxpy): one gain for a whole polytope of rocket models (issue 4).
 
-The polytope's vertices are the rocket's discrete linear models (:mod:`rocket_env.linear_rocket`)
+The polytope's vertices are the rocket's discrete linear models (:mod:`rocket_env.linear.rocket_model`)
 at the extremes of mass, inertia, CG, thrust and speed, at one or more times of the burn (by
 default mid-burn, with the speed axis spanning 0.5x-1.5x: one common Lyapunov function from the
 first tenths of a second at walking pace to burnout at 40 m/s does not exist at any useful decay
@@ -16,7 +16,8 @@ of the vertices, not only at them):
   >= 0 for each initial state x0 of interest; minimising gamma bounds the shared cost's quadratic
   part (Q_d, R_d of :func:`tuners.lqr.lqr_weights`) from x0 by gamma on every model of the hull.
 
-The gain is flown with the same observer as the LQR (:class:`rocket_env.control.StateFeedbackController`).
+The gain is flown with the same observer as the LQR
+(:class:`rocket_env.flight_computer.controllers.StateFeedbackController`).
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ from typing import Any
 import numpy as np
 
 from rocket_env.config import Rocket
-from rocket_env.cost import CostWeights
-from rocket_env.linear_rocket import linear_model, nominal_rocket, operating_point
+from rocket_env.envs.cost import CostWeights
+from rocket_env.linear.rocket_model import linear_model, nominal_rocket, operating_point
 from rocket_env.physics.model import build_model
 from tuners.lqr import Schedule, kalman_gain, lqr_weights
 
@@ -230,7 +231,7 @@ def design_robust(
 
 
 def verts_names(rocket: Rocket, servo_delay: bool) -> tuple[str, ...]:
-    from rocket_env.linear_rocket import PADE_STATE, STATE_NAMES
+    from rocket_env.linear.rocket_model import PADE_STATE, STATE_NAMES
 
     return STATE_NAMES + ((PADE_STATE,) if servo_delay else ())
 

@@ -3,7 +3,7 @@
 A step of row i: clip the action to [-1, 1], command the actuator a x delta_max (mount or fin
 angle, before the reduction), advance the rocket by the period's physics substeps with the servo
 latch exactly as :func:`rocket_env.sim.simulate` flies it, then take the flight computer's sensor
-sample, build the observation, the shared cost (:mod:`rocket_env.cost`) and the end flags. The
+sample, build the observation, the shared cost (:mod:`rocket_env.envs.cost`) and the end flags. The
 scalar env is this core with N = 1; the vector env and the SB3 adapter use it with N rows, so all
 three are the same numbers.
 """
@@ -15,13 +15,14 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from rocket_env.cost import N_COST, failure_cost, stage_cost
+from rocket_env.envs.cost import N_COST, failure_cost, stage_cost
 from rocket_env.envs.task import Task, draw_episode, gust_samples
-from rocket_env.estimators import N_EST_STATE, estimator_init, estimator_rate, estimator_step
+from rocket_env.flight_computer.estimators import N_EST_STATE, estimator_init, estimator_rate, estimator_step
 from rocket_env.physics.constants import G0
 from rocket_env.physics.dynamics import forces, motor_state
-from rocket_env.physics.model import P_DMAX, P_G, P_IGN_DELAY, P_RAIL_ANGLE, P_WIND
-from rocket_env.sim import (
+from rocket_env.physics.params import P_DMAX, P_G, P_IGN_DELAY, P_RAIL_ANGLE, P_WIND
+from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, actuator_angle, advance_rocket, wind_at
+from rocket_env.sim.state import (
     E_APOGEE,
     E_CRASH,
     E_NONFINITE,
@@ -29,7 +30,6 @@ from rocket_env.sim import (
     INTEGRATORS,
     N_EVENTS,
     N_STATE,
-    PARALLEL_MIN_BATCH,
     S_ACTIVE,
     S_ONPAD,
     S_ONRAIL,
@@ -39,9 +39,6 @@ from rocket_env.sim import (
     S_VZ,
     S_X,
     S_Z,
-    _actuator_angle,
-    _advance_rocket,
-    _wind_at,
     initial_states,
 )
 
@@ -95,14 +92,14 @@ def setpoint_at(kind: float, value: float, t0: float, t: float) -> tuple[float, 
 
 
 @njit(cache=True)
-def _sense(st, p, gust, t, nz, sd, bias, comps, fins, mq, mt, mf, mi, cdm, h):
+def sense(st, p, gust, t, nz, sd, bias, comps, fins, mq, mt, mf, mi, cdm, h):
     """The flight computer's sample at time t into h: (attitude rad, gyro rad/s, accel x g, accel z g).
 
     Accelerometer: specific force (a - g_B)/g0 on the body axes (S0-SITL-1); both saturate at
     their full scale. The attitude is the true angle plus white noise until the estimators of
     issue 8 replace it."""
-    act = _actuator_angle(st, p)
-    w_total = _wind_at(t, p, gust, p[P_WIND])
+    act = actuator_angle(st, p)
+    w_total = wind_at(t, p, gust, p[P_WIND])
     r = forces(t, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, w_total, st[S_ONPAD] > 0.0,
                st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
     g = p[P_G]
@@ -121,7 +118,7 @@ def _observe(st, p, p_nom, gust, ep, noise, sd, hist, est, est_p, tick, first, c
     sees only the delayed gyro and accelerometer samples), error integral and the observation row."""
     t = tick * cf[CF_NSUB] * cf[CF_DT]
     k = min(tick, noise.shape[0] - 1)
-    _sense(st, p, gust, t, noise[k], sd, ep[EP_BIAS], comps, fins, mq, mt, mf, mi, cdm, h)
+    sense(st, p, gust, t, noise[k], sd, ep[EP_BIAS], comps, fins, mq, mt, mf, mi, cdm, h)
     n_ring = hist.shape[0]
     if first:
         for j in range(n_ring):
@@ -175,7 +172,7 @@ def _step_row(st, p, p_nom, gust, ev, ep, noise, sd, hist, est, est_p, a, obs, o
     tick = int(ep[EP_TICK])
     n_sub = int(cf[CF_NSUB])
     if st[S_ACTIVE] > 0.0:
-        _advance_rocket(st, p, gust, a * p[P_DMAX], tick * n_sub, n_sub, cf[CF_DT], int(cf[CF_INTEG]), p[P_WIND],
+        advance_rocket(st, p, gust, a * p[P_DMAX], tick * n_sub, n_sub, cf[CF_DT], int(cf[CF_INTEG]), p[P_WIND],
                         comps, fins, mq, mt, mf, mi, cdm, ev, y, prev, True, cf[CF_APOGEE] > 0.0)
     tick += 1
     ep[EP_TICK] = tick
@@ -211,9 +208,9 @@ def _true_state(st, p, gust, t, sp, out):
     out[OUT_TH] = st[S_TH]
     out[OUT_Q] = st[S_Q]
     out[OUT_SP] = sp
-    out[OUT_ACT] = _actuator_angle(st, p)
+    out[OUT_ACT] = actuator_angle(st, p)
     out[OUT_ALT] = st[S_X]
-    out[OUT_V] = math.hypot(st[S_VX], st[S_VZ] - _wind_at(t, p, gust, p[P_WIND]))
+    out[OUT_V] = math.hypot(st[S_VX], st[S_VZ] - wind_at(t, p, gust, p[P_WIND]))
 
 
 @njit(cache=True)

@@ -1,6 +1,6 @@
 """From the env core's state to frames (rgb_array / human) and episode videos (GIF / MP4).
 
-The drawing itself is :mod:`rocket_env.render`; this module computes what it draws from the same
+The drawing itself is :mod:`rocket_env.envs.drawing`; this module computes what it draws from the same
 compiled force model the simulator integrates: CG, CP, thrust and the total normal force with its
 point of application (S0-GFX-1).
 """
@@ -15,18 +15,19 @@ from typing import Any
 import numpy as np
 
 from rocket_env.envs.core import CF_DT, CF_NSUB, EP_TICK, OBS_NAMES, OUT_SP, RocketBatch
+from rocket_env.envs.drawing import FrameState, HumanViewer, draw_frame, rocket_outline, write_video
 from rocket_env.physics.dynamics import forces
-from rocket_env.physics.model import MODE_FIN, P_AREF, P_MISALIGN, P_MODE, P_WIND, P_XT
-from rocket_env.render import FrameState, HumanViewer, draw_frame, rocket_outline, write_video
-from rocket_env.sim import S_ONPAD, S_ONRAIL, S_Q, S_TH, S_VX, S_VZ, S_X, S_Z, _actuator_angle, _wind_at
+from rocket_env.physics.params import MODE_FIN, P_AREF, P_MISALIGN, P_MODE, P_WIND, P_XT
+from rocket_env.sim.kernel import actuator_angle, wind_at
+from rocket_env.sim.state import S_ONPAD, S_ONRAIL, S_Q, S_TH, S_VX, S_VZ, S_X, S_Z
 
 
 def frame_state(batch: RocketBatch, i: int) -> FrameState:
     """What the renderer draws for row ``i`` of the batch, at the row's current time."""
     st, p = batch.states[i], batch.params[i]
     t = batch.ep[i, EP_TICK] * batch.cf[CF_NSUB] * batch.cf[CF_DT]
-    act = float(_actuator_angle(st, p))
-    wind = float(_wind_at(t, p, batch.gusts[i], p[P_WIND]))
+    act = float(actuator_angle(st, p))
+    wind = float(wind_at(t, p, batch.gusts[i], p[P_WIND]))
     m = batch.model
     r = forces(t, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, wind, st[S_ONPAD] > 0.0,
                st[S_ONRAIL] > 0.0, p, m.components, m.fins, m.pitch_damping, m.motor_t, m.motor_f, m.motor_impulse,

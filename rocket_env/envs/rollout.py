@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from gymnasium.utils import seeding
 
-from rocket_env.cost import COST_COMPONENTS, N_COST
 from rocket_env.envs.core import (
     EP_COST,
     EP_FAILED,
@@ -34,9 +33,11 @@ from rocket_env.envs.core import (
     OUT_TH,
     RocketBatch,
 )
+from rocket_env.envs.cost import COST_COMPONENTS, N_COST
 from rocket_env.envs.task import Task
-from rocket_env.physics.model import P_DMAX
-from rocket_env.sim import EVENT_NAMES, Controller, Observation
+from rocket_env.physics.params import P_DMAX
+from rocket_env.sim import Controller, Observation
+from rocket_env.sim.state import EVENT_NAMES
 
 SATURATION_FRACTION = 0.999  # |a| at or above this fraction of full travel counts as saturated
 SETTLING_BAND = 0.05  # settling: within 5 % of the step (S0 conventions for step metrics)

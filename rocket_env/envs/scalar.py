@@ -50,7 +50,7 @@ class RocketEnv(gym.Env):
 
     ## Rewards
 
-    ``reward = -cost`` of the shared cost (:mod:`rocket_env.cost`): attitude error, pitch rate,
+    ``reward = -cost`` of the shared cost (:mod:`rocket_env.envs.cost`): attitude error, pitch rate,
     actuator use and change, and a bounded failure penalty on tumble, crash or non-finite state.
     ``info`` holds the components (``cost_attitude``, ``cost_rate``, ``cost_actuator``,
     ``cost_actuator_rate``, ``cost_failure``), their sum ``cost``, the running ``episode_cost``,

@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 
 from rocket_env.config import Rocket, Setpoint, load_rocket, parse_setpoint, with_changes
-from rocket_env.cost import CostWeights
-from rocket_env.physics.model import (
+from rocket_env.envs.cost import CostWeights
+from rocket_env.physics.model import RocketModel, build_model
+from rocket_env.physics.params import (
     P_CG0,
     P_CG1,
     P_GUST_PERIOD,
@@ -32,8 +33,6 @@ from rocket_env.physics.model import (
     P_THETA0,
     P_THRUST_SCALE,
     P_WIND,
-    RocketModel,
-    build_model,
 )
 
 TASKS = ("hold", "track")
@@ -93,7 +92,7 @@ class Task:
     sensor_latency_steps: int
     cost_weights: CostWeights
     model: RocketModel = field(repr=False, compare=False)
-    estimator: int = 0  # rocket_env.estimators EST_*: 0 = the true attitude (+ attitude noise)
+    estimator: int = 0  # rocket_env.flight_computer.estimators EST_*: 0 = the true attitude (+ attitude noise)
     estimator_params: np.ndarray = field(default_factory=lambda: np.zeros(12), repr=False, compare=False)
 
     @property
@@ -202,7 +201,7 @@ def make_task(
     per flight-computer sample; the gyro bias is drawn once per episode; ``sensor_latency_steps``
     delays every sensed value by whole controller periods. ``attitude_estimator``: where the
     flight computer's attitude comes from: ``"true"`` (the true pitch angle + attitude noise),
-    or an estimator fed only by the sensed gyro and accelerometer (:mod:`rocket_env.estimators`:
+    or an estimator fed only by the sensed gyro and accelerometer (:mod:`rocket_env.flight_computer.estimators`:
     ``"gyro"`` integration, ``"complementary"``, ``"kalman"``); ``estimator_params`` replaces its
     default parameter row. With an estimator the observation's gyro is its bias-corrected rate.
     """
@@ -274,7 +273,7 @@ def make_task(
     if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or not 0 <= latency <= 100:
         raise ValueError(f"sensor_latency_steps = {latency!r}; allowed: an integer in [0, 100]")
     t_max = sim.duration_s if max_time_s is None else _positive("max_time_s", max_time_s)
-    from rocket_env.estimators import N_EST_PARAM, default_params, estimator_code
+    from rocket_env.flight_computer.estimators import N_EST_PARAM, default_params, estimator_code
 
     try:
         est_kind = estimator_code(attitude_estimator)
@@ -286,7 +285,7 @@ def make_task(
         est_row = np.asarray(estimator_params, dtype=float).reshape(-1)
         if est_row.shape != (N_EST_PARAM,) or not np.all(np.isfinite(est_row)):
             raise ValueError(f"estimator_params: shape {est_row.shape}; allowed: {N_EST_PARAM} finite numbers "
-                             "(build them with rocket_env.estimators.*_params)")
+                             "(build them with rocket_env.flight_computer.estimators.*_params)")
     return Task(
         name=name, rocket=r, task=task, setpoint=sp, setpoint_kinds=kinds,
         setpoint_step_rad=_range("setpoint_step_rad", setpoint_step_rad, 0.0, math.pi),

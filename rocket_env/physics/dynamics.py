@@ -18,7 +18,7 @@ from rocket_env.physics.body import barrowman_cn, galejs_cn, split_component
 from rocket_env.physics.constants import MACH_FLOOR, V2_EPS
 from rocket_env.physics.drag import AXIAL_FACTOR, AXIAL_FACTOR_ALPHA_RAD, body_cd0
 from rocket_env.physics.fins import fin_coefficients, interp_table
-from rocket_env.physics.model import (
+from rocket_env.physics.params import (
     CD_COMPUTED,
     CD_CONSTANT,
     MODE_FIN,

@@ -2,13 +2,13 @@
 
 A flight module is any module or object with ``setup(api)`` and ``loop(api)`` (Arduino style),
 and optionally ``LOOP_PERIOD_S``, its own loop period (default: the rocket's controller period).
-:func:`rocket_env.sitl.run_sitl` calls ``setup`` once before liftoff and ``loop`` once per period
+:func:`rocket_env.sitl.runner.run_sitl` calls ``setup`` once before liftoff and ``loop`` once per period
 with the simulated clock stopped at the tick: within ``loop`` the API reads that tick's sample and
 the last :meth:`FlightAPI.command` before it returns is the tick's command (the previous one is
 held when it gives none). The API speaks the protocol's units (degrees, g, metres), so a module is
 a line-for-line port of flight code, and the runner converts once at this edge::
 
-    from rocket_env.sitl_python import FlightAPI
+    from rocket_env.sitl.python_flight import FlightAPI
 
     LOOP_PERIOD_S = 0.01
 
@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from rocket_env.sitl import SensorSample, SitlError, SitlRecord
+from rocket_env.sitl.protocol import SensorSample, SitlError, SitlRecord
 
 
 class Sensors(NamedTuple):
@@ -93,7 +93,7 @@ class FlightAPI:
 
 
 class PythonFlight:
-    """A flight module as a SITL :class:`~rocket_env.sitl.FlightLink`, in simulated time."""
+    """A flight module as a SITL :class:`~rocket_env.sitl.runner.FlightLink`, in simulated time."""
 
     def __init__(self, module: Any, name: str | None = None):
         for fn in ("setup", "loop"):
@@ -153,12 +153,12 @@ def load_flight_module(spec: str | Path) -> Any:
 
 
 class SeedPIDFlight:
-    """The seed PID (:class:`rocket_env.control.SeedPID`) as a Python flight module: reads the
+    """The seed PID (:class:`rocket_env.flight_computer.controllers.SeedPID`) as a Python flight module: reads the
     ``R2`` attitude and gyro, flies the rocket file's PID, commands the servo. In lock-step it
     equals :func:`rocket_env.sim.simulate` with the same PID (tested to 1e-9 rad)."""
 
     def __init__(self, rocket: Any, **overrides: Any):
-        from rocket_env.control import SeedPID
+        from rocket_env.flight_computer.controllers import SeedPID
 
         self.pid = SeedPID.for_rocket(rocket, **overrides)
         self.LOOP_PERIOD_S = self.pid.period_s

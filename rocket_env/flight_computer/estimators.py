@@ -1,7 +1,7 @@
 """Pitch-attitude estimators of a flight computer (issue 8; seed 002 ch. 9-11, reference notes E1-E6).
 
 What a real flight computer has is a gyro (rate + bias + noise) and an accelerometer (specific
-force, :mod:`rocket_env.sensors`); it does not know theta. Three estimators, one compiled contract:
+force, :mod:`rocket_env.flight_computer.sensors`); it does not know theta. Three estimators, one compiled contract:
 
 ``EST_GYRO`` -- gyro integration: theta += (gyro - b) dt (trapezoid over the last two samples).
     b = 0, or the gyro reading at rest on the pad when ``calibrate_bias``. The error grows as the
@@ -79,8 +79,8 @@ from dataclasses import replace
 import numpy as np
 from numba import njit
 
+from rocket_env.flight_computer.sensors import Sensors, SensorSpec, specific_force_from_acceleration
 from rocket_env.physics.constants import G0
-from rocket_env.sensors import Sensors, SensorSpec, specific_force_from_acceleration
 
 # --- kinds ---------------------------------------------------------------------------------------
 EST_NONE, EST_GYRO, EST_COMPLEMENTARY, EST_KALMAN = 0, 1, 2, 3
@@ -328,7 +328,7 @@ def default_params(kind: str | int, spec: SensorSpec | None = None) -> np.ndarra
         return gyro_params()
     if code == EST_COMPLEMENTARY:
         return complementary_params(1.0)
-    from rocket_env.sensors import MPU6050_BMP280
+    from rocket_env.flight_computer.sensors import MPU6050_BMP280
 
     return kalman_params_from_spec(spec or MPU6050_BMP280)
 
@@ -438,7 +438,7 @@ class EstimatingController:
     between ticks, a = (v_k - v_{k-1}) / dt, minus gravity, rotated into the body axes with the true
     theta (zero acceleration at the first tick, on the pad). It is the mean acceleration over the
     last period (half a period late, smoothing within-period changes), exact on the pad and in
-    steady phases; the env kernel uses :func:`~rocket_env.sensors.true_specific_force` instead.
+    steady phases; the env kernel uses :func:`~rocket_env.flight_computer.sensors.true_specific_force` instead.
     Downrange position for GNSS is the trapezoidal integral of VZ.
 
     With an ``EST_NONE`` ("true") estimator the inner controller sees the unchanged, true
@@ -452,7 +452,8 @@ class EstimatingController:
         if not hasattr(inner, "act"):
             raise ValueError("EstimatingController: inner must be a Controller (reset(n), act(obs))")
         if not isinstance(sensors, Sensors) or not isinstance(estimator, AttitudeEstimator):
-            raise ValueError("EstimatingController: pass a rocket_env.sensors.Sensors and an AttitudeEstimator")
+            raise ValueError("EstimatingController: pass a rocket_env.flight_computer.sensors.Sensors and an "
+                             "AttitudeEstimator")
         if not isinstance(rng, np.random.Generator):
             raise ValueError("EstimatingController: rng must be a numpy Generator (np.random.default_rng(seed))")
         self.inner = inner

@@ -57,7 +57,7 @@ __all__ = [
     "read_thrustcurve_csv",
 ]
 
-BUILTIN_MOTOR_DIR = Path(__file__).parent / "data" / "motors"
+BUILTIN_MOTOR_DIR = Path(__file__).resolve().parent.parent / "data" / "motors"
 """Folder of the built-in motor files (``rocket_env/data/motors``)."""
 
 _READERS_BY_SUFFIX = (".eng", ".csv")

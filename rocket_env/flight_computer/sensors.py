@@ -3,7 +3,7 @@
 Each sensor has a white-noise SD, a per-flight bias drawn from the caller's seeded Generator, its
 own sample period (sample-and-hold) and, for the IMU, a full scale where it saturates. The true
 quantities are those of the simulator (:func:`rocket_env.physics.dynamics.forces`, the same call
-as the env core's ``_sense``); everything is batched over rows (rockets).
+as the env core's ``sense``); everything is batched over rows (rockets).
 
 Sign conventions (frames of :mod:`rocket_env.physics.dynamics`: global X up, Z downrange; theta
 from the vertical, nose direction (cos theta, -sin theta) in (X, Z); body x along the nose, body z
@@ -18,7 +18,7 @@ from the vertical, nose direction (cos theta, -sin theta) in (X, Z); body x alon
   +sin(theta) g: +1 g on x for a vertical rocket, and tilt = atan2(accel_z, accel_x). Under
   thrust it reads thrust minus drag over mass (several g along x, gravity invisible); in
   ballistic coast only the aerodynamic force (well under 1 g). This is why an attitude filter
-  may trust it only near 1 g (:mod:`rocket_env.estimators`).
+  may trust it only near 1 g (:mod:`rocket_env.flight_computer.estimators`).
 - barometer: altitude above the pad (m), ``X`` + bias + noise (a barometer zeroed on the pad).
 - GNSS (optional, ``gnss_period_s > 0``): position (X up, Z downrange, m) and velocity (m/s) in
   the global frame, each axis with its own white noise; NaN when there is no GNSS.
@@ -44,8 +44,10 @@ from numba import njit
 
 from rocket_env.physics.constants import G0
 from rocket_env.physics.dynamics import forces
-from rocket_env.physics.model import P_G, P_WIND, RocketModel
-from rocket_env.sim import S_ONPAD, S_ONRAIL, S_Q, S_TH, S_VX, S_VZ, S_X, S_Z, _actuator_angle, _wind_at
+from rocket_env.physics.model import RocketModel
+from rocket_env.physics.params import P_G, P_WIND
+from rocket_env.sim.kernel import actuator_angle, wind_at
+from rocket_env.sim.state import S_ONPAD, S_ONRAIL, S_Q, S_TH, S_VX, S_VZ, S_X, S_Z
 
 _DEG = math.pi / 180.0
 
@@ -152,14 +154,14 @@ def sensor_spec(name: str | SensorSpec) -> SensorSpec:
 def true_specific_force(t_s, states, params, gusts, comps, fins, mq, mt, mf, mi, cdm, out):
     """True specific force (a - g) / g0 on body (x, z) of each row into ``out`` (N, 2), in g.
 
-    The same computation as the env core's ``_sense``: body accelerations r[3], r[4] of
+    The same computation as the env core's ``sense``: body accelerations r[3], r[4] of
     :func:`forces` (gravity included, zero on the pad while thrust < weight) plus the gravity
     components g cos(theta), g sin(theta)."""
     for i in range(states.shape[0]):
         st = states[i]
         p = params[i]
-        act = _actuator_angle(st, p)
-        w_total = _wind_at(t_s, p, gusts[i], p[P_WIND])
+        act = actuator_angle(st, p)
+        w_total = wind_at(t_s, p, gusts[i], p[P_WIND])
         r = forces(t_s, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, w_total, st[S_ONPAD] > 0.0,
                    st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
         g = p[P_G]
@@ -239,7 +241,7 @@ class Sensors:
     def sample(self, t_s: float, states: np.ndarray, params: np.ndarray, gusts: np.ndarray,
                model: RocketModel) -> dict[str, np.ndarray]:
         """Readings at time ``t_s`` from simulator state rows (N, N_STATE), parameter rows
-        (N, N_PARAMS), gust rows (N, K) and the model's tables (the env core's ``_sense`` truth)."""
+        (N, N_PARAMS), gust rows (N, K) and the model's tables (the env core's ``sense`` truth)."""
         states = np.ascontiguousarray(states, dtype=np.float64)
         params = np.ascontiguousarray(params, dtype=np.float64)
         gusts = np.ascontiguousarray(gusts, dtype=np.float64)

@@ -18,9 +18,9 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from rocket_env.motor import Motor, MotorFileError, load_motor
+from rocket_env.config.motor import Motor, MotorFileError, load_motor
 
-DATA_DIR = Path(__file__).parent / "data"
+DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 ROCKETS_DIR = DATA_DIR / "rockets"
 DEFAULT_ROCKET = ROCKETS_DIR / "tvc.toml"
 
@@ -781,6 +781,7 @@ def with_changes(rocket: Rocket, **sections: Mapping[str, Any]) -> Rocket:
 
 
 __all__ = [
+    "DATA_DIR", "ROCKETS_DIR", "resolve_rocket_path",
     "Actuator", "Aero", "Body", "ControllerConfig", "DEFAULT_ROCKET", "Environment", "FinSet",
     "MassProperties", "MotorConfig", "Rocket", "RocketFileError", "Setpoint", "Simulation",
     "apply_overrides", "builtin_rockets", "load_rocket", "parse_setpoint", "rocket_from_dict",

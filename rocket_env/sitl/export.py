@@ -1,7 +1,7 @@
 """Flight-code export: the seed PID with tuned gains as C and an Arduino sketch (issue 8, S0-CTRL-1..9).
 
 The simulated gains only hold if the flight computer runs exactly the simulator's controller
-(seed 000 §2.5), so the export writes the structure of :class:`rocket_env.control.SeedPID`
+(seed 000 §2.5), so the export writes the structure of :class:`rocket_env.flight_computer.controllers.SeedPID`
 line for line in C, in double precision: saturations, reduction ratio, torque scaling with the
 motor's thrust curve, trapezoidal integral, conditional-integration anti-windup, the setpoint
 program. Every number is taken from the ``SeedPID`` the simulator would fly (so the canard sign
@@ -153,7 +153,7 @@ class FlightCodeSettings:
 
 def flight_code_settings(rocket: Rocket, gains: Mapping[str, Any] | None = None) -> FlightCodeSettings:
     """The settings of ``SeedPID.for_rocket(rocket, **gains)``, the controller the simulator flies."""
-    from rocket_env.control import SeedPID, canards_ahead_of_cg
+    from rocket_env.flight_computer.controllers import SeedPID, canards_ahead_of_cg
 
     if rocket.actuator.kind == "none":
         raise ValueError(f"export: rocket {rocket.name!r} has no actuator (actuator.kind = 'none')")

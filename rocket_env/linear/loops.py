@@ -2,8 +2,8 @@
 
 Each loop is broken at the actuator command (the plant input), the point a rocketeer would add
 gain or delay, and returned as a SISO python-control ``StateSpace`` at the controller period with
-the negative-feedback convention of :func:`rocket_env.margins.loop_margins` (closed loop
-L / (1 + L)). The plant is the ZOH-discretised rocket model of :mod:`rocket_env.linear_rocket`
+the negative-feedback convention of :func:`rocket_env.linear.margins.loop_margins` (closed loop
+L / (1 + L)). The plant is the ZOH-discretised rocket model of :mod:`rocket_env.linear.rocket_model`
 (servo and, optionally, the servo latch delay); the controllers are exactly what the flight
 computer runs, linearised (saturations off):
 
@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from rocket_env.control import SeedPID, StateFeedbackController
-from rocket_env.linear_rocket import RocketLinearModel
+from rocket_env.flight_computer.controllers import SeedPID, StateFeedbackController
+from rocket_env.linear.rocket_model import RocketLinearModel
 
 
 def pid_loop(lm: RocketLinearModel, pid: SeedPID, thrust_n: float | None = None):

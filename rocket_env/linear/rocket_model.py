@@ -10,7 +10,7 @@ with w the body-z airspeed (alpha = atan(w/u) at the frozen body-x speed u), del
 (TVC) or fin angle and the servo's small-signal second-order dynamics K/(s^2 + J s + K) at the
 bottom of the SG90 fit (S0-ACT-3: a move of less than 10 deg / compensation). The input is the
 actuator command (rad, before the reduction); the outputs are theta and Q (what the flight
-computer measures). A and B are finite differences (:func:`rocket_env.linear.linearize`) of the
+computer measures). A and B are finite differences (:func:`rocket_env.linear.numerical.linearize`) of the
 very functions the simulator integrates (:func:`rocket_env.physics.dynamics.forces`), so the model
 is "the simulator, linearised", not a textbook approximation.
 
@@ -29,20 +29,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rocket_env.config import Rocket, with_changes
-from rocket_env.linear import discretize_zoh, linearize
+from rocket_env.linear.numerical import discretize_zoh, linearize
 from rocket_env.physics.constants import SERVO_LATCH_DESYNC_S
 from rocket_env.physics.dynamics import forces
-from rocket_env.physics.model import (
-    P_CG0,
-    P_CG1,
-    P_I0,
-    P_I1,
-    P_M0,
-    P_M1,
-    P_THRUST_SCALE,
-    RocketModel,
-    build_model,
-)
+from rocket_env.physics.model import RocketModel, build_model
+from rocket_env.physics.params import P_CG0, P_CG1, P_I0, P_I1, P_M0, P_M1, P_THRUST_SCALE
 from rocket_env.physics.servo import servo_kj
 
 STATE_NAMES = ("theta_rad", "q_rad_s", "w_m_s", "actuator_rad", "actuator_rate_rad_s")
@@ -126,7 +117,7 @@ def nominal_rocket(rocket: Rocket) -> Rocket:
 
 def operating_point(rocket: Rocket, t_s: float, model: RocketModel | None = None) -> OperatingPoint:
     """Fly the nominal flight (calm air, no misalignment, the rocket's PID) to ``t_s`` and freeze it."""
-    from rocket_env.control import SeedPID
+    from rocket_env.flight_computer.controllers import SeedPID
     from rocket_env.sim import simulate
 
     if not (math.isfinite(t_s) and t_s >= 0.0):
@@ -236,8 +227,10 @@ def tilt_response(rocket: Rocket, t_s: float, dtheta_rad: float = 0.005, horizon
     the actuator command held at zero: as it is, and tilted by ``dtheta_rad`` (same velocity, so
     the body sees w = u dtheta more). Returns per controller period the time since ``t_s`` and the
     differences in theta and Q, with the linear model's prediction Ad^k dx0 beside them."""
-    from rocket_env.control import SeedPID
-    from rocket_env.sim import INTEGRATORS, N_EVENTS, N_LOG, S_TH, advance_serial, simulate
+    from rocket_env.flight_computer.controllers import SeedPID
+    from rocket_env.sim import simulate
+    from rocket_env.sim.kernel import advance_serial
+    from rocket_env.sim.state import INTEGRATORS, N_EVENTS, N_LOG, S_TH
 
     nom = nominal_rocket(rocket)
     model = model or build_model(nom)

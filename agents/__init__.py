@@ -1,4 +1,4 @@
-"""RL agents (issue 6): stable-baselines3 PPO / SAC on the rocket envs.
+"""RL agents: stable-baselines3 PPO / SAC on the rocket envs.
 
 ``agents.config`` (per algo x env TOML configs, merged and validated), ``agents.train`` (``train``,
 run folders, checkpoints, resume), ``agents.policy`` (``PolicyController``: a saved policy as a

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from rocket_env import render
 from rocket_env.config import load_rocket
+from rocket_env.envs import drawing
 from rocket_env.envs.drawing import (
     ROCKET_FRACTION,
     FrameState,
@@ -103,7 +103,7 @@ def test_control_fin_rotation_sense():
     d = math.radians(10)
     poly = np.array([(0.2, 0.033), (0.24, 0.07), (0.25, 0.07), (0.255, 0.033)])
     mid = 0.5 * (poly[0] + poly[3])
-    rot = render._rotate(poly, mid, d)
+    rot = drawing.rotate(poly, mid, d)
     half = 0.5 * (poly[3, 0] - poly[0, 0])
     np.testing.assert_allclose(rot[0], mid + half * np.array([-math.cos(d), math.sin(d)]), atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(rot - mid, axis=1), np.linalg.norm(poly - mid, axis=1))
@@ -149,7 +149,7 @@ def test_rocket_is_centred_on_the_cg_and_pitch_tilts_the_nose_toward_minus_z(out
         s = _state(theta_rad=theta, normal_force_n=-5.0, force_point_m=0.85)
         f = draw_frame(o, s)
         col, row = _pixel(o, s, 0.85)
-        assert tuple(f[row, col]) == render.FORCE_NEGATIVE, theta
+        assert tuple(f[row, col]) == drawing.FORCE_NEGATIVE, theta
     # theta = +90 deg: the nose points screen-left (global -Z), so the aft force point is right of centre
     s = _state(theta_rad=math.pi / 2, normal_force_n=-5.0, force_point_m=0.85)
     col, row = _pixel(o, s, 0.85)
@@ -166,10 +166,10 @@ def test_force_point_colour_follows_the_sign_of_the_normal_force(outlines, name)
         zero = replace(neg, normal_force_n=0.0)
         f_neg, f_pos, f_zero = draw_frame(o, neg), draw_frame(o, pos), draw_frame(o, zero)
         col, row = _pixel(o, neg, 0.8)
-        assert tuple(f_neg[row, col]) == render.FORCE_NEGATIVE
-        assert tuple(f_pos[row, col]) == render.FORCE_POSITIVE
-        assert tuple(f_zero[row, col]) == render.FORCE_ZERO
-        red, green = render.FORCE_NEGATIVE, render.FORCE_POSITIVE
+        assert tuple(f_neg[row, col]) == drawing.FORCE_NEGATIVE
+        assert tuple(f_pos[row, col]) == drawing.FORCE_POSITIVE
+        assert tuple(f_zero[row, col]) == drawing.FORCE_ZERO
+        red, green = drawing.FORCE_NEGATIVE, drawing.FORCE_POSITIVE
         assert _count(f_neg, red) > 30 and _count(f_neg, green) == 0
         assert _count(f_pos, green) > 30 and _count(f_pos, red) == 0
         assert _count(f_zero, red) == 0 and _count(f_zero, green) == 0
@@ -179,7 +179,7 @@ def test_tvc_thrust_arrow_leans_with_the_mount_angle(outlines):
     """Thrust on the rocket is along body (cos d, sin d); at theta = 0 body +z is screen-right, so for
     d > 0 the arrow, drawn behind the nozzle and pointing at it, lies left of the axis (-z side)."""
     o = outlines["tvc"]
-    orange = np.array(render.THRUST, dtype=np.uint8)
+    orange = np.array(drawing.THRUST, dtype=np.uint8)
 
     def arrow_col(delta: float) -> float:
         f = draw_frame(o, _state(actuator_rad=delta, thrust_n=25.0))
@@ -200,7 +200,7 @@ def test_tvc_thrust_arrow_leans_with_the_mount_angle(outlines):
 
 def test_thrust_arrow_scales_with_thrust(outlines):
     o = outlines["tvc"]
-    n = [_count(draw_frame(o, _state(thrust_n=t)), render.THRUST) for t in (0.0, 5.0, 25.0)]
+    n = [_count(draw_frame(o, _state(thrust_n=t)), drawing.THRUST) for t in (0.0, 5.0, 25.0)]
     assert n[0] == 0 and 0 < n[1] < n[2]
 
 
@@ -220,7 +220,7 @@ def test_non_finite_or_huge_values_do_not_crash(outlines, bad):
 
 def test_nan_normal_force_draws_no_force_point(outlines):
     f = draw_frame(outlines["tvc"], _state(normal_force_n=math.nan))
-    for colour in (render.FORCE_NEGATIVE, render.FORCE_POSITIVE, render.FORCE_ZERO):
+    for colour in (drawing.FORCE_NEGATIVE, drawing.FORCE_POSITIVE, drawing.FORCE_ZERO):
         assert _count(f, colour) == 0
 
 
@@ -379,7 +379,7 @@ def test_human_viewer_rejects_bad_fps(fps):
 
 
 def test_import_does_not_pull_in_pyplot():
-    code = "import sys, rocket_env.render; sys.exit('matplotlib.pyplot' in sys.modules)"
+    code = "import sys, rocket_env.envs.drawing; sys.exit('matplotlib.pyplot' in sys.modules)"
     import subprocess
 
     assert subprocess.run([sys.executable, "-c", code], env={**os.environ, "MPLBACKEND": "Agg"}).returncode == 0

@@ -291,7 +291,7 @@ class _View:
         return (fwd * self.nose[0] + lat * self.zdir[0], -(fwd * self.nose[1] + lat * self.zdir[1]))
 
 
-def _rotate(poly: np.ndarray, centre: np.ndarray, delta_rad: float) -> np.ndarray:
+def rotate(poly: np.ndarray, centre: np.ndarray, delta_rad: float) -> np.ndarray:
     """Rotate a body-coordinate polygon so that its forward direction (-x) turns toward +y by delta.
 
     A deflection delta points the chord forward along body (cos delta, sin delta) in (x forward, z),
@@ -366,7 +366,7 @@ def draw_frame(outline: RocketOutline, state: FrameState, width: int = 400, heig
 
         for poly, is_control in zip(outline.fins, outline.control_fin, strict=True):
             if is_control and fin_angle != 0.0:
-                poly = _rotate(poly, 0.5 * (poly[0] + poly[3]), fin_angle)
+                poly = rotate(poly, 0.5 * (poly[0] + poly[3]), fin_angle)
             draw.polygon(view.points(poly), fill=CONTROL_FIN_FILL if is_control else FIN_FILL, outline=BODY_EDGE)
         draw.polygon(view.points(outline.body), fill=BODY_FILL, outline=BODY_EDGE)
 

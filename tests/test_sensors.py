@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from rocket_env.config import load_rocket
-from rocket_env.envs.core import sense
 from rocket_env.flight_computer.sensors import (
     IDEAL,
     MPU6050_BMP280,
     MPU6050_BMP280_NEO6M,
     Sensors,
     SensorSpec,
+    sense,
     sensor_spec,
     specific_force_from_acceleration,
 )

@@ -18,9 +18,9 @@ from numba import njit, prange
 from rocket_env.envs.cost import N_COST, failure_cost, stage_cost
 from rocket_env.envs.task import Task, draw_episode, gust_samples
 from rocket_env.flight_computer.estimators import N_EST_STATE, estimator_init, estimator_rate, estimator_step
-from rocket_env.physics.constants import G0
-from rocket_env.physics.dynamics import forces, motor_state
-from rocket_env.physics.params import P_DMAX, P_G, P_IGN_DELAY, P_RAIL_ANGLE, P_WIND
+from rocket_env.flight_computer.sensors import ACCEL_FULL_SCALE_G, GYRO_FULL_SCALE_RAD_S, sense
+from rocket_env.physics.dynamics import motor_state
+from rocket_env.physics.params import P_DMAX, P_IGN_DELAY, P_RAIL_ANGLE, P_WIND
 from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, actuator_angle, advance_rocket, wind_at
 from rocket_env.sim.state import (
     E_APOGEE,
@@ -31,14 +31,11 @@ from rocket_env.sim.state import (
     N_EVENTS,
     N_STATE,
     S_ACTIVE,
-    S_ONPAD,
-    S_ONRAIL,
     S_Q,
     S_TH,
     S_VX,
     S_VZ,
     S_X,
-    S_Z,
     initial_states,
 )
 
@@ -58,8 +55,6 @@ OBS_NAMES = (
 OBS_DIM = len(OBS_NAMES)
 (O_ERR, O_GYRO, O_SP, O_SPRATE, O_INT, O_LAST, O_TIME, O_THRUST, O_AX, O_AZ) = range(OBS_DIM)
 ERROR_INTEGRAL_LIMIT = 1.0  # rad s
-GYRO_FULL_SCALE_RAD_S = math.radians(2000.0)  # a common MEMS gyro range (MPU-6050 class)
-ACCEL_FULL_SCALE_G = 16.0
 
 # --- per-row episode bookkeeping (float64 columns) -------------------------------------------------
 EP_NAMES = ("tick", "ticks_limit", "sp_kind", "sp_value", "sp_t0", "gyro_bias", "last_action", "integral",
@@ -89,26 +84,6 @@ def setpoint_at(kind: float, value: float, t0: float, t: float) -> tuple[float, 
     if kind == 1.0:
         return value, 0.0
     return value * (t - t0), value
-
-
-@njit(cache=True)
-def sense(st, p, gust, t, nz, sd, bias, comps, fins, mq, mt, mf, mi, cdm, h):
-    """The flight computer's sample at time t into h: (attitude rad, gyro rad/s, accel x g, accel z g).
-
-    Accelerometer: specific force (a - g_B)/g0 on the body axes (S0-SITL-1); both saturate at
-    their full scale. The attitude is the true angle plus white noise until the estimators of
-    issue 8 replace it."""
-    act = actuator_angle(st, p)
-    w_total = wind_at(t, p, gust, p[P_WIND])
-    r = forces(t, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, w_total, st[S_ONPAD] > 0.0,
-               st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
-    g = p[P_G]
-    c = math.cos(st[S_TH])
-    s = math.sin(st[S_TH])
-    h[0] = st[S_TH] + sd[0] * nz[0]
-    h[1] = min(max(st[S_Q] + bias + sd[1] * nz[1], -GYRO_FULL_SCALE_RAD_S), GYRO_FULL_SCALE_RAD_S)
-    h[2] = min(max((r[3] + g * c) / G0 + sd[2] * nz[2], -ACCEL_FULL_SCALE_G), ACCEL_FULL_SCALE_G)
-    h[3] = min(max((r[4] + g * s) / G0 + sd[3] * nz[3], -ACCEL_FULL_SCALE_G), ACCEL_FULL_SCALE_G)
 
 
 @njit(cache=True)

@@ -1,9 +1,16 @@
-"""Flight-computer sensors of N rockets (issue 8): gyro, accelerometer, barometer, optional GNSS.
+"""Flight-computer sensors of N rockets: gyro, accelerometer, barometer, optional GNSS.
 
-Each sensor has a white-noise SD, a per-flight bias drawn from the caller's seeded Generator, its
-own sample period (sample-and-hold) and, for the IMU, a full scale where it saturates. The true
-quantities are those of the simulator (:func:`rocket_env.physics.dynamics.forces`, the same call
-as the env core's ``sense``); everything is batched over rows (rockets).
+The one sensor model of the project. :class:`SensorSpec` says each sensor's white-noise SD,
+per-flight bias (drawn from the caller's seeded Generator), sample period (sample-and-hold) and,
+for the IMU, full scale where it saturates; the SITL runner is configured with it too. Two paths
+read it, with one formula:
+
+- compiled, one row at a time: :func:`sense` (the env core's and the SITL runner's sample) built
+  on :func:`body_specific_force` (the accelerometer's truth) and :func:`imu_reading` (value +
+  bias + SD x normal, clipped at the full scale);
+- Python, batched over rows (rockets): :class:`Sensors`, whose ``sample`` takes its truth from
+  :func:`true_specific_force` (the same :func:`body_specific_force`) and whose ``measure`` forms
+  the IMU readings with the same :func:`imu_reading`.
 
 Sign conventions (frames of :mod:`rocket_env.physics.dynamics`: global X up, Z downrange; theta
 from the vertical, nose direction (cos theta, -sin theta) in (X, Z); body x along the nose, body z
@@ -51,6 +58,11 @@ from rocket_env.sim.state import S_ONPAD, S_ONRAIL, S_Q, S_TH, S_VX, S_VZ, S_X, 
 
 _DEG = math.pi / 180.0
 
+GYRO_FULL_SCALE_RAD_S = 2000.0 * _DEG
+"""Full scale of the env core's and the SITL's gyro (a common MEMS range, MPU-6050 class), rad/s."""
+ACCEL_FULL_SCALE_G = 16.0
+"""Full scale of the env core's and the SITL's accelerometer, g."""
+
 
 @dataclass(frozen=True)
 class SensorSpec:
@@ -73,8 +85,8 @@ class SensorSpec:
     gnss_pos_sd_m: float = 0.0
     gnss_vel_sd_m_s: float = 0.0
     gnss_period_s: float = 0.0
-    gyro_full_scale_rad_s: float = 2000.0 * _DEG
-    accel_full_scale_g: float = 16.0
+    gyro_full_scale_rad_s: float = GYRO_FULL_SCALE_RAD_S
+    accel_full_scale_g: float = ACCEL_FULL_SCALE_G
     gyro_bias_walk_rad_s2: float = 0.0
 
     def __post_init__(self) -> None:
@@ -149,24 +161,84 @@ def sensor_spec(name: str | SensorSpec) -> SensorSpec:
     return PRESETS[key]
 
 
-# --- truth ---------------------------------------------------------------------------------------
+# --- the compiled kernel -------------------------------------------------------------------------
+@njit(cache=True)
+def body_specific_force(t_s, st, p, gust, comps, fins, mq, mt, mf, mi, cdm):
+    """True specific force (a - g) / g0 on body (x, z) of one state row at ``t_s``, in g.
+
+    The body accelerations r[3], r[4] of :func:`forces` (gravity included, zero on the pad while
+    thrust < weight) plus the gravity components g cos(theta), g sin(theta) (S0-SITL-1). The one
+    place the accelerometer's truth is computed: :func:`sense`, :func:`true_specific_force` and
+    :meth:`Sensors.sample` all read it from here.
+
+    Parameters
+    ----------
+    t_s : time (s). st, p, gust : one state row (S_*), parameter row (P_*) and gust row.
+    comps, fins, mq, mt, mf, mi, cdm : the model's tables (:class:`RocketModel`).
+
+    Returns
+    -------
+    (accel_x_g, accel_z_g) : along body x (toward the nose) and body z.
+    """
+    act = actuator_angle(st, p)
+    w_total = wind_at(t_s, p, gust, p[P_WIND])
+    r = forces(t_s, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, w_total, st[S_ONPAD] > 0.0,
+               st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
+    g = p[P_G]
+    return (r[3] + g * math.cos(st[S_TH])) / G0, (r[4] + g * math.sin(st[S_TH])) / G0
+
+
+@njit(cache=True)
+def imu_reading(value, bias, noise_sd, z, full_scale):
+    """One IMU reading: ``value + bias + noise_sd * z`` clipped to [-full_scale, full_scale].
+
+    ``z`` is a standard normal draw; the units are the sensor's (rad/s for the gyro, g for the
+    accelerometer). The one formula of the gyro and accelerometer, for :func:`sense` and
+    :meth:`Sensors.measure`."""
+    return min(max(value + bias + noise_sd * z, -full_scale), full_scale)
+
+
+@njit(cache=True)
+def imu_readings(values, biases, noise_sd, z, full_scale, out):
+    """:func:`imu_reading` of each row into ``out`` (N,): ``values``, ``biases`` and ``z`` (N,),
+    ``noise_sd`` and ``full_scale`` scalars."""
+    for i in range(values.shape[0]):
+        out[i] = imu_reading(values[i], biases[i], noise_sd, z[i], full_scale)
+
+
+@njit(cache=True)
+def sense(st, p, gust, t, nz, sd, bias, comps, fins, mq, mt, mf, mi, cdm, h):
+    """The flight computer's sample of one rocket at time ``t`` (s) into ``h`` (4,): (attitude rad,
+    gyro rad/s, accel x g, accel z g); the env core's and the SITL runner's sensors.
+
+    Parameters
+    ----------
+    st, p, gust : the state row (S_*), parameter row (P_*) and gust row.
+    t : time (s).
+    nz : (4,) standard normals, one per reading.
+    sd : (4,) white-noise SDs (attitude rad, gyro rad/s, accel x g, accel z g).
+    bias : the gyro bias (rad/s); the accelerometer has none here.
+    comps, fins, mq, mt, mf, mi, cdm : the model's tables.
+    h : (4,) output.
+
+    The attitude is the true angle plus white noise (a flight computer without an estimator);
+    the gyro and the accelerometer are :func:`imu_reading` of the true pitch rate and of
+    :func:`body_specific_force` (S0-SITL-1), saturating at :data:`GYRO_FULL_SCALE_RAD_S` and
+    :data:`ACCEL_FULL_SCALE_G`."""
+    fx, fz = body_specific_force(t, st, p, gust, comps, fins, mq, mt, mf, mi, cdm)
+    h[0] = st[S_TH] + sd[0] * nz[0]
+    h[1] = imu_reading(st[S_Q], bias, sd[1], nz[1], GYRO_FULL_SCALE_RAD_S)
+    h[2] = imu_reading(fx, 0.0, sd[2], nz[2], ACCEL_FULL_SCALE_G)
+    h[3] = imu_reading(fz, 0.0, sd[3], nz[3], ACCEL_FULL_SCALE_G)
+
+
 @njit(cache=True)
 def true_specific_force(t_s, states, params, gusts, comps, fins, mq, mt, mf, mi, cdm, out):
-    """True specific force (a - g) / g0 on body (x, z) of each row into ``out`` (N, 2), in g.
-
-    The same computation as the env core's ``sense``: body accelerations r[3], r[4] of
-    :func:`forces` (gravity included, zero on the pad while thrust < weight) plus the gravity
-    components g cos(theta), g sin(theta)."""
+    """True specific force (a - g) / g0 on body (x, z) of each row into ``out`` (N, 2), in g
+    (:func:`body_specific_force` of each row: the env core's accelerometer truth)."""
     for i in range(states.shape[0]):
-        st = states[i]
-        p = params[i]
-        act = actuator_angle(st, p)
-        w_total = wind_at(t_s, p, gusts[i], p[P_WIND])
-        r = forces(t_s, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, w_total, st[S_ONPAD] > 0.0,
-                   st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
-        g = p[P_G]
-        out[i, 0] = (r[3] + g * math.cos(st[S_TH])) / G0
-        out[i, 1] = (r[4] + g * math.sin(st[S_TH])) / G0
+        out[i, 0], out[i, 1] = body_specific_force(t_s, states[i], params[i], gusts[i], comps, fins, mq, mt, mf, mi,
+                                                   cdm)
 
 
 def specific_force_from_acceleration(theta_rad, ax_global_m_s2, az_global_m_s2, gravity_m_s2: float = G0):
@@ -273,19 +345,24 @@ class Sensors:
         def arr(v):
             return np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))
 
+        def imu(value, bias, noise_sd, z, full_scale):  # the compiled kernel's formula, row by row
+            out = np.empty(n)
+            imu_readings(np.ascontiguousarray(arr(value)), np.ascontiguousarray(bias), noise_sd,
+                         np.ascontiguousarray(z), full_scale, out)
+            return out
+
         fresh = {}
         due, slot = _due(t_s, s.gyro_period_s, self._slots["gyro"])
         if due:
             self._slots["gyro"] = slot
-            fs = s.gyro_full_scale_rad_s
-            h["gyro"] = np.clip(arr(q_rad_s) + self.gyro_bias + s.gyro_noise_sd_rad_s * nz[:, 0], -fs, fs)
+            h["gyro"] = imu(q_rad_s, self.gyro_bias, s.gyro_noise_sd_rad_s, nz[:, 0], s.gyro_full_scale_rad_s)
         fresh["gyro_fresh"] = due
         due, slot = _due(t_s, s.accel_period_s, self._slots["accel"])
         if due:
             self._slots["accel"] = slot
             fs = s.accel_full_scale_g
-            h["ax"] = np.clip(arr(accel_x_g) + self.accel_bias[:, 0] + s.accel_noise_sd_g * nz[:, 1], -fs, fs)
-            h["az"] = np.clip(arr(accel_z_g) + self.accel_bias[:, 1] + s.accel_noise_sd_g * nz[:, 2], -fs, fs)
+            h["ax"] = imu(accel_x_g, self.accel_bias[:, 0], s.accel_noise_sd_g, nz[:, 1], fs)
+            h["az"] = imu(accel_z_g, self.accel_bias[:, 1], s.accel_noise_sd_g, nz[:, 2], fs)
         fresh["accel_fresh"] = due
         due, slot = _due(t_s, s.baro_period_s, self._slots["baro"])
         if due:
@@ -327,5 +404,6 @@ def _per_row(name: str, value, n: int) -> np.ndarray:
     return np.broadcast_to(v, (n,)).copy()
 
 
-__all__ = ["IDEAL", "MPU6050_BMP280", "MPU6050_BMP280_NEO6M", "PRESETS", "SensorSpec", "Sensors", "sensor_spec",
+__all__ = ["ACCEL_FULL_SCALE_G", "GYRO_FULL_SCALE_RAD_S", "IDEAL", "MPU6050_BMP280", "MPU6050_BMP280_NEO6M", "PRESETS",
+           "SensorSpec", "Sensors", "body_specific_force", "imu_reading", "imu_readings", "sense", "sensor_spec",
            "specific_force_from_acceleration", "true_specific_force"]

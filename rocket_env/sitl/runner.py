@@ -96,7 +96,7 @@ class SitlController:
 
     def sample(self, obs: Observation) -> tuple[SensorSample, float]:
         """The sensor sample at this tick (and the wind it saw), from the true state (S0-SITL-1)."""
-        from rocket_env.envs.core import sense
+        from rocket_env.flight_computer.sensors import sense
         from rocket_env.sim.kernel import wind_at
 
         x = float(obs.altitude_m[0])

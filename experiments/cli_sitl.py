@@ -126,7 +126,8 @@ def _check_nonneg(name: str, value: float | None) -> float:
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
-    from rocket_env.sitl.protocol import SensorNoise, SitlError
+    from rocket_env.flight_computer.sensors import SensorSpec
+    from rocket_env.sitl.protocol import SitlError
     from rocket_env.sitl.runner import run_sitl
     from rocket_env.sitl.transports import SerialTransport
 
@@ -140,11 +141,11 @@ def cmd_sitl(args: argparse.Namespace) -> int:
             raise ValueError(f"{name} = {v!r} must be a number of seconds > 0")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0.0):
         raise ValueError(f"--duration = {args.duration!r} must be a number of seconds > 0")
-    noise = SensorNoise(
-        attitude_sd_rad=math.radians(_check_nonneg("--noise-attitude", args.noise_attitude)),
-        gyro_sd_rad_s=math.radians(_check_nonneg("--noise-gyro", args.noise_gyro)),
-        accel_sd_g=_check_nonneg("--noise-accel", args.noise_accel),
-        altitude_sd_m=_check_nonneg("--noise-alt", args.noise_alt),
+    noise = SensorSpec(  # the SITL's white noise (rocket_env.sitl.runner.SITL_SENSOR_FIELDS)
+        attitude_noise_sd_rad=math.radians(_check_nonneg("--noise-attitude", args.noise_attitude)),
+        gyro_noise_sd_rad_s=math.radians(_check_nonneg("--noise-gyro", args.noise_gyro)),
+        accel_noise_sd_g=_check_nonneg("--noise-accel", args.noise_accel),
+        baro_noise_sd_m=_check_nonneg("--noise-alt", args.noise_alt),
     )
     if args.python is not None:
         from rocket_env.sitl.python_flight import load_flight_module
@@ -157,7 +158,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     print(f"rocket      : {rocket.name}  ({rocket.source})")
     try:
         res = run_sitl(rocket, program, rng=np.random.default_rng(args.seed), noise=noise,
-                       noise_rng=np.random.default_rng(args.noise_seed) if noise.any else None, mode=args.mode,
+                       noise_rng=np.random.default_rng(args.noise_seed) if noise.has_noise else None, mode=args.mode,
                        timeout_s=args.timeout, startup_timeout_s=args.startup_timeout, duration_s=args.duration)
     except SitlError as err:
         print(f"rocket-env sitl: error: {err}", file=sys.stderr)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -23,9 +24,10 @@ import pytest
 from experiments.cli import main
 from rocket_env.config import load_rocket
 from rocket_env.flight_computer.controllers import SeedPID
+from rocket_env.flight_computer.sensors import MPU6050_BMP280, SensorSpec
 from rocket_env.sim import simulate
 from rocket_env.sitl.export import GainsFileError, export_flight_code, load_gains, validate_gains
-from rocket_env.sitl.protocol import SensorNoise, SitlError
+from rocket_env.sitl.protocol import SitlError
 from rocket_env.sitl.python_flight import FlightAPI, SeedPIDFlight
 from rocket_env.sitl.runner import run_sitl
 from rocket_env.sitl.transports import SerialTransport
@@ -274,7 +276,8 @@ def test_exit_without_handshake_and_bad_handshakes(tmp_path, calm_zero_flight):
 
 def test_sensor_noise_is_seeded():
     rocket = load_rocket("tvc", CALM)
-    noise = SensorNoise(attitude_sd_rad=math.radians(0.5), gyro_sd_rad_s=0.01, accel_sd_g=0.05, altitude_sd_m=0.3)
+    noise = SensorSpec(attitude_noise_sd_rad=math.radians(0.5), gyro_noise_sd_rad_s=0.01, accel_noise_sd_g=0.05,
+                       baro_noise_sd_m=0.3)
     runs = [run_sitl(rocket, SeedPIDFlight(rocket), noise=noise, noise_rng=np.random.default_rng(7),
                      duration_s=1.0) for _ in range(2)]
     assert np.array_equal(runs[0].flight.channel("theta_rad", 0), runs[1].flight.channel("theta_rad", 0))
@@ -282,8 +285,30 @@ def test_sensor_noise_is_seeded():
     assert 0.15 < np.std(runs[0].ticks["altitude_m"] - true_alt) < 0.5
     with pytest.raises(ValueError, match="noise_rng"):
         run_sitl(rocket, SeedPIDFlight(rocket), noise=noise)
-    with pytest.raises(ValueError, match="gyro_sd_rad_s"):
-        SensorNoise(gyro_sd_rad_s=-1.0)
+    with pytest.raises(ValueError, match="gyro_noise_sd_rad_s"):
+        SensorSpec(gyro_noise_sd_rad_s=-1.0)
+
+
+def test_sitl_sensor_spec_errors_name_the_field_the_value_and_what_is_allowed(tmp_path):
+    rocket = load_rocket("tvc", CALM)
+    with pytest.raises(ValueError, match=r"^SensorSpec\.attitude_noise_sd_rad = -0\.1: out of range; allowed: a finite "
+                       r"number >= 0$"):
+        SensorSpec(attitude_noise_sd_rad=-0.1)
+    # what the SITL does not fly (bias, period, full scale, GNSS) is refused before the program starts
+    marker = tmp_path / "started"
+    program = [sys.executable, "-c", f"open({str(marker)!r}, 'w').close(); print('A', flush=True)"]
+    for spec, field, value, allowed in (
+            (SensorSpec(gyro_bias_sd_rad_s=0.01), "gyro_bias_sd_rad_s", "0.01", "0.0"),
+            (SensorSpec(accel_full_scale_g=8.0), "accel_full_scale_g", "8.0", "16.0"),
+            (MPU6050_BMP280, "gyro_bias_sd_rad_s", repr(MPU6050_BMP280.gyro_bias_sd_rad_s), "0.0")):
+        with pytest.raises(ValueError, match=rf"^SITL: noise\.{field} = {re.escape(value)}; allowed: "
+                           rf"{re.escape(allowed)} \(.*attitude_noise_sd_rad, gyro_noise_sd_rad_s, accel_noise_sd_g, "
+                           r"baro_noise_sd_m only\)$"):
+            run_sitl(rocket, program, noise=spec, noise_rng=np.random.default_rng(0))
+    assert not marker.exists()
+    with pytest.raises(ValueError, match=r"^SITL: noise = 0\.1; allowed: a rocket_env\.flight_computer\.sensors\."
+                       r"SensorSpec or None$"):
+        run_sitl(rocket, program, noise=0.1)
 
 
 @needs_cc

@@ -71,6 +71,9 @@ class SensorSpec:
     Noise SDs are per sample; biases are drawn once per flight, N(0, SD), per axis. Periods are in
     seconds (0: refreshed at every call; ``gnss_period_s = 0``: no GNSS). ``gyro_bias_walk_rad_s2``
     is a bias random walk (rad/s per sqrt(s)). Full scales may be ``math.inf`` (no saturation).
+    ``attitude_noise_sd_rad`` is the white noise of a flight computer that is told its attitude
+    (:func:`sense`'s first reading: the env core without an estimator, the SITL's ``R2`` theta);
+    :class:`Sensors` has no attitude reading and does not use it.
     """
 
     gyro_noise_sd_rad_s: float = 0.0
@@ -88,6 +91,7 @@ class SensorSpec:
     gyro_full_scale_rad_s: float = GYRO_FULL_SCALE_RAD_S
     accel_full_scale_g: float = ACCEL_FULL_SCALE_G
     gyro_bias_walk_rad_s2: float = 0.0
+    attitude_noise_sd_rad: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -104,7 +108,19 @@ class SensorSpec:
 
     @property
     def has_gnss(self) -> bool:
+        """Whether there is a GNSS receiver (``gnss_period_s > 0``)."""
         return self.gnss_period_s > 0.0
+
+    @property
+    def has_noise(self) -> bool:
+        """Whether any noise or bias SD is > 0 (the readings then need a seeded Generator)."""
+        return any(getattr(self, name) > 0.0 for name in _RANDOM_FIELDS)
+
+    @property
+    def sense_noise_sd(self) -> np.ndarray:
+        """The (4,) white-noise SDs in :func:`sense`'s order: attitude rad, gyro rad/s, accel x g, accel z g."""
+        return np.array([self.attitude_noise_sd_rad, self.gyro_noise_sd_rad_s, self.accel_noise_sd_g,
+                         self.accel_noise_sd_g])
 
     def replace(self, **changes: float) -> SensorSpec:
         """A copy with some fields changed (validated)."""
@@ -114,6 +130,10 @@ class SensorSpec:
                 raise ValueError(f"SensorSpec has no field {k!r}; allowed: {', '.join(sorted(names))}")
         return dataclasses.replace(self, **changes)
 
+
+_RANDOM_FIELDS = ("attitude_noise_sd_rad", "gyro_noise_sd_rad_s", "gyro_bias_sd_rad_s", "gyro_bias_walk_rad_s2",
+                  "accel_noise_sd_g", "accel_bias_sd_g", "baro_noise_sd_m", "baro_bias_sd_m", "gnss_pos_sd_m",
+                  "gnss_vel_sd_m_s")  # the SensorSpec fields that draw random numbers
 
 # --- presets ------------------------------------------------------------------------------------
 IDEAL = SensorSpec(gyro_full_scale_rad_s=math.inf, accel_full_scale_g=math.inf)

@@ -22,11 +22,13 @@ program -> simulator      meaning
 
 Sensor values: gyro = pitch rate Q (deg/s); acc_x_g / acc_z_g = specific force on the body
 axes in g (S0-SITL-1), computed exactly as the env core's accelerometer
-(:func:`rocket_env.envs.core.sense`: (a_b + g_B)/g0 from the full force model, saturating at the
-same full scales); alt_m = altitude above the pad; theta_deg = pitch attitude (the seed's flight
-computer integrates the gyro; ``R2`` gives the attitude so flight code can be checked against the
-simulator's PID exactly); t_s = simulated time. Optional Gaussian noise (:class:`SensorNoise`)
-comes from a seeded Generator the caller passes. Floats are written as Python ``repr`` (the
+(:func:`rocket_env.flight_computer.sensors.sense`: (a_b + g_B)/g0 from the full force model,
+saturating at the same full scales); alt_m = altitude above the pad; theta_deg = pitch attitude
+(the seed's flight computer integrates the gyro; ``R2`` gives the attitude so flight code can be
+checked against the simulator's PID exactly); t_s = simulated time. Optional Gaussian noise (a
+:class:`~rocket_env.flight_computer.sensors.SensorSpec`, of which the SITL flies the white-noise
+SDs: :func:`rocket_env.sitl.runner.sitl_sensor_spec`) comes from a seeded Generator the caller
+passes. Floats are written as Python ``repr`` (the
 shortest string that reads back to the same double), so a C program's ``strtod`` gets the exact
 value.
 
@@ -64,27 +66,6 @@ def fmt(x: float) -> str:
 
 
 # --- sensors -----------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class SensorNoise:
-    """Gaussian sensor-noise SDs (S0-SITL-1), SI: attitude (rad), gyro (rad/s), accelerometer (g,
-    the sensor's own unit, as the env's ``accel_noise_sd_g``), barometric altitude (m)."""
-
-    attitude_sd_rad: float = 0.0
-    gyro_sd_rad_s: float = 0.0
-    accel_sd_g: float = 0.0
-    altitude_sd_m: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("attitude_sd_rad", "gyro_sd_rad_s", "accel_sd_g", "altitude_sd_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"SensorNoise: {name} = {v!r} must be a finite number >= 0")
-
-    @property
-    def any(self) -> bool:
-        return any(v > 0.0 for v in (self.attitude_sd_rad, self.gyro_sd_rad_s, self.accel_sd_g, self.altitude_sd_m))
 
 
 @dataclass(frozen=True)

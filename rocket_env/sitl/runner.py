@@ -10,6 +10,7 @@ values, modes and errors are documented in :mod:`rocket_env.sitl.protocol`.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import os
 import sys
@@ -21,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from rocket_env.config import Rocket, with_changes
+from rocket_env.flight_computer.sensors import SensorSpec, sense
 from rocket_env.physics.constants import PAD_RELEASE_ALTITUDE_M
 from rocket_env.physics.model import RocketModel, build_model
 from rocket_env.physics.params import (
@@ -37,12 +39,34 @@ from rocket_env.sitl.protocol import (
     MODES,
     FlightLink,
     LineProgram,
-    SensorNoise,
     SensorSample,
     SitlError,
     SitlRecord,
 )
 from rocket_env.sitl.transports import LineTransport, ProcessTransport
+
+SITL_SENSOR_FIELDS = ("attitude_noise_sd_rad", "gyro_noise_sd_rad_s", "accel_noise_sd_g", "baro_noise_sd_m")
+"""The :class:`SensorSpec` fields the SITL flies: white noise on the ``R2`` attitude, the gyro, the
+accelerometer and the altitude, drawn at every tick (S0-SITL-1)."""
+
+
+def sitl_sensor_spec(noise: SensorSpec | None) -> SensorSpec:
+    """The SITL's sensors as a :class:`SensorSpec` (None: no noise), checked to be what the SITL flies.
+
+    The SITL samples its sensors with :func:`~rocket_env.flight_computer.sensors.sense` at every
+    tick, without bias and at the env core's full scales, so only :data:`SITL_SENSOR_FIELDS` may
+    differ from ``SensorSpec()``; any other field raises a one-line error naming it."""
+    if noise is None:
+        return SensorSpec()
+    if not isinstance(noise, SensorSpec):
+        raise ValueError(f"SITL: noise = {noise!r}; allowed: a rocket_env.flight_computer.sensors.SensorSpec or None")
+    plain = SensorSpec()
+    for f in dataclasses.fields(noise):
+        v, allowed = getattr(noise, f.name), getattr(plain, f.name)
+        if f.name not in SITL_SENSOR_FIELDS and v != allowed:
+            raise ValueError(f"SITL: noise.{f.name} = {v!r}; allowed: {allowed!r} (the SITL draws white noise at "
+                             f"every tick, at the env core's full scales, for {', '.join(SITL_SENSOR_FIELDS)} only)")
+    return noise
 
 
 class _ParachuteStop(Exception):
@@ -62,12 +86,12 @@ class SitlController:
     """
 
     def __init__(self, link: FlightLink, model: RocketModel, p: np.ndarray, gusts: np.ndarray,
-                 noise: SensorNoise | None = None, noise_rng: np.random.Generator | None = None,
+                 noise: SensorSpec | None = None, noise_rng: np.random.Generator | None = None,
                  mode: str = "lockstep"):
         if mode not in MODES:
             raise ValueError(f"SITL: mode = {mode!r}; allowed: {', '.join(MODES)}")
-        self.noise = noise or SensorNoise()
-        if self.noise.any and noise_rng is None:
+        self.noise = sitl_sensor_spec(noise)
+        if self.noise.has_noise and noise_rng is None:
             raise ValueError("SITL: sensor noise is on, so pass noise_rng=np.random.default_rng(seed)")
         if mode == "realtime" and not isinstance(link, LineProgram):
             raise ValueError("SITL: realtime mode needs a line-protocol program (a Python flight module runs in "
@@ -76,8 +100,7 @@ class SitlController:
         self.p = np.ascontiguousarray(p, dtype=np.float64)
         self.gust = np.ascontiguousarray(gusts, dtype=np.float64)
         self.noise_rng = noise_rng
-        self.sd = np.array([self.noise.attitude_sd_rad, self.noise.gyro_sd_rad_s, self.noise.accel_sd_g,
-                            self.noise.accel_sd_g])
+        self.sd = self.noise.sense_noise_sd
         self.nred = float(self.p[P_NRED])
         self.period_s = model.rocket.simulation.controller_dt_s
         self.reset(1)
@@ -96,7 +119,6 @@ class SitlController:
 
     def sample(self, obs: Observation) -> tuple[SensorSample, float]:
         """The sensor sample at this tick (and the wind it saw), from the true state (S0-SITL-1)."""
-        from rocket_env.flight_computer.sensors import sense
         from rocket_env.sim.kernel import wind_at
 
         x = float(obs.altitude_m[0])
@@ -112,12 +134,12 @@ class SitlController:
         st[S_X], st[S_VX], st[S_VZ], st[S_TH], st[S_Q] = x, obs.vx_m_s[0], obs.vz_m_s[0], th, obs.q_rad_s[0]
         st[S_SPOS] = float(obs.actuator_rad[0]) * self.nred if self.p[P_MODE] != MODE_NONE else 0.0
         st[S_ONPAD], st[S_ONRAIL] = float(self.on_pad), float(self.on_rail)
-        nz = self.noise_rng.standard_normal(5) if self.noise.any else np.zeros(5)
+        nz = self.noise_rng.standard_normal(5) if self.noise.has_noise else np.zeros(5)
         h = np.empty(4)
         m = self.model
         sense(st, self.p, self.gust, float(obs.t_s), nz[:4], self.sd, 0.0, m.components, m.fins, m.pitch_damping,
                m.motor_t, m.motor_f, m.motor_impulse, m.cd_mach, h)
-        alt = x + self.noise.altitude_sd_m * nz[4]
+        alt = x + self.noise.baro_noise_sd_m * nz[4]
         wind = float(wind_at(float(obs.t_s), self.p, self.gust, float(self.p[P_WIND])))
         return SensorSample(float(obs.t_s), float(h[0]), float(h[1]), float(h[2]), float(h[3]), alt), wind
 
@@ -232,7 +254,7 @@ def run_sitl(
     program: Sequence[str] | LineTransport | FlightLink | Any,
     *,
     rng: np.random.Generator | None = None,
-    noise: SensorNoise | None = None,
+    noise: SensorSpec | None = None,
     noise_rng: np.random.Generator | None = None,
     mode: str = "lockstep",
     timeout_s: float = 5.0,
@@ -246,13 +268,15 @@ def run_sitl(
     :class:`SerialTransport`), or a Python flight module / object with ``setup(api)`` and
     ``loop(api)`` (:mod:`rocket_env.sitl.python_flight`). ``rng`` seeds the gusts exactly as
     :func:`~rocket_env.sim.simulate` (the same Generator state flies the same flight with the
-    Python PID); ``noise`` / ``noise_rng`` add sensor noise. Raises :class:`SitlError` (with
+    Python PID); ``noise`` (a :class:`SensorSpec`, checked by :func:`sitl_sensor_spec`) and
+    ``noise_rng`` add sensor noise. Raises :class:`SitlError` (with
     ``err.flight`` kept up to the failure) when the program misbehaves.
     """
     from rocket_env.sim import draw_gusts, simulate
 
     if mode not in MODES:
         raise ValueError(f"SITL: mode = {mode!r}; allowed: {', '.join(MODES)}")
+    noise = sitl_sensor_spec(noise)  # before the program starts
     base = rocket.rocket if isinstance(rocket, RocketModel) else rocket
     if base.actuator.kind == "none":
         raise ValueError(f"SITL: rocket {base.name!r} has no actuator (actuator.kind = 'none') to fly")
@@ -327,4 +351,4 @@ def _result(flight: Flight | None, rocket: Rocket, link: FlightLink, mode: str, 
                       stop_reason=stop, ticks=ticks, plots=plots, log=list(record.log),
                       max_lag_s=ctl.max_lag_s if ctl is not None else 0.0)
 
-__all__ = ["SENSOR_COLUMNS", "SitlController", "SitlResult", "run_sitl"]
+__all__ = ["SENSOR_COLUMNS", "SITL_SENSOR_FIELDS", "SitlController", "SitlResult", "run_sitl", "sitl_sensor_spec"]

@@ -28,7 +28,7 @@ from rocket_env.flight_computer.sensors import MPU6050_BMP280, SensorSpec
 from rocket_env.sim import simulate
 from rocket_env.sitl.export import GainsFileError, export_flight_code, load_gains, validate_gains
 from rocket_env.sitl.protocol import SitlError
-from rocket_env.sitl.python_flight import FlightAPI, SeedPIDFlight
+from rocket_env.sitl.python_flight import FlightAPI, SeedPIDFlight, SensorReading
 from rocket_env.sitl.runner import run_sitl
 from rocket_env.sitl.transports import SerialTransport
 
@@ -152,6 +152,8 @@ def test_python_flight_module_api():
 
     def loop(api: FlightAPI) -> None:
         s = api.read_sensors()
+        assert isinstance(s, SensorReading)
+        assert s._fields == ("gyro_deg_s", "acc_x_g", "acc_z_g", "alt_m", "theta_deg", "t_s")
         mod.seen.append((api.micros(), api.millis(), s.t_s))
         api.plot("alt", s.alt_m)
         api.command(-5.0 * s.theta_deg, parachute=api.millis() >= 1000)

@@ -1,4 +1,4 @@
-"""Python flight code in the loop, in simulated time (issue 8, S0-SITL-1).
+"""Python flight code in the loop, in simulated time (S0-SITL-1).
 
 A flight module is any module or object with ``setup(api)`` and ``loop(api)`` (Arduino style),
 and optionally ``LOOP_PERIOD_S``, its own loop period (default: the rocket's controller period).
@@ -36,8 +36,10 @@ import numpy as np
 from rocket_env.sitl.protocol import SensorSample, SitlError, SitlRecord
 
 
-class Sensors(NamedTuple):
-    """One sensor sample in the protocol's units (the reply to ``R2``)."""
+class SensorReading(NamedTuple):
+    """One sensor sample in the protocol's units (the reply to ``R2``), what
+    :meth:`FlightAPI.read_sensors` returns (the sensor model itself is
+    :mod:`rocket_env.flight_computer.sensors`)."""
 
     gyro_deg_s: float
     acc_x_g: float
@@ -68,12 +70,13 @@ class FlightAPI:
         """Simulated time, s, exactly as the simulator holds it (t = tick x period)."""
         return self._t_s
 
-    def read_sensors(self) -> Sensors:
+    def read_sensors(self) -> SensorReading:
         """This tick's sample (the ``R2`` fields: gyro deg/s, accelerometer g, altitude m, attitude deg)."""
         s = self._sample
         if s is None:
             raise RuntimeError("read_sensors() is only available inside loop()")
-        return Sensors(math.degrees(s.q_rad_s), s.acc_x_g, s.acc_z_g, s.altitude_m, math.degrees(s.theta_rad), s.t_s)
+        return SensorReading(math.degrees(s.q_rad_s), s.acc_x_g, s.acc_z_g, s.altitude_m, math.degrees(s.theta_rad),
+                             s.t_s)
 
     def command(self, servo_deg: float, parachute: bool = False) -> None:
         """Servo angle (deg, after the reduction: u x N_red, S0-CTRL-6) and the parachute flag
@@ -173,4 +176,4 @@ class SeedPIDFlight:
         api.command(math.degrees(float(servo[0])))
 
 
-__all__ = ["FlightAPI", "PythonFlight", "SeedPIDFlight", "Sensors", "load_flight_module"]
+__all__ = ["FlightAPI", "PythonFlight", "SeedPIDFlight", "SensorReading", "load_flight_module"]

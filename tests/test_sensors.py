@@ -9,10 +9,15 @@ import numpy as np
 import pytest
 
 from rocket_env.config import load_rocket
+from rocket_env.envs.core import EP_BIAS, OUT_T, RocketBatch
+from rocket_env.envs.task import make_task
 from rocket_env.flight_computer.sensors import (
+    ACCEL_FULL_SCALE_G,
+    GYRO_FULL_SCALE_RAD_S,
     IDEAL,
     MPU6050_BMP280,
     MPU6050_BMP280_NEO6M,
+    N_DRAWS,
     Sensors,
     SensorSpec,
     sense,
@@ -68,6 +73,47 @@ def test_in_flight_the_truth_is_the_env_cores_sense_and_thrust_reads_positive(mo
     # F15 at 1 s: about 15.4 N on 0.64 kg minus drag -> over 2 g along the nose: gravity is invisible
     assert np.all(r["accel_x_g"] > 2.0)
     assert np.all(np.abs(np.hypot(r["accel_x_g"], r["accel_z_g"]) - 1.0) > 0.5)
+
+
+class _Draws:
+    """A stand-in Generator whose measure() block carries given normals in the gyro and
+    accelerometer columns (0, 1, 2 of Sensors' N_DRAWS block)."""
+
+    def __init__(self):
+        self.block = None
+
+    def standard_normal(self, shape):
+        assert shape == self.block.shape
+        return self.block
+
+
+def test_the_env_cores_compiled_sensors_equal_sensors_measure_for_the_same_truth_bias_and_draws():
+    task = make_task(wind_speed_m_s=3.0, gust_sd_m_s=1.0, gyro_noise_sd_rad_s=20.0, gyro_bias_sd_rad_s=0.5,
+                     accel_noise_sd_g=6.0)  # large enough that both IMU axes saturate now and then
+    n = 3
+    batch = RocketBatch(task, n, parallel=False)
+    batch.reset_rows(np.arange(n), [np.random.default_rng(10 + i) for i in range(n)])
+    spec = SensorSpec(gyro_noise_sd_rad_s=task.gyro_noise_sd_rad_s, accel_noise_sd_g=task.accel_noise_sd_g)
+    sensors = Sensors(spec)
+    sensors.reset(n, np.random.default_rng(0), gyro_bias_rad_s=batch.ep[:, EP_BIAS], accel_bias_g=0.0)
+    draws = _Draws()
+    sensors.rng = draws
+    actions = np.random.default_rng(1).uniform(-1.0, 1.0, (60, n))
+    saturated = np.zeros(3, dtype=bool)
+    for tick in range(61):
+        if tick:
+            batch.step(actions[tick - 1])
+        assert not batch.done.any()
+        draws.block = np.zeros((n, N_DRAWS))
+        draws.block[:, 0:3] = batch.noise[:, min(tick, batch.noise.shape[1] - 1), 1:4]
+        r = sensors.sample(batch.out[0, OUT_T], batch.states, batch.params, batch.gusts, task.model)
+        h = batch.hist[:, 0]  # no latency: the sample of this tick (gyro, accel x, accel z in columns 1-3)
+        for j, key in enumerate(("gyro_rad_s", "accel_x_g", "accel_z_g")):
+            np.testing.assert_array_equal(r[key], h[:, j + 1], err_msg=f"{key} at tick {tick}")
+        saturated |= np.any(np.abs(h[:, 1:4]) == [GYRO_FULL_SCALE_RAD_S, ACCEL_FULL_SCALE_G, ACCEL_FULL_SCALE_G],
+                            axis=0)
+    assert saturated.all()
+    np.testing.assert_array_equal(spec.sense_noise_sd, task.noise_sd)
 
 
 def test_gyro_is_positive_when_theta_increases(model):

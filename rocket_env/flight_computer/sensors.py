@@ -188,17 +188,19 @@ def body_specific_force(t_s, st, p, gust, comps, fins, mq, mt, mf, mi, cdm):
 
     The body accelerations r[3], r[4] of :func:`forces` (gravity included, zero on the pad while
     thrust < weight) plus the gravity components g cos(theta), g sin(theta) (S0-SITL-1). The one
-    place the accelerometer's truth is computed: :func:`sense`, :func:`true_specific_force` and
-    :meth:`Sensors.sample` all read it from here.
+    place the accelerometer's truth is computed from the force model: :func:`sense`,
+    :func:`true_specific_force` and :meth:`Sensors.sample` all read it from here.
 
     Parameters
     ----------
-    t_s : time (s). st, p, gust : one state row (S_*), parameter row (P_*) and gust row.
+    t_s : time (s).
+    st, p, gust : one state row (S_*), parameter row (P_*) and gust row.
     comps, fins, mq, mt, mf, mi, cdm : the model's tables (:class:`RocketModel`).
 
     Returns
     -------
-    (accel_x_g, accel_z_g) : along body x (toward the nose) and body z.
+    (accel_x_g, accel_z_g) : float, float
+        Along body x (toward the nose) and body z, in g.
     """
     act = actuator_angle(st, p)
     w_total = wind_at(t_s, p, gust, p[P_WIND])

@@ -9,7 +9,6 @@ acts deterministically. Its normalised action a in [-1, 1] becomes the command a
 
 from __future__ import annotations
 
-import json
 import pickle
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from agents.config import ConfigError
+from agents.run_dir import MODEL, POLICY_META, VECNORMALIZE, latest_policy_dir, read_policy_meta
 
 
 class PolicyController:
@@ -50,24 +50,22 @@ class PolicyController:
         if torch_threads is not None:
             torch.set_num_threads(int(torch_threads))
 
-        from agents.train import latest_policy_dir
-
         p = Path(path)
         if not p.is_dir():
             raise ConfigError(f"policy {str(path)!r}: not a folder; give a run folder, a checkpoint or best/")
         # a run folder gives its newest policy (a resumed run killed midway: its newest checkpoint)
-        d = latest_policy_dir(p) if (p / "config.json").is_file() or not (p / "policy.json").is_file() else p
-        meta = json.loads((d / "policy.json").read_text())
+        d = latest_policy_dir(p) if (p / "config.json").is_file() or not (p / POLICY_META).is_file() else p
+        meta = read_policy_meta(d)
         algo = meta.get("algo")
         classes = {"ppo": PPO, "sac": SAC}
         if algo not in classes:
-            raise ConfigError(f"{d / 'policy.json'}: algo = {algo!r}; allowed: {', '.join(classes)}")
-        if not (d / "model.zip").is_file():
-            raise ConfigError(f"{d}: model.zip is missing")
-        model = classes[algo].load(d / "model.zip", device=device)
+            raise ConfigError(f"{d / POLICY_META}: algo = {algo!r}; allowed: {', '.join(classes)}")
+        if not (d / MODEL).is_file():
+            raise ConfigError(f"{d}: {MODEL} is missing")
+        model = classes[algo].load(d / MODEL, device=device)
         vn = None
-        if (d / "vecnormalize.pkl").is_file():
-            with open(d / "vecnormalize.pkl", "rb") as fh:
+        if (d / VECNORMALIZE).is_file():
+            with open(d / VECNORMALIZE, "rb") as fh:
                 vn = pickle.load(fh)  # noqa: S301 (our own file); used only to normalise, never stepped
             vn.training = False
             vn.norm_reward = False

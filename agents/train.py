@@ -2,7 +2,8 @@
 
 The run trains on the batched SB3 adapter (:func:`rocket_env.envs.make_sb3_vec_env`) under
 ``VecMonitor`` (episode returns for the log) and ``VecNormalize`` (observation and reward
-normalisation). A run directory holds::
+normalisation), with the callbacks of :mod:`agents.callbacks` in SB3's ``CallbackList``. A run
+directory (:mod:`agents.run_dir`) holds::
 
     config.json, config.toml      the merged config (``--resume`` reads config.json)
     progress.csv                  SB3's log (appended across resumes); tensorboard/ when installed
@@ -23,7 +24,6 @@ import csv
 import json
 import math
 import os
-import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -31,10 +31,17 @@ from pathlib import Path
 from typing import Any
 
 from agents.config import ConfigError, env_id, env_short, load_config, registered_env_kwargs, save_config
-
-POLICY_FORMAT = 1
-CHECKPOINTS = "checkpoints"
-BEST = "best"
+from agents.run_dir import (
+    BEST,
+    MODEL,
+    POLICY_FORMAT,
+    POLICY_META,
+    REPLAY_BUFFER,
+    VECNORMALIZE,
+    latest_policy_dir,
+    read_policy_meta,
+    write_policy_dir,
+)
 
 
 class LinearSchedule:
@@ -59,62 +66,6 @@ class TrainResult:
     vecnormalize: Any
     config: dict[str, Any]
     best_eval: dict[str, float] | None
-
-
-# --- run folders -------------------------------------------------------------------------------------
-
-
-def checkpoint_dirs(run_dir: str | Path) -> list[Path]:
-    """The run's finished checkpoints, oldest first."""
-    d = Path(run_dir) / CHECKPOINTS
-    if not d.is_dir():
-        return []
-    found = [p for p in d.iterdir() if p.is_dir() and p.name.startswith("step_") and (p / "policy.json").is_file()]
-    return sorted(found, key=lambda p: int(p.name[5:]))
-
-
-def latest_policy_dir(run_dir: str | Path) -> Path:
-    """The newest complete policy of a run: the final one if the run finished after its newest
-    checkpoint, else the newest checkpoint."""
-    d = Path(run_dir)
-    candidates = checkpoint_dirs(d)
-    if (d / "policy.json").is_file():
-        candidates.append(d)
-    if not candidates:
-        raise ConfigError(f"{d}: no saved policy (no model.zip + policy.json, no finished checkpoint in "
-                          f"{CHECKPOINTS}/)")
-    return max(candidates, key=lambda p: (json.loads((p / "policy.json").read_text())["num_timesteps"], p == d))
-
-
-def _write_policy_dir(dest: Path, model: Any, vecnormalize: Any, meta: dict[str, Any],
-                      replay_buffer: bool = False, in_place: bool = False) -> None:
-    """Save model + VecNormalize + policy.json into ``dest`` atomically: written to a temporary
-    folder, then renamed over ``dest``; ``in_place`` (the final policy, in the run folder itself)
-    moves file by file instead, policy.json last, so a policy.json always names a complete model."""
-    dest.mkdir(parents=True, exist_ok=True) if in_place else dest.parent.mkdir(parents=True, exist_ok=True)
-    parent = dest if in_place else dest.parent
-    tmp = parent / f".tmp_{dest.name}_{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    model.save(tmp / "model.zip")
-    if vecnormalize is not None:
-        vecnormalize.save(str(tmp / "vecnormalize.pkl"))
-    if replay_buffer and hasattr(model, "save_replay_buffer"):
-        model.save_replay_buffer(tmp / "replay_buffer.pkl")
-    (tmp / "policy.json").write_text(json.dumps(meta, indent=1) + "\n")
-    if in_place:
-        (dest / "policy.json").unlink(missing_ok=True)
-        for name in ("model.zip", "vecnormalize.pkl", "replay_buffer.pkl", "policy.json"):
-            if (tmp / name).exists():
-                os.replace(tmp / name, dest / name)
-        shutil.rmtree(tmp, ignore_errors=True)
-        return
-    old = parent / f".old_{dest.name}_{os.getpid()}"
-    if dest.exists():
-        os.replace(dest, old)
-    os.replace(tmp, dest)
-    shutil.rmtree(old, ignore_errors=True)
 
 
 # --- logging -----------------------------------------------------------------------------------------
@@ -179,119 +130,6 @@ def tensorboard_available() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("tensorboard") is not None
-
-
-# --- callbacks ---------------------------------------------------------------------------------------
-
-
-def _callbacks(run_dir: Path, cfg: dict[str, Any], meta: dict[str, Any], eval_task: Any, eval_seeds: list[int],
-               total: int, progress: bool, t0: float, best_so_far: float):
-    """The progress bar, checkpoint, evaluation and training-episode statistics (one callback)."""
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    from agents.policy import PolicyController
-
-    run = cfg["run"]
-    every_ckpt, every_eval = int(run.get("checkpoint_every", 0)), int(run.get("eval_every", 0))
-    save_buffer = run["algo"] == "sac"
-
-    class RunCallback(BaseCallback):
-        def __init__(self) -> None:
-            super().__init__()
-            self.last_ckpt = self.last_eval = None
-            self.best = best_so_far
-            self.best_eval: dict[str, float] | None = None
-            self.bar = None
-            self.ep_costs: list[float] = []
-            self.ep_fail: list[bool] = []
-            self.next_print = 0
-
-        # progress bar: tqdm when installed (SB3's own bar needs rich as well), else lines on stderr
-        def _on_training_start(self) -> None:
-            self.start_steps = self.model.num_timesteps
-            self.last_ckpt = self.last_eval = self.model.num_timesteps
-            if progress:
-                try:
-                    from tqdm import tqdm
-
-                    self.bar = tqdm(total=total, initial=self.start_steps, unit="step", unit_scale=True,
-                                    file=sys.stderr, dynamic_ncols=True, desc=f"{run['algo']} {env_short(run['env'])}")
-                except ImportError:
-                    self.bar = None
-
-        def _on_step(self) -> bool:
-            n = self.model.num_timesteps
-            if progress:
-                if self.bar is not None:
-                    self.bar.update(n - self.bar.n)
-                elif n >= self.next_print:
-                    rate = (n - self.start_steps) / max(time.time() - t0, 1e-9)
-                    print(f"  {n:,} / {total:,} steps ({100.0 * n / total:.0f} %, {rate:,.0f} steps/s)",
-                          file=sys.stderr, flush=True)
-                    self.next_print = n + max(total // 20, 1)
-            for info in self.locals.get("infos", ()):
-                if "episode_cost" in info:
-                    self.ep_costs.append(info["episode_cost"])
-                    self.ep_fail.append(bool(info["failure"]))
-            return True
-
-        def _on_rollout_start(self) -> None:
-            # after the previous update: the model and the step counter agree here
-            n = self.model.num_timesteps
-            if every_eval and n - self.last_eval >= every_eval:
-                self.evaluate()
-            if every_ckpt and n - self.last_ckpt >= every_ckpt:
-                self.checkpoint()
-
-        def _on_rollout_end(self) -> None:
-            if self.ep_costs:
-                self.logger.record("train/episode_cost", sum(self.ep_costs) / len(self.ep_costs))
-                self.logger.record("train/failure_rate", sum(self.ep_fail) / len(self.ep_fail))
-                self.ep_costs, self.ep_fail = [], []
-
-        def _on_training_end(self) -> None:
-            if self.bar is not None:
-                self.bar.close()
-
-        def policy_meta(self) -> dict[str, Any]:
-            return dict(meta, num_timesteps=int(self.model.num_timesteps), wall_s=time.time() - t0 + meta["wall_s"])
-
-        def checkpoint(self) -> None:
-            n = self.model.num_timesteps
-            dest = run_dir / CHECKPOINTS / f"step_{n:010d}"
-            _write_policy_dir(dest, self.model, self.model.get_vec_normalize_env(), self.policy_meta(),
-                              replay_buffer=save_buffer)
-            if save_buffer:  # the replay buffer (large) is kept in the newest checkpoint only
-                for older in checkpoint_dirs(run_dir)[:-1]:
-                    (older / "replay_buffer.pkl").unlink(missing_ok=True)
-            self.last_ckpt = n
-
-        def evaluate(self) -> None:
-            from rocket_env.envs.rollout import rollout
-
-            n = self.model.num_timesteps
-            pc = PolicyController(self.model, self.model.get_vec_normalize_env(), meta["max_angle_rad"], meta)
-            ro = rollout(eval_task, pc, eval_seeds)
-            mean_cost = float(ro.episode_cost.mean())
-            fail = float(ro.failed.mean())
-            self.logger.record("eval/mean_cost", mean_cost)
-            self.logger.record("eval/failure_rate", fail)
-            path = run_dir / "eval.csv"
-            new = not path.is_file()
-            with open(path, "a", newline="") as fh:
-                w = csv.writer(fh, lineterminator="\n")
-                if new:
-                    w.writerow(["total_timesteps", "mean_cost", "failure_rate", "wall_s", "episodes"])
-                w.writerow([n, f"{mean_cost:.6g}", f"{fail:.6g}", f"{time.time() - t0 + meta['wall_s']:.1f}",
-                            len(eval_seeds)])
-            if mean_cost < self.best:
-                self.best = mean_cost
-                self.best_eval = {"num_timesteps": n, "mean_cost": mean_cost, "failure_rate": fail}
-                _write_policy_dir(run_dir / BEST, self.model, self.model.get_vec_normalize_env(),
-                                  dict(self.policy_meta(), eval=self.best_eval))
-            self.last_eval = n
-
-    return RunCallback()
 
 
 # --- building the model ------------------------------------------------------------------------------
@@ -401,7 +239,7 @@ def train(
 
         validate(cfg, str(run_dir / "config.json"))
         resume_from = latest_policy_dir(run_dir)
-        prior = json.loads((resume_from / "policy.json").read_text())
+        prior = read_policy_meta(resume_from)
         prior_wall = float(prior.get("wall_s", 0.0))
         if int(prior["num_timesteps"]) >= int(cfg["run"]["timesteps"]):
             raise ConfigError(f"--resume {str(resume)!r}: the run already has {prior['num_timesteps']} steps of "
@@ -442,39 +280,65 @@ def train(
                     policy_kwargs=_policy_kwargs(algo, cfg.get("policy", {})), **_algo_kwargs(cfg))
         done = 0
     else:
-        prior = json.loads((resume_from / "policy.json").read_text())
-        done = int(prior["num_timesteps"])
+        done = int(read_policy_meta(resume_from)["num_timesteps"])
         # a fresh seed for the continued part, so that it does not replay the first episodes
-        venv = _make_env(cfg, run["seed"] + done, resume_from / "vecnormalize.pkl")
+        venv = _make_env(cfg, run["seed"] + done, resume_from / VECNORMALIZE)
         custom = {}
         if run.get("lr_schedule", "constant") == "linear":
             custom["learning_rate"] = LinearSchedule(cfg.get("algo", {}).get("learning_rate", 3e-4))
-        model = cls.load(resume_from / "model.zip", env=venv, device=device, custom_objects=custom)
+        model = cls.load(resume_from / MODEL, env=venv, device=device, custom_objects=custom)
         model.set_random_seed(run["seed"] + done)
-        if (resume_from / "replay_buffer.pkl").is_file():
-            model.load_replay_buffer(resume_from / "replay_buffer.pkl")
+        if (resume_from / REPLAY_BUFFER).is_file():
+            model.load_replay_buffer(resume_from / REPLAY_BUFFER)
         if model.num_timesteps != done:
             raise ConfigError(f"{resume_from}: model.zip holds {model.num_timesteps} steps, policy.json {done}")
     if resume_from is not None:
         _drop_eval_rows_after(run_dir / "eval.csv", done)
     model.set_logger(_make_logger(run_dir, verbose, done if resume_from is not None else None))
     best_so_far = math.inf
-    if (run_dir / BEST / "policy.json").is_file():
-        best_so_far = float(json.loads((run_dir / BEST / "policy.json").read_text()).get("eval", {})
-                            .get("mean_cost", math.inf))
+    if (run_dir / BEST / POLICY_META).is_file():
+        best_so_far = float(read_policy_meta(run_dir / BEST).get("eval", {}).get("mean_cost", math.inf))
     t0 = time.time()
-    cb = _callbacks(run_dir, cfg, meta, eval_task, eval_seeds, total, progress, t0, best_so_far)
-    model.learn(total_timesteps=total - done, callback=cb, reset_num_timesteps=resume_from is None,
+
+    def policy_meta(m: Any) -> dict[str, Any]:
+        return dict(meta, num_timesteps=int(m.num_timesteps), wall_s=time.time() - t0 + meta["wall_s"])
+
+    callbacks, evaluation = _callbacks(run_dir, run, policy_meta, eval_task, eval_seeds, progress, best_so_far)
+    model.learn(total_timesteps=total - done, callback=callbacks, reset_num_timesteps=resume_from is None,
                 progress_bar=False)
     if run.get("eval_every", 0):
-        cb.evaluate()  # the final policy is always evaluated (eval.csv; it may become best/)
-    _write_policy_dir(run_dir, model, model.get_vec_normalize_env(), cb.policy_meta(), in_place=True,
-                      replay_buffer=algo == "sac")
+        evaluation.evaluate()  # the final policy is always evaluated (eval.csv; it may become best/)
+    write_policy_dir(run_dir, model, model.get_vec_normalize_env(), policy_meta(model), in_place=True,
+                     replay_buffer=algo == "sac")
     model.logger.close()
     vn = model.get_vec_normalize_env()
     venv.close()
     return TrainResult(run_dir=run_dir, num_timesteps=int(model.num_timesteps), wall_s=time.time() - t_call,
-                       model=model, vecnormalize=vn, config=cfg, best_eval=cb.best_eval)
+                       model=model, vecnormalize=vn, config=cfg, best_eval=evaluation.best_eval)
+
+
+def _callbacks(run_dir: Path, run: dict[str, Any], policy_meta: Any, eval_task: Any, eval_seeds: list[int],
+               progress: bool, best_so_far: float):
+    """SB3's CallbackList of the run's callbacks (:mod:`agents.callbacks`), and its evaluation callback."""
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from agents.callbacks import (
+        CostEvalCallback,
+        EpisodeCostCallback,
+        PolicyCheckpointCallback,
+        SaveBestPolicyCallback,
+        progress_callback,
+    )
+
+    evaluation = CostEvalCallback(eval_task, eval_seeds, int(run.get("eval_every", 0)), run_dir / "eval.csv",
+                                  policy_meta, callback_on_new_best=SaveBestPolicyCallback(run_dir, policy_meta),
+                                  best_mean_cost=best_so_far)
+    checkpoints = PolicyCheckpointCallback(run_dir, int(run.get("checkpoint_every", 0)), policy_meta,
+                                           replay_buffer=run["algo"] == "sac")
+    # at a rollout start the evaluation (and best/) comes before the checkpoint
+    chain = [progress_callback()] if progress else []
+    chain += [EpisodeCostCallback(), evaluation, checkpoints]
+    return CallbackList(chain), evaluation
 
 
 def _obs_names() -> tuple[str, ...]:
@@ -483,4 +347,4 @@ def _obs_names() -> tuple[str, ...]:
     return OBS_NAMES
 
 
-__all__ = ["LinearSchedule", "TrainResult", "checkpoint_dirs", "latest_policy_dir", "tensorboard_available", "train"]
+__all__ = ["LinearSchedule", "TrainResult", "tensorboard_available", "train"]

@@ -218,7 +218,8 @@ def test_evaluate_a_saved_ppo_policy(ppo_run):
 def test_resume_continues_the_step_count(ppo_run, tmp_path):
     import shutil
 
-    from agents.train import latest_policy_dir, train
+    from agents.run_dir import latest_policy_dir
+    from agents.train import train
 
     d = tmp_path / "run"
     shutil.copytree(ppo_run.run_dir, d)

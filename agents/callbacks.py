@@ -1,0 +1,199 @@
+"""The training callbacks of :func:`agents.train.train`, in stable-baselines3's style, combined with
+SB3's ``CallbackList``.
+
+SB3's own ``CheckpointCallback`` and ``EvalCallback`` do not fit a run folder: they fire every N
+``env.step()`` calls, in the middle of a rollout (a checkpoint there holds the weights of the
+previous update with a step counter of the next one), save SB3's file names, and ``EvalCallback``
+scores the SB3 reward on a gymnasium env. The run folder needs policy folders
+(:mod:`agents.run_dir`) and the shared cost on fixed seeds through the rollout harness, taken at a
+rollout start, right after an update, where the model and the step counter agree. So:
+
+- :class:`PolicyCheckpointCallback`: a policy folder ``checkpoints/step_N`` every N steps;
+- :class:`CostEvalCallback`: the mean cost and failure rate on the eval seeds every N steps, a row
+  of ``eval.csv``, and on a new best its ``callback_on_new_best`` (as SB3's ``EvalCallback``);
+- :class:`SaveBestPolicyCallback`: that callback, the policy folder ``best/``;
+- :class:`EpisodeCostCallback`: the training episodes' mean cost and failure rate in the log;
+- SB3's ``ProgressBarCallback`` when tqdm and rich are installed, else :class:`ProgressLinesCallback`.
+
+This module imports SB3; :mod:`agents.train` imports it only when a run starts.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback, EventCallback, ProgressBarCallback
+
+from agents.run_dir import BEST, REPLAY_BUFFER, checkpoint_dir, checkpoint_dirs, write_policy_dir
+
+PolicyMeta = Callable[[Any], dict[str, Any]]  # model -> the policy.json of its current state
+EVAL_CSV_HEADER = ["total_timesteps", "mean_cost", "failure_rate", "wall_s", "episodes"]
+
+
+class PolicyCheckpointCallback(BaseCallback):
+    """Save a policy folder ``checkpoints/step_N`` at the first rollout start ``every_steps`` env
+    steps or more after the previous one (``replay_buffer``: SAC's buffer too, kept in the newest
+    checkpoint only, it is large)."""
+
+    def __init__(self, run_dir: Path, every_steps: int, policy_meta: PolicyMeta, replay_buffer: bool = False):
+        super().__init__()
+        self.run_dir = Path(run_dir)
+        self.every_steps = int(every_steps)
+        self.policy_meta = policy_meta
+        self.replay_buffer = replay_buffer
+        self.last_steps = 0
+
+    def _on_training_start(self) -> None:
+        self.last_steps = self.model.num_timesteps
+
+    def _on_rollout_start(self) -> None:
+        if self.every_steps and self.model.num_timesteps - self.last_steps >= self.every_steps:
+            self.checkpoint()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def checkpoint(self) -> None:
+        """Save the policy folder of the current step now."""
+        n = self.model.num_timesteps
+        write_policy_dir(checkpoint_dir(self.run_dir, n), self.model, self.model.get_vec_normalize_env(),
+                         self.policy_meta(self.model), replay_buffer=self.replay_buffer)
+        if self.replay_buffer:
+            for older in checkpoint_dirs(self.run_dir)[:-1]:
+                (older / REPLAY_BUFFER).unlink(missing_ok=True)
+        self.last_steps = n
+
+
+class CostEvalCallback(EventCallback):
+    """Fly the policy deterministically on ``eval_task`` x ``eval_seeds`` (the rollout harness and
+    the shared cost) at the first rollout start ``every_steps`` env steps or more after the
+    previous evaluation; log ``eval/mean_cost`` and ``eval/failure_rate``, append a row to
+    ``eval_csv`` and, when the mean cost is below ``best_mean_cost``, trigger
+    ``callback_on_new_best`` (``self.best_eval`` then holds num_timesteps, mean_cost, failure_rate).
+    """
+
+    def __init__(self, eval_task: Any, eval_seeds: Sequence[int], every_steps: int, eval_csv: Path,
+                 policy_meta: PolicyMeta, callback_on_new_best: BaseCallback | None = None,
+                 best_mean_cost: float = float("inf")):
+        super().__init__(callback_on_new_best)
+        self.eval_task = eval_task
+        self.eval_seeds = list(eval_seeds)
+        self.every_steps = int(every_steps)
+        self.eval_csv = Path(eval_csv)
+        self.policy_meta = policy_meta
+        self.best_mean_cost = float(best_mean_cost)
+        self.best_eval: dict[str, float] | None = None
+        self.last_steps = 0
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()
+        self.last_steps = self.model.num_timesteps
+
+    def _on_rollout_start(self) -> None:
+        if self.every_steps and self.model.num_timesteps - self.last_steps >= self.every_steps:
+            self.evaluate()
+
+    def evaluate(self) -> None:
+        """Evaluate the current policy now (see the class docstring)."""
+        from agents.policy import PolicyController
+        from rocket_env.envs.rollout import rollout
+
+        n = self.model.num_timesteps
+        meta = self.policy_meta(self.model)
+        pc = PolicyController(self.model, self.model.get_vec_normalize_env(), meta["max_angle_rad"], meta)
+        ro = rollout(self.eval_task, pc, self.eval_seeds)
+        mean_cost = float(ro.episode_cost.mean())
+        fail = float(ro.failed.mean())
+        self.logger.record("eval/mean_cost", mean_cost)
+        self.logger.record("eval/failure_rate", fail)
+        new = not self.eval_csv.is_file()
+        with open(self.eval_csv, "a", newline="") as fh:
+            w = csv.writer(fh, lineterminator="\n")
+            if new:
+                w.writerow(EVAL_CSV_HEADER)
+            w.writerow([n, f"{mean_cost:.6g}", f"{fail:.6g}", f"{meta['wall_s']:.1f}", len(self.eval_seeds)])
+        if mean_cost < self.best_mean_cost:
+            self.best_mean_cost = mean_cost
+            self.best_eval = {"num_timesteps": n, "mean_cost": mean_cost, "failure_rate": fail}
+            self._on_event()
+        self.last_steps = n
+
+
+class SaveBestPolicyCallback(BaseCallback):
+    """The ``callback_on_new_best`` of :class:`CostEvalCallback`: save the policy folder ``best/``
+    (its policy.json adds the evaluation, ``eval``)."""
+
+    def __init__(self, run_dir: Path, policy_meta: PolicyMeta):
+        super().__init__()
+        self.run_dir = Path(run_dir)
+        self.policy_meta = policy_meta
+
+    def _on_step(self) -> bool:
+        write_policy_dir(self.run_dir / BEST, self.model, self.model.get_vec_normalize_env(),
+                         dict(self.policy_meta(self.model), eval=self.parent.best_eval))
+        return True
+
+
+class EpisodeCostCallback(BaseCallback):
+    """Log the mean shared cost (``train/episode_cost``) and failure rate (``train/failure_rate``) of
+    the training episodes that ended during each rollout (the env's ``episode_cost`` and
+    ``failure`` infos)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.costs: list[float] = []
+        self.failed: list[bool] = []
+
+    def _on_step(self) -> bool:
+        for info in self.locals.get("infos", ()):
+            if "episode_cost" in info:
+                self.costs.append(info["episode_cost"])
+                self.failed.append(bool(info["failure"]))
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self.costs:
+            self.logger.record("train/episode_cost", sum(self.costs) / len(self.costs))
+            self.logger.record("train/failure_rate", sum(self.failed) / len(self.failed))
+            self.costs, self.failed = [], []
+
+
+class ProgressLinesCallback(BaseCallback):
+    """A progress report without tqdm: a line on stderr every 5 % of the run (steps done of the
+    run's total, and the rate of this call)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.total = self.start_steps = self.next_print = 0
+        self.t0 = 0.0
+
+    def _on_training_start(self) -> None:
+        self.total = int(self.locals["total_timesteps"])  # the run's total, counting a resumed run's steps
+        self.start_steps = self.next_print = self.model.num_timesteps
+        self.t0 = time.time()
+
+    def _on_step(self) -> bool:
+        n = self.model.num_timesteps
+        if n >= self.next_print:
+            rate = (n - self.start_steps) / max(time.time() - self.t0, 1e-9)
+            print(f"  {n:,} / {self.total:,} steps ({100.0 * n / self.total:.0f} %, {rate:,.0f} steps/s)",
+                  file=sys.stderr, flush=True)
+            self.next_print = n + max(self.total // 20, 1)
+        return True
+
+
+def progress_callback() -> BaseCallback:
+    """SB3's ``ProgressBarCallback`` when tqdm and rich are installed, else :class:`ProgressLinesCallback`."""
+    try:
+        return ProgressBarCallback()
+    except ImportError:
+        return ProgressLinesCallback()
+
+
+__all__ = ["EVAL_CSV_HEADER", "CostEvalCallback", "EpisodeCostCallback", "PolicyCheckpointCallback",
+           "ProgressLinesCallback", "SaveBestPolicyCallback", "progress_callback"]

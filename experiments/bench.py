@@ -1,4 +1,4 @@
-"""``rocket-env bench``: every controller on the same scenarios, seeds and cost (issue 7).
+"""``rocket-env bench``: every controller on the same scenarios, seeds and cost.
 
 Flies, on the validation episodes of one scenario set: the seed's example PID gains, the
 grid-tuned PID, the Bayesian-tuned PID (both tuned here on the tuning episodes, or read from tune
@@ -21,11 +21,11 @@ import numpy as np
 
 from rocket_env.jsonio import finite_json
 
-Z95 = 1.959963984540054
 
-
-def _summary(name: str, ro, scen, weights: np.ndarray, index: np.ndarray, extra: dict[str, Any]) -> dict[str, Any]:
+def _summary(name: str, ro, scen, index: np.ndarray, extra: dict[str, Any]) -> dict[str, Any]:
     """One table row from a validation rollout: scenario-weighted mean cost with its 95 % CI."""
+    from rocket_env.envs.scenarios import weighted_score_ci95
+
     ms = ro.all_metrics()
     cost = ro.episode_cost
     s = len(scen.scenarios)
@@ -38,9 +38,7 @@ def _summary(name: str, ro, scen, weights: np.ndarray, index: np.ndarray, extra:
         rows = np.flatnonzero(index == k)
         per.append({"name": sc.name, "cost": float(means[k]), "failure_rate": float(np.mean(ro.failed[rows])),
                     "episodes": int(rows.size)})
-    w = weights / weights.sum()
-    mean = float(w @ means)
-    half = float(Z95 * math.sqrt(float(np.sum(w**2 * var))))
+    mean, half = weighted_score_ci95(means, var, scen.weights)
 
     def avg(key: str) -> float:
         vals = np.array([m[key] for m in ms], dtype=float)
@@ -69,10 +67,9 @@ def run_bench(
     seed: int = 0,
     progress: bool = True,
 ) -> dict[str, Any]:
-    from experiments.cli_tune import scenario_path
     from rocket_env.config import load_rocket
     from rocket_env.envs.rollout import rollout
-    from rocket_env.envs.scenarios import load_scenarios
+    from rocket_env.envs.scenarios import load_scenarios, scenario_path
     from rocket_env.flight_computer.controllers import SeedPID
     from tuners.lqr import design_lqr
     from tuners.robust import design_robust
@@ -86,7 +83,6 @@ def run_bench(
     out.mkdir(parents=True, exist_ok=True)
     tasks, seeds, index = scen.rows("validation")
     index = np.asarray(index)
-    weights = np.array([sc.weight for sc in scen.scenarios])
 
     def fly(ctrl):
         return rollout(tasks[0], ctrl, seeds, tasks=tasks)
@@ -125,11 +121,11 @@ def run_bench(
     for name, ctrl, info in controllers:
         ro = fly(ctrl)
         rollouts[name] = ro
-        rows.append(_summary(name, ro, scen, weights, index, info))
+        rows.append(_summary(name, ro, scen, index, info))
     if robust.feasible:
         ro = fly(robust.controller())
         rollouts["robust LMI gain"] = ro
-        rows.append(_summary("robust LMI gain", ro, scen, weights, index, {"design": robust.as_dict()}))
+        rows.append(_summary("robust LMI gain", ro, scen, index, {"design": robust.as_dict()}))
     else:
         rows.append({"name": "robust LMI gain", "available": False, "why": f"LMIs infeasible ({robust.status})"})
     if policy:
@@ -138,7 +134,7 @@ def run_bench(
         pc = PolicyController.load(policy)
         ro = fly(pc)
         rollouts["RL policy"] = ro
-        rows.append(_summary("RL policy", ro, scen, weights, index, {"source": str(policy), **pc.meta}))
+        rows.append(_summary("RL policy", ro, scen, index, {"source": str(policy), **pc.meta}))
     else:
         rows.append({"name": "RL policy", "available": False,
                      "why": "no trained policy given (train one with rocket-env train, then bench --policy DIR)"})

@@ -7,24 +7,6 @@ import argparse
 import math
 from pathlib import Path
 
-SCENARIOS_DIR = Path(__file__).parent / "scenarios"
-DEFAULT_SCENARIOS = {"tvc": "tvc_default.toml", "fin": "fins_step.toml"}
-
-
-def scenario_path(name: str | None, rocket) -> Path:
-    """A scenario file path, a built-in set's name (``tvc_default``, ``fins_step``, ``tiny``) or the
-    default set for the rocket's actuator."""
-    if name is None:
-        return SCENARIOS_DIR / DEFAULT_SCENARIOS.get(rocket.actuator.kind, "tvc_default.toml")
-    p = Path(name)
-    if p.is_file():
-        return p
-    builtin = SCENARIOS_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
-    if p.parent == Path(".") and builtin.is_file():
-        return builtin
-    known = ", ".join(sorted(q.stem for q in SCENARIOS_DIR.glob("*.toml")))
-    raise ValueError(f"--scenarios {name}: not a file nor a built-in set ({known})")
-
 
 def _bounds(items: list[str] | None) -> dict[str, tuple[float, float]]:
     out = {}
@@ -41,7 +23,7 @@ def _bounds(items: list[str] | None) -> dict[str, tuple[float, float]]:
 def cmd_tune(args: argparse.Namespace) -> int:
     from experiments.tune_plots import tune_plots
     from rocket_env.config import load_rocket
-    from rocket_env.envs.scenarios import load_scenarios
+    from rocket_env.envs.scenarios import load_scenarios, scenario_path
     from tuners.tune import tune, write_result
 
     rocket = load_rocket(args.rocket, args.set)

@@ -221,9 +221,8 @@ def plain_python_rate(n_substeps: int = 300) -> float:
 def tuner_speed(candidates: int = 32, quick: bool = False) -> dict[str, float]:
     """Objective throughput: a generation of PID candidates x the default scenario set's tuning
     episodes, flown as one batch (candidate evaluations/s and episode-steps/s)."""
-    from experiments.cli_tune import scenario_path
     from rocket_env.config import load_rocket
-    from rocket_env.envs.scenarios import load_scenarios
+    from rocket_env.envs.scenarios import load_scenarios, scenario_path
     from tuners.objective import Objective
 
     rocket = load_rocket(None)

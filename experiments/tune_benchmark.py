@@ -18,9 +18,8 @@ import numpy as np
 def tuner_benchmark(points: int = 10, budget: int = 100, seeds: tuple[int, ...] = (0, 1, 2),
                     scenarios: str | None = None, progress: bool = True, grid_cache: str | None = None) -> dict:
     """``grid_cache``: a folder for the dense grid's checkpoint, so that a rerun does not fly it again."""
-    from experiments.cli_tune import scenario_path
     from rocket_env.config import load_rocket
-    from rocket_env.envs.scenarios import load_scenarios
+    from rocket_env.envs.scenarios import load_scenarios, scenario_path
     from tuners.objective import Objective
     from tuners.search import bayes_search, grid_search
     from tuners.tune import default_bounds

@@ -294,7 +294,7 @@ def test_cli_train_then_evaluate_json(tmp_path, monkeypatch, capsys):
     assert doc["mean_cost"] == pytest.approx((calm + windy) / 2)  # each scenario weighs the same
     assert "mean_cost" in out and "calm" in out
     # an issue-7 scenario set: its validation episodes are flown
-    rc = main(["evaluate", "--policy", "run", "--scenarios", str(ROOT / "experiments" / "scenarios" / "tiny.toml"),
+    rc = main(["evaluate", "--policy", "run", "--scenarios", str(ROOT / "rocket_env" / "data" / "scenarios" / "tiny.toml"),
                "--json", "tiny.json"])
     assert rc == 0, capsys.readouterr().err
     doc = json.loads((tmp_path / "tiny.json").read_text())

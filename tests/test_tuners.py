@@ -1,4 +1,4 @@
-"""PID tuning (issue 5): the searches find known optima, resume without re-flying, reproduce from
+"""PID tuning: the searches find known optima, resume without re-flying, reproduce from
 the seed; the objective flies candidates x scenarios in one batch; the CLI end to end."""
 
 from __future__ import annotations
@@ -12,12 +12,12 @@ from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 from experiments.cli import main
 from rocket_env.config import load_rocket
-from rocket_env.envs.scenarios import load_scenarios, scenario_set_from_dict
+from rocket_env.envs.scenarios import load_scenarios, scenario_path, scenario_set_from_dict
 from tuners.objective import Objective
 from tuners.search import bayes_search, grid_search
 from tuners.tune import default_bounds
 
-TINY = "experiments/scenarios/tiny.toml"
+TINY = str(scenario_path("tiny"))
 
 # A linear pitch plant, theta'' = b u, sampled at 10 ms, under u = -(kp theta + kd Q): the optimal
 # (kp, kd) for the cost sum dt (w theta^2 + r u^2) from a unit tilt is the discrete LQR gain.
@@ -133,8 +133,16 @@ def test_objective_flies_candidates_by_scenarios_in_one_batch_and_matches_single
         Objective(rocket, scen, names=("kp", "gain"))
 
 
+def test_built_in_scenario_sets_by_name_and_by_the_rockets_actuator():
+    assert scenario_path("tiny") == scenario_path("tiny.toml") and scenario_path("tiny").is_file()
+    assert scenario_path(None).name == "tvc_default.toml"
+    assert scenario_path(None, load_rocket("active_fins")).name == "fins_step.toml"
+    with pytest.raises(ValueError, match=r"--scenarios nope: not a file nor a built-in set \(fins_step, tiny"):
+        scenario_path("nope")
+
+
 def test_scenario_seeds_for_tuning_and_validation_never_meet():
-    scen = load_scenarios("experiments/scenarios/tvc_default.toml")
+    scen = load_scenarios(scenario_path("tvc_default"))
     assert not set(scen.seeds("tune")) & set(scen.seeds("validation"))
     raw = {"tune_seed0": 0, "validation_seed0": 10, "scenario": [{"env": "TVCHold-v0"}]}
     with pytest.raises(ValueError, match="too close"):

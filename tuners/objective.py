@@ -1,10 +1,11 @@
-"""The tuning objective: the shared cost of PID gain sets over a scenario set (issue 5).
+"""The tuning objective: the shared cost of PID gain sets over a scenario set.
 
 One call flies a whole generation of candidate gain sets on every episode of the scenario set as
 ONE batched simulation (:func:`rocket_env.envs.rollout.rollout` with per-row gains and tasks),
-chunked only to bound memory. A candidate's cost is the weighted mean over scenarios of the mean
-episode cost; failures are already inside it as the shared cost's bounded penalty, so the
-landscape stays finite and well-conditioned. Optional constraints add a penalty per unit of
+chunked only to bound memory. A candidate's cost is the scenario-weighted score
+(:func:`rocket_env.envs.scenarios.weighted_score`) of the mean episode cost; failures are already
+inside it as the shared cost's bounded penalty, so the landscape stays finite and
+well-conditioned. Optional constraints add a penalty per unit of
 violation: flight figures (overshoot, time in saturation, max deflection) and linear-model margins
 along the burn (phase and gain margin).
 """
@@ -19,7 +20,7 @@ import numpy as np
 
 from rocket_env.config import Rocket
 from rocket_env.envs.rollout import Rollout, rollout
-from rocket_env.envs.scenarios import ScenarioSet
+from rocket_env.envs.scenarios import ScenarioSet, scenario_means
 from rocket_env.flight_computer.controllers import SeedPID
 
 PARAMS = ("kp", "ki", "kd", "k_damping")
@@ -136,11 +137,10 @@ class Objective:
             if keep:
                 kept.append((np.arange(c0, c0 + chunk.shape[0]), ro))
         self.evaluations += x.shape[0]
-        weights = np.array([sc.weight for sc in self.scenarios.scenarios])
-        scen = np.stack([costs[:, idx == k].mean(axis=1) for k in range(s)], axis=1)
-        fail = np.stack([failed[:, idx == k].mean(axis=1) for k in range(s)], axis=1)
-        cost = scen @ weights / weights.sum()
-        shared = np.stack([raw[:, idx == k].mean(axis=1) for k in range(s)], axis=1) @ weights / weights.sum()
+        scen = scenario_means(costs, idx, s)
+        fail = scenario_means(failed, idx, s)
+        cost = self.scenarios.score(scen)
+        shared = self.scenarios.score(scenario_means(raw, idx, s))
         penalty = self._margin_penalty(x) + (cost - shared)
         return Evaluation(gains=x, cost=shared + penalty, scenario_cost=scen, failure_rate=fail, penalty=penalty,
                           shared_cost=shared, rollouts=kept)

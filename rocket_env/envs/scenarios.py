@@ -1,4 +1,8 @@
-"""Scenario sets: which episodes every controller is tuned, trained and scored on (issues 5-7).
+"""Scenario sets: which episodes every controller is tuned and scored on, and the scenario-weighted score.
+
+The one scenario format of the project: ``rocket-env tune``, ``bench`` and ``evaluate`` read it
+(:func:`load_scenarios`; built-in sets by name, :func:`scenario_path`) and score a controller with
+:func:`weighted_score`.
 
 A scenario file (TOML; degrees at this edge, like rocket files) lists scenarios, each a registered
 env id's task with changed kwargs, a number of tuning episodes and of validation episodes, and a
@@ -20,7 +24,14 @@ weight. Tuning and validation seeds never overlap: scenario k's tuning episodes 
     wind_speed_m_s = [0.0, 3.0]
     randomize = { misalignment_deg = [-2.0, 2.0] }
 
-Keys ending in ``_deg`` / ``_deg_s`` are converted once to ``_rad`` / ``_rad_s``.
+Keys ending in ``_deg`` / ``_deg_s`` are converted once to ``_rad`` / ``_rad_s``. ``env`` is
+required; ``kwargs`` change the env's registered kwargs (:func:`rocket_env.envs.task.make_task`);
+``episodes`` (default 8) and ``validation_episodes`` (default 16) count the tuning and validation
+episodes; ``weight`` (default 1) weighs the scenario's mean cost in the score. A top-level
+``rocket`` (a file or built-in name) flies every scenario with that rocket.
+
+The built-in sets live in ``rocket_env/data/scenarios/`` (``tvc_default``, ``fins_step``,
+``tvc_sensed``, ``tiny``).
 """
 
 from __future__ import annotations
@@ -32,18 +43,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from rocket_env.config import Rocket
 from rocket_env.envs.registration import ENV_KWARGS, NAMESPACE
 from rocket_env.envs.task import Task, make_task
 
+Z95 = 1.959963984540054  # the two-sided 95 % quantile of the normal distribution
 SEED_STRIDE = 1000  # seeds of scenario k start at seed0 + 1000 k
+SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "data" / "scenarios"  # the built-in sets
+DEFAULT_SCENARIOS = {"tvc": "tvc_default.toml", "fin": "fins_step.toml"}  # by the rocket's actuator kind
 _TOP_KEYS = {"name", "description", "tune_seed0", "validation_seed0", "scenario", "rocket"}
 _SCENARIO_KEYS = {"name", "env", "episodes", "validation_episodes", "weight", "kwargs"}
 
 
 @dataclass
 class Scenario:
-    """One scenario: a task and its tuning and validation seeds."""
+    """One scenario: a task (built from ``kwargs``, the env id's registered kwargs with the
+    scenario's changes) and its tuning and validation seeds; ``weight`` weighs its mean cost."""
 
     name: str
     env_id: str
@@ -53,38 +70,96 @@ class Scenario:
     validation_seeds: list[int]
     weight: float = 1.0
 
+    def split_seeds(self, split: str) -> list[int]:
+        """The seeds of ``split``: "tune" or "validation"."""
+        if split == "tune":
+            return self.tune_seeds
+        if split == "validation":
+            return self.validation_seeds
+        raise ValueError(f"split = {split!r}; allowed: tune, validation")
+
 
 @dataclass
 class ScenarioSet:
+    """Scenarios scored together (:func:`weighted_score`); ``source``: the file they came from."""
+
     name: str
     scenarios: list[Scenario]
     source: str = "<code>"
     description: str = ""
 
+    @property
+    def weights(self) -> np.ndarray:
+        """The scenarios' weights, shape (S,)."""
+        return np.array([sc.weight for sc in self.scenarios])
+
+    def score(self, per_scenario: np.ndarray) -> np.ndarray | float:
+        """:func:`weighted_score` of per-scenario figures (..., S) with this set's weights."""
+        return weighted_score(per_scenario, self.weights)
+
     def seeds(self, split: str) -> list[int]:
-        return [s for sc in self.scenarios for s in self._split(sc, split)]
+        """The seeds of every episode of ``split`` ("tune" or "validation"), scenario by scenario."""
+        return [s for sc in self.scenarios for s in sc.split_seeds(split)]
 
     def rows(self, split: str) -> tuple[list[Task], list[int], list[int]]:
         """(task, seed, scenario index) of every episode of ``split`` ("tune" or "validation")."""
         tasks, seeds, index = [], [], []
         for k, sc in enumerate(self.scenarios):
-            for s in self._split(sc, split):
+            for s in sc.split_seeds(split):
                 tasks.append(sc.task)
                 seeds.append(s)
                 index.append(k)
         return tasks, seeds, index
 
-    @staticmethod
-    def _split(sc: Scenario, split: str) -> list[int]:
-        if split == "tune":
-            return sc.tune_seeds
-        if split == "validation":
-            return sc.validation_seeds
-        raise ValueError(f"split = {split!r}; allowed: tune, validation")
-
     def describe(self) -> list[dict[str, Any]]:
+        """Name, env, episode counts and weight of every scenario (for reports)."""
         return [{"name": sc.name, "env": sc.env_id, "episodes": len(sc.tune_seeds),
                  "validation_episodes": len(sc.validation_seeds), "weight": sc.weight} for sc in self.scenarios]
+
+
+def scenario_means(values: np.ndarray, index: np.ndarray, n_scenarios: int) -> np.ndarray:
+    """Per-scenario means of per-episode figures: ``values`` (..., N) over episodes whose scenario
+    is ``index`` (N,) (as :meth:`ScenarioSet.rows` gives it); returns (..., n_scenarios)."""
+    v, idx = np.asarray(values), np.asarray(index)
+    return np.stack([v[..., idx == k].mean(axis=-1) for k in range(n_scenarios)], axis=-1)
+
+
+def weighted_score(per_scenario: np.ndarray, weights: np.ndarray) -> np.ndarray | float:
+    """The scenario-weighted score: the weighted mean over scenarios (last axis of
+    ``per_scenario``, shape (..., S)) of a per-scenario figure, e.g. the mean episode cost, with the
+    scenarios' ``weights`` (S,): sum_k w_k x_k / sum_k w_k. The tuners minimise it, ``rocket-env
+    evaluate`` reports it as ``mean_cost``."""
+    w = np.asarray(weights, dtype=float)
+    return np.asarray(per_scenario) @ w / w.sum()
+
+
+def weighted_score_ci95(means: np.ndarray, variances: np.ndarray, weights: np.ndarray) -> tuple[float, float]:
+    """The scenario-weighted mean cost and the half-width of its 95 % confidence interval, from the
+    per-scenario means (S,) and the variances of those means (S,) (``rocket-env bench``).
+
+    The mean is summed with the normalised weights w_k / sum w, as the variance is; it equals
+    :func:`weighted_score` up to the rounding of the last bit."""
+    w = np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    mean = float(w @ np.asarray(means))
+    return mean, float(Z95 * math.sqrt(float(np.sum(w**2 * np.asarray(variances)))))
+
+
+def scenario_path(name: str | Path | None, rocket: Rocket | None = None) -> Path:
+    """A scenario file: ``name`` as a path, else a built-in set's name (``tvc_default``,
+    ``fins_step``, ``tvc_sensed``, ``tiny``, with or without ``.toml``); None: the default set for
+    ``rocket``'s actuator (``tvc_default`` without a rocket)."""
+    if name is None:
+        kind = rocket.actuator.kind if rocket is not None else "tvc"
+        return SCENARIOS_DIR / DEFAULT_SCENARIOS.get(kind, "tvc_default.toml")
+    p = Path(name)
+    if p.is_file():
+        return p
+    builtin = SCENARIOS_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
+    if p.parent == Path(".") and builtin.is_file():
+        return builtin
+    known = ", ".join(sorted(q.stem for q in SCENARIOS_DIR.glob("*.toml")))
+    raise ValueError(f"--scenarios {name}: not a file nor a built-in set ({known})")
 
 
 def edge_to_si(obj: Any) -> Any:
@@ -181,7 +256,7 @@ def scenario_set_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
 
 
 def load_scenarios(path: str | Path, rocket: str | Path | Rocket | None = None) -> ScenarioSet:
-    """Read a scenario file (module docstring)."""
+    """Read a scenario file (module docstring); ``rocket`` as in :func:`scenario_set_from_dict`."""
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"{path}: scenario file not found")
@@ -198,4 +273,6 @@ def _int(value: Any, name: str, where: str, lo: int | None = None) -> int:
     return value
 
 
-__all__ = ["Scenario", "ScenarioSet", "edge_to_si", "load_scenarios", "scenario_set_from_dict"]
+__all__ = ["DEFAULT_SCENARIOS", "SCENARIOS_DIR", "SEED_STRIDE", "Z95", "Scenario", "ScenarioSet", "edge_to_si",
+           "load_scenarios", "scenario_means", "scenario_path", "scenario_set_from_dict", "weighted_score",
+           "weighted_score_ci95"]

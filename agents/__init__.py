@@ -1,7 +1,9 @@
-"""RL agents (issue 6): stable-baselines3 PPO / SAC on the rocket envs.
+"""RL agents: stable-baselines3 PPO / SAC on the rocket envs.
 
-``agents.config`` (per algo x env TOML configs, merged and validated), ``agents.train`` (``train``,
-run folders, checkpoints, resume), ``agents.policy`` (``PolicyController``: a saved policy as a
-Controller), ``agents.evaluate`` (mean cost and the standard metrics on a scenario set). Nothing is
-imported here, so ``import agents`` stays light (torch and SB3 load when training or loading).
+``agents.config`` (per algo x env TOML configs, merged and validated), ``agents.train`` (``train``:
+checkpoints, resume), ``agents.callbacks`` (its SB3-style callbacks), ``agents.run_dir`` (the run
+folder's layout and saved policy folders), ``agents.policy`` (``PolicyController``: a saved policy
+as a Controller), ``agents.evaluate`` (mean cost and the standard metrics on a scenario set).
+Nothing is imported here, so ``import agents`` stays light (torch and SB3 load when training or
+loading).
 """

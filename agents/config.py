@@ -300,7 +300,8 @@ def load_config(
 # --- saving ----------------------------------------------------------------------------------------
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """One value as TOML text: scalars, lists and inline tables (None entries of a table left out)."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):
@@ -314,9 +315,9 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, str):
         return json.dumps(v)
     if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, Mapping):
-        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None) + " }"
+        return "{ " + ", ".join(f"{_toml_key(k)} = {toml_value(x)}" for k, x in v.items() if x is not None) + " }"
     raise ConfigError(f"cannot write {v!r} ({type(v).__name__}) to TOML")
 
 
@@ -331,7 +332,7 @@ def to_toml(cfg: Mapping[str, Any]) -> str:
         lines.append(f"\n[{section}]")
         for key, value in table.items():
             if value is not None:
-                lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+                lines.append(f"{_toml_key(key)} = {toml_value(value)}")
     return "\n".join(lines) + "\n"
 
 
@@ -346,5 +347,5 @@ def save_config(cfg: Mapping[str, Any], run_dir: str | Path) -> None:
 
 __all__ = [
     "ALGOS", "CONFIG_DIR", "ConfigError", "default_config_path", "env_id", "env_short", "load_config", "merge",
-    "read_config_file", "registered_env_kwargs", "save_config", "to_toml", "validate",
+    "read_config_file", "registered_env_kwargs", "save_config", "to_toml", "toml_value", "validate",
 ]

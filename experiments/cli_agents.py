@@ -1,4 +1,4 @@
-"""``rocket-env train`` and ``rocket-env evaluate``: stable-baselines3 agents (issue 6).
+"""``rocket-env train`` and ``rocket-env evaluate``: stable-baselines3 agents.
 
 torch and SB3 are imported only when a command runs, so ``rocket-env --help`` stays fast.
 """
@@ -83,8 +83,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     ev = sub.add_parser("evaluate", help="score a trained policy: mean cost and the standard metrics")
     ev.add_argument("--policy", required=True, metavar="DIR", help="run folder, checkpoint folder or best/")
-    ev.add_argument("--scenarios", metavar="FILE", help="TOML of [[scenario]] tables (default: the training env "
-                    "on the held-out seeds 10000..10099)")
+    ev.add_argument("--scenarios", metavar="FILE", help="scenario file or built-in set, as for tune and bench: its "
+                    "validation episodes are flown (default: the training env on the held-out seeds 10000..10099)")
     ev.add_argument("--seeds", metavar="A..B", help="seeds for the training env instead of 10000..10099")
     ev.add_argument("--json", metavar="PATH", help="write the summary (mean_cost, failure_rate, metrics) as JSON")
     ev.set_defaults(func=cmd_evaluate)

@@ -97,7 +97,8 @@ def run_benchmark(timesteps: int = 1_000_000, out: str | Path = "out/rl_benchmar
         train("ppo", ENV, timesteps=timesteps, seed=seed, config=config, out=run_dir)
     meta = json.loads(meta_path.read_text())
 
-    scen = default_scenarios(ENV, seeds=held_out_seeds(held_out))
+    held = held_out_seeds(held_out)
+    scen = default_scenarios(ENV, seeds=held)
     rows = []
     final = PolicyController.load(run_dir)
     rows.append(_row(f"PPO final ({meta['num_timesteps']:,} steps)", evaluate_controller(final, scen)))
@@ -116,7 +117,7 @@ def run_benchmark(timesteps: int = 1_000_000, out: str | Path = "out/rl_benchmar
         r["vs_tuned_pid_pct"] = 100.0 * (r["mean_cost"] / ref - 1.0)
         r["episodes_better_than_tuned_pid"] = float(np.mean(np.array(r["episode_cost"]) < ref_costs))
     doc = {
-        "env": ENV, "held_out_seeds": [scen[0].seeds[0], scen[0].seeds[-1]], "timesteps": meta["num_timesteps"],
+        "env": ENV, "held_out_seeds": [held[0], held[-1]], "timesteps": meta["num_timesteps"],
         "train_wall_s": meta["wall_s"], "pid_grid": pid, "best_eval": (best_meta or {}).get("eval"), "results": rows,
         "target": "PPO mean cost within 10 % of the tuned PID",
         "met": bool(min(r["vs_tuned_pid_pct"] for r in rows if r["controller"].startswith("PPO")) <= 10.0),

@@ -1,4 +1,4 @@
-"""RL agents (issue 6): configs, PPO and SAC smoke runs that train, save, reload, evaluate and
+"""RL agents: configs, PPO and SAC smoke runs that train, save, reload, evaluate and
 resume, the loaded policy as a Controller, and the ``train`` / ``evaluate`` commands."""
 
 from __future__ import annotations
@@ -7,7 +7,6 @@ import csv
 import json
 import math
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +17,6 @@ from rocket_env.envs.task import make_task
 from rocket_env.sim import Observation
 
 HOLD = "RocketEnv/TVCHold-v0"
-ROOT = Path(__file__).resolve().parents[1]
 # tiny nets and short updates: a smoke run is about structure, not skill
 PPO_SMALL = {
     "run": {"checkpoint_every": 1024, "eval_every": 1024, "eval_episodes": 3, "n_envs": 4},
@@ -132,24 +130,55 @@ def test_policy_controller_needs_the_env_features_and_zeroes_inactive_rows():
         PolicyController(Fixed(), None, max_angle_rad=0.0)
 
 
-def test_scenario_file_reading(tmp_path):
-    from agents.evaluate import read_scenarios
+def test_evaluate_reads_the_scenario_format_and_built_in_sets(tmp_path):
+    from agents.evaluate import default_scenarios, read_scenarios
 
     f = tmp_path / "sc.toml"
-    f.write_text('[[scenario]]\nname = "calm"\nwind_speed_m_s = 0.0\nseeds = [1, 2]\n'
-                 '[[scenario]]\nn_episodes = 3\nseed0 = 50\n')
-    a, b = read_scenarios(f, HOLD, {"gust_sd_m_s": 0.0})
-    assert (a.name, a.seeds, a.env_kwargs) == ("calm", [1, 2], {"gust_sd_m_s": 0.0, "wind_speed_m_s": 0.0})
-    assert b.seeds == [50, 51, 52] and b.env == HOLD
-    f.write_text("[[scenario]]\nweight = 0\n")
+    f.write_text('[[scenario]]\nname = "calm"\nenv = "TVCHold-v0"\nvalidation_episodes = 2\n'
+                 '[scenario.kwargs]\nwind_speed_m_s = 0.0\n')
+    (calm,) = read_scenarios(f).scenarios
+    assert (calm.name, calm.env_id, calm.validation_seeds) == ("calm", HOLD, [100_000, 100_001])
+    assert calm.kwargs["wind_speed_m_s"] == 0.0
+    tiny = read_scenarios("tiny")
+    assert [sc.validation_seeds for sc in tiny.scenarios] == [[100000, 100001, 100002], [101000, 101001, 101002]]
+    f.write_text('[[scenario]]\nenv = "TVCHold-v0"\nweight = 0\n')
     with pytest.raises(ConfigError, match="weight = 0; allowed: a number > 0"):
-        read_scenarios(f, HOLD)
-    f.write_text("[[scenario]]\nwnd = 1\n")
-    with pytest.raises(ConfigError, match=r"scenario 1: unknown key\(s\) \['wnd'\]"):
-        read_scenarios(f, HOLD)
-    f.write_text("[[scenario]]\nseeds = []\n")
-    with pytest.raises(ConfigError, match="seeds = \\[\\]; allowed: a non-empty list"):
-        read_scenarios(f, HOLD)
+        read_scenarios(f)
+    f.write_text('[[scenario]]\nenv = "TVCHold-v0"\nvalidation_episodes = 0\n')
+    with pytest.raises(ConfigError, match="no scenario has validation episodes"):
+        read_scenarios(f)
+    with pytest.raises(ValueError, match="not a file nor a built-in set"):
+        read_scenarios(tmp_path / "missing.toml")
+    held = default_scenarios(HOLD, {"gust_sd_m_s": 0.0}, seeds=[1, 2])
+    (sc,) = held.scenarios
+    assert sc.validation_seeds == [1, 2] and sc.kwargs["gust_sd_m_s"] == 0.0 and sc.tune_seeds == []
+
+
+@pytest.mark.parametrize(("old", "seeds_note"), [
+    ('[[scenario]]\nname = "calm"\nwind_speed_m_s = 0.0\nseeds = [1, 2]\n'
+     '[[scenario]]\nenv = "TVCTrack-v0"\nn_episodes = 3\nseed0 = 1001\nweight = 2.0\n', "the same seeds"),
+    ('[[scenario]]\nwind_speed_m_s = 1.0\nseeds = [7, 3]\n', "seed lists have no equivalent"),
+])
+def test_an_old_evaluate_scenario_file_is_an_error_that_shows_the_converted_file(tmp_path, old, seeds_note):
+    from agents.evaluate import read_scenarios
+    from rocket_env.envs.scenarios import load_scenarios
+
+    f = tmp_path / "old.toml"
+    f.write_text(old)
+    with pytest.raises(ConfigError, match="old evaluate scenario format") as exc:
+        read_scenarios(f, HOLD, {"gust_sd_m_s": 0.1})
+    msg = str(exc.value)
+    assert "\n" not in msg and seeds_note in msg and "kwargs" in msg
+    # the statements between backticks are the converted file: it reads, with the old scenarios' kwargs
+    new = tmp_path / "new.toml"
+    new.write_text("\n".join(msg.split("`")[1::2]) + "\n")
+    scen = load_scenarios(new)
+    first = scen.scenarios[0]
+    assert first.env_id == HOLD and first.kwargs["gust_sd_m_s"] == 0.1  # the policy's training kwargs came along
+    if seeds_note == "the same seeds":
+        assert [sc.validation_seeds for sc in scen.scenarios] == [[1, 2], [1001, 1002, 1003]]
+        assert scen.scenarios[1].env_id == "RocketEnv/TVCTrack-v0" and scen.scenarios[1].weight == 2.0
+        assert "gust_sd_m_s" not in scen.scenarios[1].kwargs  # another env: its registered kwargs only
 
 
 # --- PPO: train, save, reload, evaluate, resume -------------------------------------------------------
@@ -283,8 +312,10 @@ def test_cli_train_then_evaluate_json(tmp_path, monkeypatch, capsys):
     assert rc == 0, out
     assert "2,048 steps" in out and (tmp_path / "run" / "model.zip").is_file()
     sc = tmp_path / "sc.toml"
-    sc.write_text('[[scenario]]\nname = "calm"\nwind_speed_m_s = 0.0\nseeds = [5, 6]\n'
-                  '[[scenario]]\nname = "windy"\nwind_speed_m_s = 4.0\nseeds = [5]\n')
+    sc.write_text('[[scenario]]\nname = "calm"\nenv = "TVCHold-v0"\nvalidation_episodes = 2\n'
+                  '[scenario.kwargs]\nwind_speed_m_s = 0.0\n'
+                  '[[scenario]]\nname = "windy"\nenv = "TVCHold-v0"\nvalidation_episodes = 1\n'
+                  '[scenario.kwargs]\nwind_speed_m_s = 4.0\n')
     rc = main(["evaluate", "--policy", "run", "--scenarios", str(sc), "--json", "ev.json"])
     out = capsys.readouterr().out
     assert rc == 0, out
@@ -293,12 +324,16 @@ def test_cli_train_then_evaluate_json(tmp_path, monkeypatch, capsys):
     calm, windy = (np.mean(s["episode_cost"]) for s in doc["scenarios"])
     assert doc["mean_cost"] == pytest.approx((calm + windy) / 2)  # each scenario weighs the same
     assert "mean_cost" in out and "calm" in out
-    # an issue-7 scenario set: its validation episodes are flown
-    rc = main(["evaluate", "--policy", "run", "--scenarios", str(ROOT / "rocket_env" / "data" / "scenarios" / "tiny.toml"),
-               "--json", "tiny.json"])
+    # a built-in set, by name as for tune and bench: its validation episodes are flown
+    rc = main(["evaluate", "--policy", "run", "--scenarios", "tiny", "--json", "tiny.json"])
     assert rc == 0, capsys.readouterr().err
     doc = json.loads((tmp_path / "tiny.json").read_text())
     assert [s["seeds"] for s in doc["scenarios"]] == [[100000, 100001, 100002], [101000, 101001, 101002]]
+    # a file in the old evaluate format: exit 2, one line saying how to convert it
+    sc.write_text('[[scenario]]\nname = "calm"\nwind_speed_m_s = 0.0\nseeds = [5, 6]\n')
+    assert main(["evaluate", "--policy", "run", "--scenarios", str(sc)]) == 2
+    err = capsys.readouterr().err
+    assert "old evaluate scenario format" in err and "scenario = [{ name = \"calm\"" in err
 
 
 def test_cli_errors_exit_2_with_a_message(tmp_path, monkeypatch, capsys):

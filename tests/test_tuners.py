@@ -12,7 +12,7 @@ from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 from experiments.cli import main
 from rocket_env.config import load_rocket
-from rocket_env.envs.scenarios import load_scenarios, scenario_path, scenario_set_from_dict
+from rocket_env.envs.scenarios import load_scenarios, scenario_path, scenario_set_from_dict, weighted_score
 from tuners.objective import Objective
 from tuners.search import bayes_search, grid_search
 from tuners.tune import default_bounds
@@ -131,6 +131,23 @@ def test_objective_flies_candidates_by_scenarios_in_one_batch_and_matches_single
     assert both.scenario_cost.shape == (2, 2) and np.all(both.failure_rate == 0.0)
     with pytest.raises(ValueError, match="tuned gains"):
         Objective(rocket, scen, names=("kp", "gain"))
+
+
+def test_one_scenario_weighted_score_for_the_tuners_and_evaluate():
+    from agents.evaluate import evaluate_controller
+    from rocket_env.flight_computer.controllers import SeedPID
+
+    rocket = load_rocket()
+    scen = load_scenarios(TINY)
+    scen.scenarios[1].weight = 3.0
+    x = np.array([[0.6, 0.05, 0.2]])
+    ev = Objective(rocket, scen, split="validation").evaluate(x)
+    res = evaluate_controller(SeedPID.for_rocket(rocket, kp=0.6, ki=0.05, kd=0.2), scen)
+    per = np.array([sc["mean_cost"] for sc in res["scenarios"]])
+    np.testing.assert_allclose(ev.scenario_cost[0], per, rtol=1e-12)
+    assert res["mean_cost"] == scen.score(per) == weighted_score(per, [1.0, 3.0])
+    assert res["mean_cost"] == pytest.approx((per[0] + 3.0 * per[1]) / 4.0, rel=1e-14)
+    assert ev.shared_cost[0] == pytest.approx(res["mean_cost"], rel=1e-12)
 
 
 def test_built_in_scenario_sets_by_name_and_by_the_rockets_actuator():

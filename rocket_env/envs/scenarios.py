@@ -118,27 +118,56 @@ class ScenarioSet:
 
 
 def scenario_means(values: np.ndarray, index: np.ndarray, n_scenarios: int) -> np.ndarray:
-    """Per-scenario means of per-episode figures: ``values`` (..., N) over episodes whose scenario
-    is ``index`` (N,) (as :meth:`ScenarioSet.rows` gives it); returns (..., n_scenarios)."""
+    """Per-scenario means of per-episode figures.
+
+    Parameters
+    ----------
+    values : (..., N) a figure per episode (e.g. the episode cost, or failed as 0/1)
+    index : (N,) each episode's scenario, as :meth:`ScenarioSet.rows` gives it
+    n_scenarios : S, the number of scenarios (each must have episodes)
+
+    Returns
+    -------
+    (..., S) the mean over each scenario's episodes
+    """
     v, idx = np.asarray(values), np.asarray(index)
     return np.stack([v[..., idx == k].mean(axis=-1) for k in range(n_scenarios)], axis=-1)
 
 
 def weighted_score(per_scenario: np.ndarray, weights: np.ndarray) -> np.ndarray | float:
-    """The scenario-weighted score: the weighted mean over scenarios (last axis of
-    ``per_scenario``, shape (..., S)) of a per-scenario figure, e.g. the mean episode cost, with the
-    scenarios' ``weights`` (S,): sum_k w_k x_k / sum_k w_k. The tuners minimise it, ``rocket-env
-    evaluate`` reports it as ``mean_cost``."""
+    """The scenario-weighted score, sum_k w_k x_k / sum_k w_k: what the tuners minimise and
+    ``rocket-env evaluate`` reports as ``mean_cost``.
+
+    Parameters
+    ----------
+    per_scenario : (..., S) a per-scenario figure x_k, e.g. the mean episode cost
+    weights : (S,) the scenarios' weights w_k (> 0)
+
+    Returns
+    -------
+    (...) the weighted mean over the last axis (a numpy scalar for 1-D ``per_scenario``)
+    """
     w = np.asarray(weights, dtype=float)
     return np.asarray(per_scenario) @ w / w.sum()
 
 
 def weighted_score_ci95(means: np.ndarray, variances: np.ndarray, weights: np.ndarray) -> tuple[float, float]:
-    """The scenario-weighted mean cost and the half-width of its 95 % confidence interval, from the
-    per-scenario means (S,) and the variances of those means (S,) (``rocket-env bench``).
+    """The scenario-weighted mean cost and the half-width of its 95 % confidence interval
+    (``rocket-env bench``).
 
     The mean is summed with the normalised weights w_k / sum w, as the variance is; it equals
-    :func:`weighted_score` up to the rounding of the last bit."""
+    :func:`weighted_score` up to the rounding of the last bit.
+
+    Parameters
+    ----------
+    means : (S,) the per-scenario mean costs
+    variances : (S,) the variances of those means (sample variance / episodes)
+    weights : (S,) the scenarios' weights
+
+    Returns
+    -------
+    (mean, half_width): the interval is mean +- half_width
+    """
     w = np.asarray(weights, dtype=float)
     w = w / w.sum()
     mean = float(w @ np.asarray(means))
@@ -146,9 +175,18 @@ def weighted_score_ci95(means: np.ndarray, variances: np.ndarray, weights: np.nd
 
 
 def scenario_path(name: str | Path | None, rocket: Rocket | None = None) -> Path:
-    """A scenario file: ``name`` as a path, else a built-in set's name (``tvc_default``,
-    ``fins_step``, ``tvc_sensed``, ``tiny``, with or without ``.toml``); None: the default set for
-    ``rocket``'s actuator (``tvc_default`` without a rocket)."""
+    """The scenario file that ``--scenarios NAME`` names.
+
+    Parameters
+    ----------
+    name : a file, else a built-in set's name (``tvc_default``, ``fins_step``, ``tvc_sensed``,
+        ``tiny``, with or without ``.toml``); None: the default set for ``rocket``'s actuator
+    rocket : picks the default set (``tvc_default`` for TVC or without a rocket, ``fins_step`` for fins)
+
+    Returns
+    -------
+    the file's path (a ValueError names the built-in sets when there is none)
+    """
     if name is None:
         kind = rocket.actuator.kind if rocket is not None else "tvc"
         return SCENARIOS_DIR / DEFAULT_SCENARIOS.get(kind, "tvc_default.toml")

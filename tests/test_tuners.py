@@ -1,4 +1,4 @@
-"""PID tuning (issue 5): the searches find known optima, resume without re-flying, reproduce from
+"""PID tuning: the searches find known optima, resume without re-flying, reproduce from
 the seed; the objective flies candidates x scenarios in one batch; the CLI end to end."""
 
 from __future__ import annotations
@@ -12,12 +12,12 @@ from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 from experiments.cli import main
 from rocket_env.config import load_rocket
-from rocket_env.envs.scenarios import load_scenarios, scenario_set_from_dict
+from rocket_env.envs.scenarios import load_scenarios, scenario_path, scenario_set_from_dict, weighted_score
 from tuners.objective import Objective
 from tuners.search import bayes_search, grid_search
 from tuners.tune import default_bounds
 
-TINY = "experiments/scenarios/tiny.toml"
+TINY = str(scenario_path("tiny"))
 
 # A linear pitch plant, theta'' = b u, sampled at 10 ms, under u = -(kp theta + kd Q): the optimal
 # (kp, kd) for the cost sum dt (w theta^2 + r u^2) from a unit tilt is the discrete LQR gain.
@@ -133,8 +133,33 @@ def test_objective_flies_candidates_by_scenarios_in_one_batch_and_matches_single
         Objective(rocket, scen, names=("kp", "gain"))
 
 
+def test_one_scenario_weighted_score_for_the_tuners_and_evaluate():
+    from agents.evaluate import evaluate_controller
+    from rocket_env.flight_computer.controllers import SeedPID
+
+    rocket = load_rocket()
+    scen = load_scenarios(TINY)
+    scen.scenarios[1].weight = 3.0
+    x = np.array([[0.6, 0.05, 0.2]])
+    ev = Objective(rocket, scen, split="validation").evaluate(x)
+    res = evaluate_controller(SeedPID.for_rocket(rocket, kp=0.6, ki=0.05, kd=0.2), scen)
+    per = np.array([sc["mean_cost"] for sc in res["scenarios"]])
+    np.testing.assert_allclose(ev.scenario_cost[0], per, rtol=1e-12)
+    assert res["mean_cost"] == scen.score(per) == weighted_score(per, [1.0, 3.0])
+    assert res["mean_cost"] == pytest.approx((per[0] + 3.0 * per[1]) / 4.0, rel=1e-14)
+    assert ev.shared_cost[0] == pytest.approx(res["mean_cost"], rel=1e-12)
+
+
+def test_built_in_scenario_sets_by_name_and_by_the_rockets_actuator():
+    assert scenario_path("tiny") == scenario_path("tiny.toml") and scenario_path("tiny").is_file()
+    assert scenario_path(None).name == "tvc_default.toml"
+    assert scenario_path(None, load_rocket("active_fins")).name == "fins_step.toml"
+    with pytest.raises(ValueError, match=r"--scenarios nope: not a file nor a built-in set \(fins_step, tiny"):
+        scenario_path("nope")
+
+
 def test_scenario_seeds_for_tuning_and_validation_never_meet():
-    scen = load_scenarios("experiments/scenarios/tvc_default.toml")
+    scen = load_scenarios(scenario_path("tvc_default"))
     assert not set(scen.seeds("tune")) & set(scen.seeds("validation"))
     raw = {"tune_seed0": 0, "validation_seed0": 10, "scenario": [{"env": "TVCHold-v0"}]}
     with pytest.raises(ValueError, match="too close"):

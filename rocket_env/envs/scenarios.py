@@ -155,8 +155,8 @@ def weighted_score_ci95(means: np.ndarray, variances: np.ndarray, weights: np.nd
     """The scenario-weighted mean cost and the half-width of its 95 % confidence interval
     (``rocket-env bench``).
 
-    The mean is summed with the normalised weights w_k / sum w, as the variance is; it equals
-    :func:`weighted_score` up to the rounding of the last bit.
+    The mean is :func:`weighted_score`; the variance of the weighted mean is
+    sum_k (w_k / sum w)^2 var_k.
 
     Parameters
     ----------
@@ -169,8 +169,8 @@ def weighted_score_ci95(means: np.ndarray, variances: np.ndarray, weights: np.nd
     (mean, half_width): the interval is mean +- half_width
     """
     w = np.asarray(weights, dtype=float)
+    mean = float(weighted_score(np.asarray(means, dtype=float), w))
     w = w / w.sum()
-    mean = float(w @ np.asarray(means))
     return mean, float(Z95 * math.sqrt(float(np.sum(w**2 * np.asarray(variances)))))
 
 

@@ -19,10 +19,9 @@ import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
-import scipy.linalg
 import scipy.optimize
 from numpy.typing import ArrayLike
 
@@ -254,58 +253,52 @@ class _Column:
         return c0 * self.F0 + c1 * f1 + c2 * f2, noise
 
 
-def _halve(
-    estimate: Callable[[float], tuple[np.ndarray, ...]],
-    h0: float,
-    tol: float,
-    atol: float,
-    zero_tol: float,
-    max_halvings: int,
-    richardson: bool,
-    min_step: float = 0.0,
-) -> tuple[np.ndarray, bool, float, int, float, list[tuple[np.ndarray, ...]]]:
-    """LINZE's loop: halve the step until two successive estimates agree to ``tol``.
+class _Halving(NamedTuple):
+    """The step-halving settings of :func:`linearize` (see its docstring), shared by every column."""
 
-    ``estimate(h)`` returns (value, round-off level, ...) of an O(h^2) difference. With ``richardson``
+    tol: float
+    atol: float
+    zero_tol: float
+    max_halvings: int
+    richardson: bool
+
+
+def _halve(
+    estimate: Callable[[float], tuple[np.ndarray, ...]], h0: float, cfg: _Halving, min_step: float = 0.0
+) -> tuple[np.ndarray, bool, float, int, float, list[tuple[np.ndarray, ...]]]:
+    """LINZE's loop: halve the step until two successive estimates agree to ``cfg.tol``.
+
+    ``estimate(h)`` returns (value, round-off level, ...) of an O(h^2) difference. With ``cfg.richardson``
     the estimates at h and 2h are combined into the 4-point formula (3.7-4), O(h^4), and two successive
     extrapolated values agreeing also count as converged. Returns (estimate, converged, last step,
     halvings, last relative change, all estimates). Halving stops early below ``min_step`` (round-off)."""
     history = [estimate(h0)]
     est, err, h, k = history[0][0], math.inf, h0, 0
     ext_prev: tuple[np.ndarray, np.ndarray] | None = None
-    for k in range(1, max_halvings + 1):
+    for k in range(1, cfg.max_halvings + 1):
         if h0 / 2.0**k < min_step:
             k -= 1
             break
         h = h0 / 2.0**k
         history.append(estimate(h))
         (new, n_new), (old, n_old) = history[-1][:2], history[-2][:2]
-        err = _err(new, old, n_new + n_old, atol, zero_tol)
+        err = _err(new, old, n_new + n_old, cfg.atol, cfg.zero_tol)
         est = new
-        if richardson:
+        if cfg.richardson:
             est, n_est = new + (new - old) / 3.0, (4.0 * n_new + n_old) / 3.0
             if ext_prev is not None:
-                err = min(err, _err(est, ext_prev[0], n_est + ext_prev[1], atol, zero_tol))
+                err = min(err, _err(est, ext_prev[0], n_est + ext_prev[1], cfg.atol, cfg.zero_tol))
             ext_prev = (est, n_est)
-        if err < tol:
+        if err < cfg.tol:
             return est, True, h, k, err, history
     return est, False, h, k, err, history
 
 
 def _one_sided_column(
-    col: _Column,
-    sign: float,
-    h0: float,
-    tol: float,
-    atol: float,
-    zero_tol: float,
-    max_halvings: int,
-    richardson: bool,
+    col: _Column, sign: float, h0: float, cfg: _Halving
 ) -> tuple[np.ndarray, bool, float, int, float]:
     """Halve a one-sided step until successive estimates agree: (estimate, converged, step, halvings, change)."""
-    est, ok, h, k, err, _ = _halve(
-        lambda h: col.one_sided(sign * h), h0, tol, atol, zero_tol, max_halvings, richardson, col.min_step
-    )
+    est, ok, h, k, err, _ = _halve(lambda h: col.one_sided(sign * h), h0, cfg, col.min_step)
     return est, ok, h, k, err
 
 
@@ -451,6 +444,7 @@ def linearize(
         fx = _call(f, "f", x, u, n, where, hint)
         return fx if g is None else np.concatenate([fx, _call(g, "g", x, u, p, where, hint)])
 
+    cfg = _Halving(tol, atol, zero_tol, int(max_halvings), richardson)
     columns: list[ColumnInfo] = []
     jac: list[np.ndarray] = []
     for j in [*sel_x, *(n + i for i in sel_u)]:
@@ -460,13 +454,9 @@ def linearize(
             n,
             h0=max(rel_step * abs(z0[j]), float(abs_steps[j])),
             room=(z0[j] - lower[j], upper[j] - z0[j]),
-            tol=tol,
-            atol=atol,
-            zero_tol=zero_tol,
-            max_halvings=int(max_halvings),
+            cfg=cfg,
             kink_side=kink_side,
             kink_tol=kink_tol,
-            richardson=richardson,
         )
         jac.append(est)
         columns.append(info)
@@ -507,13 +497,9 @@ def _linearize_column(
     *,
     h0: float,
     room: tuple[float, float],
-    tol: float,
-    atol: float,
-    zero_tol: float,
-    max_halvings: int,
+    cfg: _Halving,
     kink_side: Side,
     kink_tol: float,
-    richardson: bool,
 ) -> tuple[np.ndarray, ColumnInfo]:
     """One column of [A B; C D]: central with halving, one-sided at bounds and kinks (see linearize)."""
     variable: Literal["x", "u"] = "x" if j < n else "u"
@@ -532,12 +518,12 @@ def _linearize_column(
                 f"allowed: lower < upper, or leave it out of states/inputs"
             )
         h = min(h0, space / 2.0)
-        est, ok, step, k, err = _one_sided_column(col, sign, h, tol, atol, zero_tol, max_halvings, richardson)
+        est, ok, step, k, err = _one_sided_column(col, sign, h, cfg)
         return done(est, "forward" if sign > 0 else "backward", "bound", ok, step, k, err)
 
     # Central differences with halving (LINZE), keeping the one-sided slopes for the kink test.
-    est, ok, h, k, err, levels = _halve(col.central, h0, tol, atol, zero_tol, max_halvings, richardson, col.min_step)
-    kinks = _kink_rows(levels, kink_tol, zero_tol)
+    est, ok, h, k, err, levels = _halve(col.central, h0, cfg, col.min_step)
+    kinks = _kink_rows(levels, kink_tol, cfg.zero_tol)
     if ok and not kinks:
         return done(est, "central", "smooth", True, h, k, err)
 
@@ -547,9 +533,7 @@ def _linearize_column(
     tried = []
     for sign in signs:
         h_side = min(h0, (room_hi if sign > 0 else room_lo) / 2.0)
-        one, one_ok, step, kk, one_err = _one_sided_column(
-            col, sign, h_side, tol, atol, zero_tol, max_halvings, richardson
-        )
+        one, one_ok, step, kk, one_err = _one_sided_column(col, sign, h_side, cfg)
         scheme = "forward" if sign > 0 else "backward"
         if one_ok:
             return done(one, scheme, reason, True, step, kk, one_err, kinks)
@@ -809,8 +793,24 @@ def _square(name: str, A: ArrayLike) -> np.ndarray:
 
 def discretize_zoh(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation, seed 003 eq. (3.2-10/11) (notes §1.2):
-    x(k+1) = e^{A dt} x(k) + Q(dt) B u(k), computed as the matrix exponential of [[A, B], [0, 0]] dt
-    (Van Loan's block trick; valid for singular A). Returns (Ad, Bd)."""
+    x(k+1) = e^{A dt} x(k) + Q(dt) B u(k).
+
+    ``scipy.signal.cont2discrete`` with ``method="zoh"``: the matrix exponential of [[A, B], [0, 0]] dt
+    (Van Loan's block trick; valid for singular A).
+
+    Parameters
+    ----------
+    A : (n, n) state matrix (1/s).
+    B : (n, m) input matrix.
+    dt : sample period (s), > 0.
+
+    Returns
+    -------
+    (Ad, Bd): the (n, n) and (n, m) discrete-time matrices.
+    """
+    # scipy.signal is imported here, not at the top: it costs most of a second and only this needs it
+    from scipy.signal import cont2discrete
+
     a = _square("A", A)
     b = np.array(B, dtype=float)
     n = a.shape[0]
@@ -819,11 +819,8 @@ def discretize_zoh(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[np.ndarray, n
     if not np.all(np.isfinite(b)):
         raise ValueError("B has non-finite entries: allowed: finite values only")
     dt = _positive("dt", dt)
-    m = b.shape[1]
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = a * dt, b * dt
-    E = scipy.linalg.expm(M)
-    return E[:n, :n], E[:n, n:]
+    ad, bd, *_ = cont2discrete((a, b, np.zeros((0, n)), np.zeros((0, b.shape[1]))), dt, method="zoh")
+    return ad, bd
 
 
 def poles(A: ArrayLike) -> np.ndarray:

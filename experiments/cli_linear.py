@@ -52,13 +52,8 @@ def _controller(args: argparse.Namespace, rocket):
 def cmd_linearize(args: argparse.Namespace) -> int:
     from rocket_env.config import load_rocket
     from rocket_env.jsonio import finite_json
-    from rocket_env.linear.margins import (
-        loop_margins,
-        plot_bode,
-        plot_nyquist,
-        plot_root_locus,
-        sample_rate_check,
-    )
+    from experiments.margin_plots import plot_bode, plot_nyquist, plot_root_locus
+    from rocket_env.linear.margins import loop_margins, sample_rate_check
     from rocket_env.linear.rocket_model import burn_times, linear_model, tilt_response
 
     rocket = load_rocket(args.rocket, args.set)

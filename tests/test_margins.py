@@ -15,15 +15,8 @@ import control
 import numpy as np
 import pytest
 
-from rocket_env.linear.margins import (
-    Margins,
-    loop_margins,
-    margins_across,
-    plot_bode,
-    plot_nyquist,
-    plot_root_locus,
-    sample_rate_check,
-)
+from experiments.margin_plots import plot_bode, plot_nyquist, plot_root_locus
+from rocket_env.linear.margins import Margins, loop_margins, margins_across, sample_rate_check
 
 s = control.tf("s")
 

@@ -1,4 +1,4 @@
-"""Stability margins of a SISO LTI loop, valid for open-loop-unstable plants (issue 4).
+"""Stability margins of a SISO LTI loop, valid for open-loop-unstable plants.
 
 Generic analysis of a loop transfer ``L`` (python-control ``TransferFunction`` or ``StateSpace``,
 continuous, or discrete with a numeric ``dt``) in the **negative unity feedback** convention: the closed
@@ -28,6 +28,25 @@ Conventions
   of 1e-9 (times the spectral radius for continuous loops, or on |z| - 1); a cluster of computed poles
   (a multiple pole, e.g. (z - 1)^3 computed as 1 + 6e-6 e^{2πjk/3}) is judged by its centroid.
   Closed-loop poles on the boundary count as not stable.
+
+What python-control does here, and why not more of it
+-----------------------------------------------------
+The loop's data (``tfdata``, ``ssdata``) and its transmission zeros (``zeros()``) come from
+python-control. The frequency response, the crossovers, the phase crossovers and the Nyquist count
+are this module's own, because on the rocket's loops (8-12-state discrete state spaces) the library's
+give other numbers or cost several times more:
+
+* ``stability_margins`` (method "poly", the default) goes through the transfer function, which is
+  ill-conditioned at this order: it reports 2-5 gain crossovers where the loop has one, and phase
+  crossovers wrong in number or off by up to 50x; method "frd" interpolates a sampled response and
+  misses the crossovers by up to 4e-8 and the phase crossovers by up to 8e-5 relative. Neither says
+  which gain limit is a lower one (an unstable plant's).
+* ``nyquist_response`` agrees on the count for every loop tried except the (z - 1)^3 one of the PID
+  on a double integrator (2 instead of 0), and costs 20-40 ms a call against about 8 ms for all of
+  :func:`loop_margins`.
+* ``StateSpace.__call__`` / ``frequency_response`` gives the same values to round-off but solves
+  point by point in Python (no slycot): :func:`loop_margins` would be three times slower, and the
+  tuners call it for every candidate gain set.
 """
 
 from __future__ import annotations
@@ -35,12 +54,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
-from pathlib import Path
 from typing import Any
 
 import control
 import numpy as np
-import scipy.linalg
 import scipy.optimize
 
 __all__ = [
@@ -49,9 +66,6 @@ __all__ = [
     "Margins",
     "loop_margins",
     "margins_across",
-    "plot_bode",
-    "plot_nyquist",
-    "plot_root_locus",
     "sample_rate_check",
 ]
 
@@ -105,24 +119,14 @@ class _Loop:
             self.n = A.shape[0]
             self.A, self.b, self.c, self.d = A, B[:, 0].copy(), C[0, :].copy(), float(D[0, 0])
             self.poles = np.linalg.eigvals(A).astype(complex) if self.n else np.zeros(0, complex)
-            self.zeros = self._ss_zeros()
+            # transmission zeros (python-control: the Rosenbrock pencil's finite generalised eigenvalues),
+            # less the huge ones a nearly singular pencil produces
+            zeros = np.asarray(L.zeros(), dtype=complex)
+            scale_p = max(1.0, float(np.max(np.abs(self.poles), initial=1.0)))
+            self.zeros = zeros[np.isfinite(zeros) & (np.abs(zeros) < 1e12 * scale_p)]
         rho = float(np.max(np.abs(self.poles), initial=0.0))
         self.scale = 1.0 if self.dt else max(1.0, rho)
         self.tol = _BOUNDARY_RTOL * self.scale
-
-    def _ss_zeros(self) -> np.ndarray:
-        """Transmission zeros: finite generalised eigenvalues of the Rosenbrock pencil."""
-        n = self.n
-        if n == 0:
-            return np.zeros(0, complex)
-        M = np.zeros((n + 1, n + 1))
-        M[:n, :n], M[:n, n], M[n, :n], M[n, n] = self.A, self.b, self.c, self.d
-        N = np.zeros((n + 1, n + 1))
-        N[:n, :n] = np.eye(n)
-        with np.errstate(all="ignore"):
-            ev = scipy.linalg.eigvals(M, N)
-        ev = ev[np.isfinite(ev)]
-        return ev[np.abs(ev) < 1e12 * max(1.0, float(np.max(np.abs(self.poles), initial=1.0)))].astype(complex)
 
     # -- evaluation -------------------------------------------------------------------------------
 
@@ -323,7 +327,7 @@ def _json(x: Any) -> Any:
         return x
     if isinstance(x, np.integer | np.bool_):
         return x.item()
-    if isinstance(x, Crossover | GainCandidate):
+    if isinstance(x, _JsonFields):
         return x.as_dict()
     if isinstance(x, list | tuple | np.ndarray):
         return [_json(e) for e in x]
@@ -332,8 +336,15 @@ def _json(x: Any) -> Any:
     raise TypeError(f"not JSON-convertible: {type(x).__name__}")
 
 
+class _JsonFields:
+    """``as_dict()`` for the result dataclasses: every field, JSON-safe (see :func:`_json`)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+
+
 @dataclass(frozen=True)
-class Crossover:
+class Crossover(_JsonFields):
     """One gain crossover |L(jω)| = 1: ∠L in (-180°, 180°], the phase margin 180° - |∠L| and the delay
     that would put L on -1 there, ((∠L + 180°) mod 360°)/ω."""
 
@@ -343,12 +354,9 @@ class Crossover:
     phase_margin_deg: float
     delay_margin_s: float
 
-    def as_dict(self) -> dict[str, Any]:
-        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
-
 
 @dataclass(frozen=True)
-class GainCandidate:
+class GainCandidate(_JsonFields):
     """A point where the Nyquist curve meets the negative real axis, L = -1/k (k > 0): at that loop-gain
     multiplier a closed-loop pole sits on the boundary. omega = 0 and π/dt (real L) and inf (L → D < 0)
     are included."""
@@ -358,12 +366,9 @@ class GainCandidate:
     k: float
     gain_db: float
 
-    def as_dict(self) -> dict[str, Any]:
-        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
-
 
 @dataclass(frozen=True)
-class Margins:
+class Margins(_JsonFields):
     """Stability margins of one loop (see :func:`loop_margins`). Poles are in the loop's own plane (s, or
     z for a discrete loop); ω_n (rad/s) and ζ come from s, or s = ln(z)/dt. ``as_dict`` is JSON-safe:
     floats stay floats, +-inf become the strings "inf"/"-inf", NaN becomes None, a complex becomes
@@ -401,9 +406,6 @@ class Margins:
     stable_gain_intervals: tuple[tuple[float, float], ...]  # every k interval with k·L stable
     gain_candidates: tuple[GainCandidate, ...]
     warnings: tuple[str, ...]
-
-    def as_dict(self) -> dict[str, Any]:
-        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -804,151 +806,3 @@ def margins_across(
             row["sample_rate"] = sample_rate_check(m.max_crossover_hz, rates_hz)
         rows.append(row)
     return rows
-
-
-# --------------------------------------------------------------------------------------------------
-# Plots (matplotlib Figure + Agg canvas: no pyplot, no global backend change)
-# --------------------------------------------------------------------------------------------------
-
-
-def _figure(nrows: int = 1, figsize: tuple[float, float] = (7.0, 5.0)):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, 1, squeeze=False)[:, 0]
-    return fig, axes
-
-
-def _save(fig: Any, path: str | Path) -> Path:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=110, format="png")
-    return p
-
-
-def _fmt(x: float, unit: str = "") -> str:
-    return "n/a" if math.isnan(x) else (("+" if x > 0 else "-") + "inf" if math.isinf(x) else f"{x:.3g}{unit}")
-
-
-def plot_bode(L: Any, path: str | Path, *, omega: Sequence[float] | np.ndarray | None = None) -> Path:
-    """Bode magnitude (dB) and phase (deg, unwrapped) against frequency (Hz) as a PNG, with the gain
-    crossovers, the phase margin, the gain-margin candidates and (discrete) the Nyquist frequency marked."""
-    loop = _Loop(L)
-    m = loop_margins(L, omega=omega)
-    cl = loop.cl_poles(1.0)
-    w, v = _boundary_response(loop, _features(loop, cl if cl is not None else np.zeros(0)), omega)
-    hz = w / (2 * math.pi)
-    fig, (ax1, ax2) = _figure(2, (7.0, 6.0))
-    ax1.semilogx(hz, 20 * np.log10(np.abs(v)), "b-")
-    ax1.axhline(0.0, color="k", lw=0.7)
-    ax1.set_ylabel("|L| (dB)")
-    ax2.semilogx(hz, np.degrees(np.unwrap(np.angle(v))), "b-")
-    ax2.set_ylabel("phase L (deg)")
-    ax2.set_xlabel("frequency (Hz)")
-    for c in m.crossovers:
-        for ax in (ax1, ax2):
-            ax.axvline(c.freq_hz, color="g", ls="--", lw=0.8)
-    for c in m.gain_candidates:
-        if 0 < c.freq_hz < math.inf:
-            ax1.plot([c.freq_hz], [-c.gain_db], "rv")
-    if loop.dt:
-        for ax in (ax1, ax2):
-            ax.axvline(0.5 / loop.dt, color="r", lw=0.8)
-    ax1.set_title(
-        f"PM {_fmt(m.phase_margin_deg, '°')} at {_fmt(m.crossover_hz, ' Hz')}, "
-        f"GM {_fmt(m.gain_margin_db, ' dB')} / {_fmt(m.gain_margin_lower_db, ' dB')}, "
-        f"{'stable' if m.stable else 'UNSTABLE'}"
-    )
-    for ax in (ax1, ax2):
-        ax.grid(True, which="both", alpha=0.3)
-    return _save(fig, path)
-
-
-def _compress(x: np.ndarray, r0: float = 3.0) -> np.ndarray:
-    """Radial compression beyond |L| = r0 (monotone, so encirclements of -1 are unchanged)."""
-    r = np.abs(x)
-    with np.errstate(all="ignore"):
-        scale = np.where(r > r0, r0 * (1.0 + np.log(r / r0)) / r, 1.0)
-    return x * scale
-
-
-def plot_nyquist(L: Any, path: str | Path, *, omega: Sequence[float] | np.ndarray | None = None) -> Path:
-    """Nyquist curve of L (ω > 0 solid, its mirror dashed; radius compressed beyond |L| = 3) as a PNG,
-    with -1, the unit circle and the counts P, N, Z = P + N and the closed-loop Z marked."""
-    loop = _Loop(L)
-    m = loop_margins(L, omega=omega)
-    cl = loop.cl_poles(1.0)
-    w, v = _boundary_response(loop, _features(loop, cl if cl is not None else np.zeros(0)), omega)
-    c = _compress(v)
-    fig, (ax,) = _figure(1, (6.5, 6.0))
-    ax.plot(c.real, c.imag, "b-", lw=1.2, label="ω > 0")
-    ax.plot(c.real, -c.imag, "b--", lw=0.8, label="ω < 0")
-    t = np.linspace(0, 2 * math.pi, 200)
-    ax.plot(np.cos(t), np.sin(t), color="0.6", lw=0.6)
-    r_max = 3.0 * (1.0 + math.log(max(1.0, float(np.max(np.abs(v))) / 3.0))) if v.size else 3.0
-    ax.plot(r_max * np.cos(t), r_max * np.sin(t), color="0.85", lw=0.6)
-    ax.plot([-1.0], [0.0], "r+", ms=14, mew=2, label="-1")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.axhline(0, color="k", lw=0.5)
-    ax.axvline(0, color="k", lw=0.5)
-    ax.set_xlabel("Re L (compressed beyond |L| = 3)")
-    ax.set_ylabel("Im L")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(
-        f"P = {m.open_loop_unstable} (+{m.open_loop_boundary} on boundary), N = {m.nyquist_encirclements}, "
-        f"Z = P + N = {m.nyquist_closed_loop_unstable}; poles: Z = {m.closed_loop_unstable}"
-        f"{'' if m.nyquist_agrees else ' (DISAGREE)'}",
-        fontsize=9,
-    )
-    return _save(fig, path)
-
-
-def plot_root_locus(L: Any, path: str | Path, gains: Sequence[float] | np.ndarray | None = None) -> Path:
-    """Root locus: closed-loop poles of k·L for the multipliers ``gains`` (default 400 values, 1e-3 .. 1e3,
-    log spaced) as a PNG, in the s-plane (continuous) or the z-plane with the unit circle (discrete);
-    open-loop poles x, zeros o, the nominal k = 1 poles as squares."""
-    loop = _Loop(L)
-    ks = np.logspace(-3, 3, 400) if gains is None else np.asarray(gains, dtype=float).ravel()
-    if ks.size == 0 or not np.all(np.isfinite(ks)) or np.any(ks <= 0):
-        raise ValueError("gains: allowed: a non-empty array of finite multipliers > 0")
-    pts, col = [], []
-    for k in ks:
-        p = loop.cl_poles(float(k))
-        if p is not None:
-            pts.append(p)
-            col.append(np.full(p.size, math.log10(k)))
-    P = np.concatenate(pts) if pts else np.zeros(0, complex)
-    C = np.concatenate(col) if col else np.zeros(0)
-    nominal = loop.cl_poles(1.0)
-    fig, (ax,) = _figure(1, (6.5, 6.0))
-    sc = ax.scatter(P.real, P.imag, c=C, s=3, cmap="viridis")
-    fig.colorbar(sc, ax=ax, label="log10 k")
-    ax.plot(loop.poles.real, loop.poles.imag, "kx", ms=9, mew=2, label="open-loop poles")
-    if loop.zeros.size:
-        ax.plot(loop.zeros.real, loop.zeros.imag, "ko", mfc="none", ms=8, label="zeros")
-    if nominal is not None:
-        ax.plot(nominal.real, nominal.imag, "rs", mfc="none", ms=9, mew=1.5, label="k = 1")
-    ref = np.concatenate(
-        [loop.poles, nominal if nominal is not None else np.zeros(0)] + ([] if loop.dt else [loop.zeros])
-    )
-    ref = ref[np.isfinite(ref)]
-    if loop.dt:
-        t = np.linspace(0, 2 * math.pi, 300)
-        ax.plot(np.cos(t), np.sin(t), "k-", lw=0.7)
-        lim = max(1.3, 1.2 * float(np.max(np.abs(ref), initial=1.0)))
-        ax.set_xlabel("Re z")
-        ax.set_ylabel("Im z")
-    else:
-        ax.axvline(0, color="k", lw=0.7)
-        lim = 1.5 * max(1.0, float(np.max(np.abs(ref), initial=1.0)))
-        ax.set_xlabel("Re s (rad/s)")
-        ax.set_ylabel("Im s (rad/s)")
-    ax.set_xlim(-lim, lim if loop.dt else 0.5 * lim)
-    ax.set_ylim(-lim, lim)
-    ax.axhline(0, color="k", lw=0.5)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"root locus of k·L, k = {ks.min():.3g} .. {ks.max():.3g}")
-    return _save(fig, path)

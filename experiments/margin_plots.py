@@ -1,0 +1,213 @@
+"""Bode, Nyquist and root-locus PNGs of a SISO loop, with the margins of
+:func:`rocket_env.linear.margins.loop_margins` marked on them.
+
+The curves come from python-control (``frequency_response``, ``nyquist_response``,
+``root_locus_map``); the marks and titles (crossovers, gain candidates, the Nyquist counts P, N, Z)
+from ``loop_margins``. A loop is a python-control ``TransferFunction`` or ``StateSpace``, continuous
+or discrete, in the negative unity feedback convention of ``loop_margins``. Frequencies are drawn in
+Hz, phases in degrees (this edge only). Each figure is a matplotlib ``Figure`` on its own Agg canvas:
+no pyplot state, no global backend change.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+
+from rocket_env.linear.margins import loop_margins
+
+__all__ = ["plot_bode", "plot_nyquist", "plot_root_locus"]
+
+
+def _figure(nrows: int = 1, figsize: tuple[float, float] = (7.0, 5.0)):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, squeeze=False)[:, 0]
+    return fig, axes
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=110, format="png")
+    return p
+
+
+def _fmt(x: float, unit: str = "") -> str:
+    return "n/a" if math.isnan(x) else (("+" if x > 0 else "-") + "inf" if math.isinf(x) else f"{x:.3g}{unit}")
+
+
+def _dt(L: Any) -> float:
+    """The loop's sample period (s), 0.0 for a continuous loop."""
+    return 0.0 if L.dt is None or L.dt is True or L.dt == 0 else float(L.dt)
+
+
+def plot_bode(L: Any, path: str | Path, *, omega: Sequence[float] | np.ndarray | None = None) -> Path:
+    """Bode magnitude (dB) and phase (deg, unwrapped) against frequency (Hz) as a PNG, with the gain
+    crossovers, the phase margin, the gain-margin candidates and (discrete) the Nyquist frequency marked.
+
+    Parameters
+    ----------
+    L : the loop (python-control ``TransferFunction`` or ``StateSpace``).
+    path : the PNG to write (folders are created).
+    omega : frequencies (rad/s, > 0) for the curve and the margins; default python-control's grid
+        (to π/dt for a discrete loop) for the curve and ``loop_margins``' own grid for the marks.
+
+    Returns
+    -------
+    The path written.
+    """
+    m = loop_margins(L, omega=omega)
+    resp = control.frequency_response(L, None if omega is None else np.asarray(omega, dtype=float))
+    w, v = np.asarray(resp.omega), np.ravel(resp.complex)
+    ok = np.isfinite(v) & (v != 0)
+    hz, v = w[ok] / (2 * math.pi), v[ok]
+    fig, (ax1, ax2) = _figure(2, (7.0, 6.0))
+    ax1.semilogx(hz, 20 * np.log10(np.abs(v)), "b-")
+    ax1.axhline(0.0, color="k", lw=0.7)
+    ax1.set_ylabel("|L| (dB)")
+    ax2.semilogx(hz, np.degrees(np.unwrap(np.angle(v))), "b-")
+    ax2.set_ylabel("phase L (deg)")
+    ax2.set_xlabel("frequency (Hz)")
+    for c in m.crossovers:
+        for ax in (ax1, ax2):
+            ax.axvline(c.freq_hz, color="g", ls="--", lw=0.8)
+    for c in m.gain_candidates:
+        if 0 < c.freq_hz < math.inf:
+            ax1.plot([c.freq_hz], [-c.gain_db], "rv")
+    if m.dt:
+        for ax in (ax1, ax2):
+            ax.axvline(0.5 / m.dt, color="r", lw=0.8)
+    ax1.set_title(
+        f"PM {_fmt(m.phase_margin_deg, '°')} at {_fmt(m.crossover_hz, ' Hz')}, "
+        f"GM {_fmt(m.gain_margin_db, ' dB')} / {_fmt(m.gain_margin_lower_db, ' dB')}, "
+        f"{'stable' if m.stable else 'UNSTABLE'}"
+    )
+    for ax in (ax1, ax2):
+        ax.grid(True, which="both", alpha=0.3)
+    return _save(fig, path)
+
+
+def _compress(x: np.ndarray, r0: float = 3.0) -> np.ndarray:
+    """Radial compression beyond |L| = r0 (monotone, so encirclements of -1 are unchanged)."""
+    r = np.abs(x)
+    with np.errstate(all="ignore"):
+        scale = np.where(r > r0, r0 * (1.0 + np.log(r / r0)) / r, 1.0)
+    return x * scale
+
+
+def plot_nyquist(L: Any, path: str | Path, *, omega: Sequence[float] | np.ndarray | None = None) -> Path:
+    """Nyquist curve of L (ω > 0 solid, its mirror dashed; radius compressed beyond |L| = 3) as a PNG,
+    with -1, the unit circle and the counts P, N, Z = P + N and the closed-loop Z of ``loop_margins``.
+
+    The curve is python-control's ``nyquist_response`` (its contour indents to the right of poles on
+    the boundary); the counts in the title are ``loop_margins``' (its own contour), which also flags a
+    disagreement with the closed-loop poles.
+
+    Parameters
+    ----------
+    L : the loop (python-control ``TransferFunction`` or ``StateSpace``).
+    path : the PNG to write (folders are created).
+    omega : frequencies (rad/s, > 0) for the curve and the margins; default: the libraries' own grids.
+
+    Returns
+    -------
+    The path written.
+    """
+    m = loop_margins(L, omega=omega)
+    with warnings.catch_warnings():  # the counts that matter are loop_margins', in the title
+        warnings.simplefilter("ignore")
+        resp = control.nyquist_response(L, None if omega is None else np.asarray(omega, dtype=float),
+                                        warn_encirclements=False)
+    v = np.ravel(resp.response)
+    v = v[np.isfinite(v)]
+    c = _compress(v)
+    fig, (ax,) = _figure(1, (6.5, 6.0))
+    ax.plot(c.real, c.imag, "b-", lw=1.2, label="ω > 0")
+    ax.plot(c.real, -c.imag, "b--", lw=0.8, label="ω < 0")
+    t = np.linspace(0, 2 * math.pi, 200)
+    ax.plot(np.cos(t), np.sin(t), color="0.6", lw=0.6)
+    r_max = 3.0 * (1.0 + math.log(max(1.0, float(np.max(np.abs(v))) / 3.0))) if v.size else 3.0
+    ax.plot(r_max * np.cos(t), r_max * np.sin(t), color="0.85", lw=0.6)
+    ax.plot([-1.0], [0.0], "r+", ms=14, mew=2, label="-1")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set_xlabel("Re L (compressed beyond |L| = 3)")
+    ax.set_ylabel("Im L")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(
+        f"P = {m.open_loop_unstable} (+{m.open_loop_boundary} on boundary), N = {m.nyquist_encirclements}, "
+        f"Z = P + N = {m.nyquist_closed_loop_unstable}; poles: Z = {m.closed_loop_unstable}"
+        f"{'' if m.nyquist_agrees else ' (DISAGREE)'}",
+        fontsize=9,
+    )
+    return _save(fig, path)
+
+
+def plot_root_locus(L: Any, path: str | Path, gains: Sequence[float] | np.ndarray | None = None) -> Path:
+    """Root locus: closed-loop poles of k·L for the multipliers ``gains`` as a PNG, in the s-plane
+    (continuous) or the z-plane with the unit circle (discrete); open-loop poles x, zeros o, the nominal
+    k = 1 poles as squares.
+
+    Parameters
+    ----------
+    L : the loop (python-control ``TransferFunction`` or ``StateSpace``).
+    path : the PNG to write (folders are created).
+    gains : loop-gain multipliers (finite, > 0); default 400 values, 1e-3 .. 1e3, log spaced.
+
+    Returns
+    -------
+    The path written.
+    """
+    ks = np.logspace(-3, 3, 400) if gains is None else np.asarray(gains, dtype=float).ravel()
+    if ks.size == 0 or not np.all(np.isfinite(ks)) or np.any(ks <= 0):
+        raise ValueError("gains: allowed: a non-empty array of finite multipliers > 0")
+    dt = _dt(L)
+    with warnings.catch_warnings():  # a state-space loop goes through its transfer function here
+        warnings.simplefilter("ignore")
+        loci = np.asarray(control.root_locus_map(L, gains=ks).loci)  # (gains, branches)
+    col = np.repeat(np.log10(ks)[:, None], loci.shape[1], axis=1)
+    shown = np.isfinite(loci)
+    P, C = loci[shown], col[shown]
+    poles = np.asarray(L.poles(), dtype=complex)
+    zeros = np.asarray(L.zeros(), dtype=complex)
+    zeros = zeros[np.isfinite(zeros) & (np.abs(zeros) < 1e12 * max(1.0, float(np.max(np.abs(poles), initial=1.0))))]
+    nominal = np.asarray(loop_margins(L).closed_loop_poles, dtype=complex)  # empty for an ill-posed loop
+    fig, (ax,) = _figure(1, (6.5, 6.0))
+    sc = ax.scatter(P.real, P.imag, c=C, s=3, cmap="viridis")
+    fig.colorbar(sc, ax=ax, label="log10 k")
+    ax.plot(poles.real, poles.imag, "kx", ms=9, mew=2, label="open-loop poles")
+    if zeros.size:
+        ax.plot(zeros.real, zeros.imag, "ko", mfc="none", ms=8, label="zeros")
+    if nominal.size:
+        ax.plot(nominal.real, nominal.imag, "rs", mfc="none", ms=9, mew=1.5, label="k = 1")
+    ref = np.concatenate([poles, nominal] + ([] if dt else [zeros]))
+    ref = ref[np.isfinite(ref)]
+    if dt:
+        t = np.linspace(0, 2 * math.pi, 300)
+        ax.plot(np.cos(t), np.sin(t), "k-", lw=0.7)
+        lim = max(1.3, 1.2 * float(np.max(np.abs(ref), initial=1.0)))
+        ax.set_xlabel("Re z")
+        ax.set_ylabel("Im z")
+    else:
+        ax.axvline(0, color="k", lw=0.7)
+        lim = 1.5 * max(1.0, float(np.max(np.abs(ref), initial=1.0)))
+        ax.set_xlabel("Re s (rad/s)")
+        ax.set_ylabel("Im s (rad/s)")
+    ax.set_xlim(-lim, lim if dt else 0.5 * lim)
+    ax.set_ylim(-lim, lim)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"root locus of k·L, k = {ks.min():.3g} .. {ks.max():.3g}")
+    return _save(fig, path)

@@ -22,8 +22,8 @@ def _fmt_poles(values) -> str:
     return ", ".join(f"{v.real:.4g}{v.imag:+.4g}j" if abs(v.imag) > 1e-12 else f"{v.real:.4g}" for v in values)
 
 
-def _controller(args: argparse.Namespace, rocket):
-    """(name, controller object, loop builder) from the flags."""
+def _controller(args: argparse.Namespace, rocket, model):
+    """(name, controller object, loop builder) from the flags; ``model`` is the rocket's nominal_model."""
     from rocket_env.flight_computer.controllers import SeedPID
     from rocket_env.linear.loops import pid_loop, state_feedback_loop
 
@@ -31,13 +31,13 @@ def _controller(args: argparse.Namespace, rocket):
         if args.lqr:
             from tuners.lqr import design_lqr
 
-            sched = design_lqr(rocket, servo_delay=not args.no_servo_delay, integral_weight=args.integral_weight)
+            sched = design_lqr(model, servo_delay=not args.no_servo_delay, integral_weight=args.integral_weight)
             ctrl, name = sched.controller(), "scheduled LQR"
             extra = {"K": sched.K.tolist(), "k_i": sched.k_i.tolist(), "times_s": sched.times_s.tolist()}
         else:
             from tuners.robust import design_robust
 
-            res = design_robust(rocket, servo_delay=not args.no_servo_delay)
+            res = design_robust(model, servo_delay=not args.no_servo_delay)
             if not res.feasible:
                 raise ValueError(f"the robust LMIs are infeasible ({res.status}); no gain to analyse")
             ctrl, name, extra = res.controller(), "robust LMI gain", res.as_dict()
@@ -50,16 +50,17 @@ def _controller(args: argparse.Namespace, rocket):
 
 
 def cmd_linearize(args: argparse.Namespace) -> int:
+    from experiments.margin_plots import plot_bode, plot_nyquist, plot_root_locus
     from rocket_env.config import load_rocket
     from rocket_env.jsonio import finite_json
-    from experiments.margin_plots import plot_bode, plot_nyquist, plot_root_locus
     from rocket_env.linear.margins import loop_margins, sample_rate_check
-    from rocket_env.linear.rocket_model import burn_times, linear_model, tilt_response
+    from rocket_env.linear.rocket_model import burn_times, linear_model, nominal_model, tilt_response
 
     rocket = load_rocket(args.rocket, args.set)
     if not (math.isfinite(args.t) and args.t >= 0.0):
         raise ValueError(f"--t {args.t}: allowed: a time >= 0 s")
-    lm = linear_model(rocket, args.t, servo_delay=not args.no_servo_delay)
+    model = nominal_model(rocket)  # the compiled model, built once for everything below
+    lm = linear_model(model, args.t, servo_delay=not args.no_servo_delay)
     op = lm.point
     np.set_printoptions(precision=5, suppress=False, linewidth=120)
     print(f"{rocket.name}: linear model at t = {op.t_s:g} s (nominal flight: calm air, no misalignment, the PID)")
@@ -71,13 +72,13 @@ def cmd_linearize(args: argparse.Namespace) -> int:
         print(f"  {label} =\n{textwrap.indent(np.array2string(m), '    ')}")
     print(f"  open-loop poles (continuous): {_fmt_poles(lm.poles())}")
     print(f"  zeros (command -> theta):     {_fmt_poles(lm.zeros())}")
-    check = tilt_response(rocket, args.t, dtheta_rad=math.radians(0.3), horizon_s=0.2)
+    check = tilt_response(model, args.t, dtheta_rad=math.radians(0.3), horizon_s=0.2)
     k = len(check["t_s"]) - 1
     nonlin, lin = math.degrees(check["dtheta_rad"][k]), math.degrees(check["linear_dtheta_rad"][k])
     print(f"  check against the simulator (0.3 deg tilt, 0.2 s, command held): dtheta {nonlin:.4f} deg nonlinear"
           f" vs {lin:.4f} deg linear")
 
-    name, gains, make_loop = _controller(args, rocket)
+    name, gains, make_loop = _controller(args, rocket, model)
     loop = make_loop(lm)
     mg = loop_margins(loop)
     rates = {"controller": 1.0 / rocket.simulation.controller_dt_s, "servo": 1.0 / rocket.actuator.servo_period_s}
@@ -99,7 +100,7 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     if args.across_burn:
         print("\n  across the burn:   t_s   PM_deg  GM_dB  GMlow_dB  xover_Hz  stable")
         for t in burn_times(rocket, args.across_burn):
-            lmt = linear_model(rocket, float(t), servo_delay=not args.no_servo_delay)
+            lmt = linear_model(model, float(t), servo_delay=not args.no_servo_delay)
             mt = loop_margins(make_loop(lmt))
             across.append({"t_s": float(t), "phase_margin_deg": mt.phase_margin_deg,
                            "gain_margin_db": mt.gain_margin_db, "gain_margin_lower_db": mt.gain_margin_lower_db,

@@ -18,8 +18,9 @@ from rocket_env.envs.task import make_task
 from rocket_env.flight_computer.controllers import SeedPID, StateFeedbackController
 from rocket_env.linear.loops import pid_loop, state_feedback_loop
 from rocket_env.linear.margins import loop_margins
-from rocket_env.linear.rocket_model import linear_model, tilt_response
+from rocket_env.linear.rocket_model import linear_model, nominal_model, tilt_response
 from rocket_env.physics.constants import G0
+from rocket_env.physics.model import build_model
 from rocket_env.sim import Observation
 from tuners.lqr import design_lqr, dlqr, lqr_weights
 from tuners.robust import design_robust
@@ -63,6 +64,29 @@ def test_linear_model_predicts_the_simulators_tilt_response(rocket, t_s):
     # the growth of the tilt within 10 %: the model freezes the speed, the rocket accelerates ~20 % in 0.2 s
     assert np.max(np.abs(lin - growth)) <= 0.10 * np.max(np.abs(growth)) + 1e-6
     np.testing.assert_allclose(r["linear_dq_rad_s"], r["dq_rad_s"], rtol=0.15, atol=2e-4)
+
+
+def test_the_rocket_is_converted_once_and_the_model_passed_down(tvc_1s, monkeypatch):
+    import importlib
+
+    rocket_model = importlib.import_module("rocket_env.linear.rocket_model")
+    simulate = importlib.import_module("rocket_env.sim.simulate")  # the module, not the function of that name
+
+    model = nominal_model(TVC)
+    assert nominal_model(model) is model  # a nominal model is used as it is
+    assert model.rocket.environment.wind_speed_m_s == 0.0 and model.rocket.actuator.misalignment_rad == 0.0
+    rebuilt = nominal_model(build_model(TVC))  # the windy, misaligned rocket's model: rebuilt nominal
+    assert rebuilt.rocket.environment.wind_speed_m_s == 0.0 and np.array_equal(rebuilt.params, model.params)
+    lm = linear_model(model, 1.0)
+    assert np.array_equal(lm.A, tvc_1s.A) and np.array_equal(lm.B, tvc_1s.B) and lm.point == tvc_1s.point
+    built = []
+    for module in (rocket_model, simulate):
+        monkeypatch.setattr(module, "build_model", lambda r, f=module.build_model: built.append(r) or f(r))
+    design_lqr(TVC, n_points=2)
+    assert len(built) == 1  # once, at the entry; every linear model and nominal flight reuses it
+    built.clear()
+    design_lqr(model, n_points=2)
+    assert built == []
 
 
 def test_discrete_model_is_the_zoh_of_the_continuous_one(tvc_1s):

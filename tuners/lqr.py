@@ -22,8 +22,8 @@ from scipy.linalg import solve_discrete_are
 from rocket_env.config import Rocket
 from rocket_env.envs.cost import CostWeights
 from rocket_env.flight_computer.controllers import StateFeedbackController
-from rocket_env.linear.rocket_model import RocketLinearModel, burn_times, linear_model, nominal_rocket
-from rocket_env.physics.model import build_model
+from rocket_env.linear.rocket_model import RocketLinearModel, burn_times, linear_model, nominal_model
+from rocket_env.physics.model import RocketModel
 
 # Observer noise model (per controller period): what the Kalman gain is designed for.
 MEASUREMENT_SD = (2e-3, 5e-3)  # theta rad, Q rad/s: an attitude estimate and a MEMS gyro
@@ -87,7 +87,7 @@ def kalman_gain(ad: np.ndarray, c: np.ndarray, state_names: tuple[str, ...]) -> 
 
 
 def design_lqr(
-    rocket: Rocket,
+    rocket: Rocket | RocketModel,
     times_s: np.ndarray | None = None,
     weights: CostWeights | None = None,
     integral_weight: float = 0.0,
@@ -96,19 +96,22 @@ def design_lqr(
 ) -> Schedule:
     """A discrete LQR gain and observer at each schedule time (default: ``n_points`` over the burn).
 
+    ``rocket`` is a Rocket or its :func:`~rocket_env.linear.rocket_model.nominal_model` (converted once
+    here and passed to every linear model). ``times_s`` are times since ignition (s).
     ``integral_weight`` > 0 adds the integral of the attitude error as a state (rejects the
     constant torque of a motor misalignment).
     """
     w = weights or CostWeights()
     if not np.isfinite(integral_weight) or integral_weight < 0.0:
         raise ValueError(f"integral_weight = {integral_weight!r}; allowed: a number >= 0")
+    model = nominal_model(rocket)
+    rocket = model.rocket
     times = burn_times(rocket, n_points) if times_s is None else np.atleast_1d(np.asarray(times_s, dtype=float))
-    model = build_model(nominal_rocket(rocket))
     dt = rocket.simulation.controller_dt_s
     umax = rocket.actuator.max_angle_rad
     ks, kis, ads, bds, ls, models = [], [], [], [], [], []
     for t in times:
-        lm = linear_model(rocket, float(t) + rocket.motor.ignition_delay_s, servo_delay=servo_delay, model=model)
+        lm = linear_model(model, float(t) + rocket.motor.ignition_delay_s, servo_delay=servo_delay)
         ad, bd, c, _ = lm.discrete()
         n = ad.shape[0]
         q, r = lqr_weights(w, n, dt, umax)

@@ -181,11 +181,12 @@ class Objective:
         """PM / GM of the candidate PID on the rocket's linear models along the burn."""
         from rocket_env.linear.loops import pid_loop
         from rocket_env.linear.margins import loop_margins
-        from rocket_env.linear.rocket_model import burn_times, linear_model
+        from rocket_env.linear.rocket_model import burn_times, linear_model, nominal_model
 
         if self._margin_models is None:
-            times = burn_times(self.rocket, n_times, margin_s=0.3)
-            self._margin_models = [linear_model(self.rocket, float(t), servo_delay=True) for t in times]
+            model = nominal_model(self.rocket)  # converted once for all the times
+            times = burn_times(model, n_times, margin_s=0.3)
+            self._margin_models = [linear_model(model, float(t), servo_delay=True) for t in times]
         pid = self.controller(np.asarray(x, dtype=float)[None, :])
         def first(v) -> float:
             return float(np.ravel(v)[0])

@@ -1,4 +1,4 @@
-"""Robust state feedback from LMIs (cvxpy): one gain for a whole polytope of rocket models (issue 4).
+"""Robust state feedback from LMIs (cvxpy): one gain for a whole polytope of rocket models.
 
 The polytope's vertices are the rocket's discrete linear models (:mod:`rocket_env.linear.rocket_model`)
 at the extremes of mass, inertia, CG, thrust and speed, at one or more times of the burn (by
@@ -32,8 +32,8 @@ import numpy as np
 
 from rocket_env.config import Rocket
 from rocket_env.envs.cost import CostWeights
-from rocket_env.linear.rocket_model import linear_model, nominal_rocket, operating_point
-from rocket_env.physics.model import build_model
+from rocket_env.linear.rocket_model import linear_model, nominal_model, operating_point
+from rocket_env.physics.model import RocketModel
 from tuners.lqr import Schedule, kalman_gain, lqr_weights
 
 # (low, high) of each polytope axis; the defaults are the spread of the robustness preset
@@ -78,20 +78,21 @@ class RobustResult:
         }
 
 
-def vertex_models(rocket: Rocket, times_s: np.ndarray, polytope: dict[str, tuple[float, float]],
+def vertex_models(rocket: Rocket | RocketModel, times_s: np.ndarray, polytope: dict[str, tuple[float, float]],
                   servo_delay: bool = True) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(Ad, Bd) at every corner of the polytope, at every time."""
+    """(Ad, Bd) at every corner of the polytope, at every time (s since launch). ``rocket``: a Rocket or
+    its :func:`~rocket_env.linear.rocket_model.nominal_model`."""
     unknown = set(polytope) - set(DEFAULT_POLYTOPE)
     if unknown:
         raise ValueError(f"polytope axes {sorted(unknown)} unknown; allowed: {', '.join(DEFAULT_POLYTOPE)}")
-    model = build_model(nominal_rocket(rocket))
+    model = nominal_model(rocket)
     out = []
     keys = list(polytope)
     for t in times_s:
-        op = operating_point(rocket, float(t), model)
+        op = operating_point(model, float(t))
         for corner in itertools.product(*(polytope[k] for k in keys)):
             kw = dict(zip(keys, corner, strict=True))
-            lm = linear_model(rocket, float(t), servo_delay=servo_delay, point=op, model=model, **kw)
+            lm = linear_model(model, float(t), servo_delay=servo_delay, point=op, **kw)
             ad, bd, _, _ = lm.discrete()
             out.append((ad, bd))
     return out
@@ -154,7 +155,7 @@ def solve_lmi(vertices: list[tuple[np.ndarray, np.ndarray]], qc: np.ndarray, r: 
 
 
 def design_robust(
-    rocket: Rocket,
+    rocket: Rocket | RocketModel,
     times_s: np.ndarray | None = None,
     polytope: dict[str, tuple[float, float]] | None = None,
     weights: CostWeights | None = None,
@@ -169,18 +170,22 @@ def design_robust(
     ``initial_tilt_rad``) subject to a certified decay of ``decay_per_s`` (1/s) on every model of
     the hull. ``find_max_decay`` also bisects for the largest decay the LMIs can certify (reported
     in ``interior_check["max_certifiable_decay_per_s"]``). ``n_check`` random interior models
-    (uniform in every axis and over the burn) check the closed-loop spectral radius."""
+    (uniform in every axis and over the burn) check the closed-loop spectral radius. ``rocket`` is a
+    Rocket or its :func:`~rocket_env.linear.rocket_model.nominal_model`, converted once here and passed
+    down; ``times_s`` are times since launch (s)."""
     w = weights or CostWeights()
     poly = dict(DEFAULT_POLYTOPE if polytope is None else polytope)
     for k, (lo, hi) in poly.items():
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
             raise ValueError(f"polytope[{k!r}] = ({lo}, {hi}); allowed: finite low <= high")
+    model = nominal_model(rocket)
+    rocket = model.rocket
     m = rocket.motor
     mid_burn = m.ignition_delay_s + 0.5 * m.motor.burn_time_s
     times = np.array([mid_burn]) if times_s is None else np.atleast_1d(np.asarray(times_s, dtype=float))
     dt = rocket.simulation.controller_dt_s
     t0 = time.perf_counter()
-    verts = vertex_models(rocket, times, poly, servo_delay)
+    verts = vertex_models(model, times, poly, servo_delay)
     n = verts[0][0].shape[0]
     qc, r = lqr_weights(w, n, dt, rocket.actuator.max_angle_rad)
     x0s = [np.eye(n)[0] * initial_tilt_rad]
@@ -204,15 +209,14 @@ def design_robust(
         return RobustResult(K=np.full(n, math.nan), feasible=False, status=status, certified_rho=math.nan,
                             certified_decay_per_s=math.nan, cost_bound=math.inf, n_vertices=len(verts),
                             times_s=times_abs, polytope=poly, interior_check={}, solve_time_s=elapsed)
-    check = interior_check(rocket, k, times, poly, servo_delay, n_check, rng or np.random.default_rng(0))
+    check = interior_check(model, k, times, poly, servo_delay, n_check, rng or np.random.default_rng(0))
     check["max_vertex_spectral_radius"] = max(float(np.max(np.abs(np.linalg.eigvals(a - b @ k[None, :]))))
                                               for a, b in verts)
     check["max_certifiable_decay_per_s"] = max_decay
-    model = build_model(nominal_rocket(rocket))
     ads, bds, ls = [], [], []
     names: tuple[str, ...] = ()
     for t in times:  # the nominal observer along the burn
-        lm = linear_model(rocket, float(t), servo_delay=servo_delay, model=model)
+        lm = linear_model(model, float(t), servo_delay=servo_delay)
         ad, bd, c, _ = lm.discrete()
         ads.append(ad)
         bds.append(bd[:, 0])
@@ -246,15 +250,17 @@ def state_scales(names: tuple[str, ...], max_angle_rad: float) -> np.ndarray:
     return np.array([SCALES.get(nm, other.get(nm, 1.0)) for nm in names])
 
 
-def interior_check(rocket: Rocket, k: np.ndarray, times_s: np.ndarray, polytope: dict[str, tuple[float, float]],
-                   servo_delay: bool, n: int, rng: np.random.Generator) -> dict[str, float]:
-    """Spectral radius of the closed loop at ``n`` random models inside the polytope and the burn."""
-    model = build_model(nominal_rocket(rocket))
+def interior_check(rocket: Rocket | RocketModel, k: np.ndarray, times_s: np.ndarray,
+                   polytope: dict[str, tuple[float, float]], servo_delay: bool, n: int,
+                   rng: np.random.Generator) -> dict[str, float]:
+    """Spectral radius of the closed loop at ``n`` random models inside the polytope and the burn.
+    ``rocket``: a Rocket or its :func:`~rocket_env.linear.rocket_model.nominal_model`."""
+    model = nominal_model(rocket)
     radii = []
     for _ in range(n):
         t = float(rng.uniform(times_s.min(), times_s.max()))
         kw = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in polytope.items()}
-        lm = linear_model(rocket, t, servo_delay=servo_delay, model=model, **kw)
+        lm = linear_model(model, t, servo_delay=servo_delay, **kw)
         ad, bd, _, _ = lm.discrete()
         radii.append(float(np.max(np.abs(np.linalg.eigvals(ad - bd @ k[None, :])))))
     worst = max(radii) if radii else math.nan

@@ -1,4 +1,4 @@
-"""Linear pitch-plane models of a rocket at any time of its nominal flight (issue 4).
+"""Linear pitch-plane models of a rocket at any time of its nominal flight.
 
 The operating point is read from a nominal flight of the same simulator (calm air, no
 misalignment, the rocket's own PID), frozen at time t: speed, altitude, thrust, mass, inertia
@@ -19,6 +19,11 @@ Delays (seed 000 caveat 2, doc 001 section 3.4): the servo latches commands ever
 ``servo_delay=True``; the flight computer's own sample-and-hold is exactly the ZOH of
 :meth:`RocketLinearModel.discrete` at the controller period (the simulator applies each command
 at the tick it is computed, so there is no extra compute delay).
+
+Every public function takes the rocket as a :class:`~rocket_env.config.Rocket` or as the compiled
+:class:`~rocket_env.physics.model.RocketModel` of :func:`nominal_model`; a Rocket is converted on entry,
+once, and the model is what is passed down. Callers that make many linear models of one rocket convert
+it once with :func:`nominal_model` and pass that.
 """
 
 from __future__ import annotations
@@ -109,22 +114,51 @@ class RocketLinearModel:
         return np.sort_complex(control.zeros(sys))
 
 
+# What the nominal flight leaves out: wind, gusts and motor misalignment; and it flies on past a tumble.
+_NOMINAL_CHANGES = {"environment": {"wind_speed_m_s": 0.0, "gust_sd_m_s": 0.0},
+                    "actuator": {"misalignment_rad": 0.0}, "simulation": {"stop_on_tumble": False}}
+
+
 def nominal_rocket(rocket: Rocket) -> Rocket:
     """The rocket in calm air without motor misalignment: the flight the models are taken along."""
-    return with_changes(rocket, environment={"wind_speed_m_s": 0.0, "gust_sd_m_s": 0.0},
-                        actuator={"misalignment_rad": 0.0}, simulation={"stop_on_tumble": False})
+    return with_changes(rocket, **_NOMINAL_CHANGES)
 
 
-def operating_point(rocket: Rocket, t_s: float, model: RocketModel | None = None) -> OperatingPoint:
-    """Fly the nominal flight (calm air, no misalignment, the rocket's PID) to ``t_s`` and freeze it."""
+def nominal_model(rocket: Rocket | RocketModel) -> RocketModel:
+    """The compiled model of :func:`nominal_rocket`, which every linear model here is taken along.
+
+    Parameters
+    ----------
+    rocket : a Rocket (converted here), or a RocketModel: returned as it is when its rocket is already
+        nominal (as this function's results are), else rebuilt from its rocket's nominal version.
+
+    Returns
+    -------
+    The RocketModel to pass to :func:`operating_point`, :func:`linear_model`, :func:`tilt_response`.
+    """
+    if isinstance(rocket, RocketModel):
+        r = rocket.rocket
+        if all(getattr(getattr(r, sec), name) == value for sec, kv in _NOMINAL_CHANGES.items()
+               for name, value in kv.items()):
+            return rocket
+        rocket = r
+    return build_model(nominal_rocket(rocket))
+
+
+def operating_point(rocket: Rocket | RocketModel, t_s: float) -> OperatingPoint:
+    """Fly the nominal flight (calm air, no misalignment, the rocket's PID) to ``t_s`` and freeze it.
+
+    ``rocket``: a Rocket or its :func:`nominal_model`. ``t_s``: time since launch (s), >= 0.
+    """
     from rocket_env.flight_computer.controllers import SeedPID
     from rocket_env.sim import simulate
 
     if not (math.isfinite(t_s) and t_s >= 0.0):
         raise ValueError(f"t_s = {t_s!r}; allowed: a time >= 0 s")
-    nom = nominal_rocket(rocket)
+    model = nominal_model(rocket)
+    nom = model.rocket
     dt = nom.simulation.controller_dt_s
-    flight = simulate(nom, SeedPID.for_rocket(nom), duration_s=max(round(t_s / dt) * dt, dt))
+    flight = simulate(model, SeedPID.for_rocket(nom), duration_s=max(round(t_s / dt) * dt, dt))
     k = min(int(round(t_s / dt)), flight.log.shape[1] - 1)
 
     def ch(name: str) -> float:
@@ -157,7 +191,7 @@ def _pitch_rhs(model: RocketModel, p: np.ndarray, op: OperatingPoint, u_m_s: flo
 
 
 def linear_model(
-    rocket: Rocket,
+    rocket: Rocket | RocketModel,
     t_s: float,
     *,
     servo_delay: bool = False,
@@ -167,15 +201,17 @@ def linear_model(
     cg_offset_m: float = 0.0,
     thrust_scale: float = 1.0,
     speed_scale: float = 1.0,
-    model: RocketModel | None = None,
 ) -> RocketLinearModel:
-    """The rocket's linear model at time ``t_s`` of the nominal flight (module docstring).
+    """The rocket's linear model at time ``t_s`` (s since launch) of the nominal flight (module docstring).
 
-    The scale arguments move the plant inside a robustness polytope (mass, inertia, CG, thrust,
-    speed) around the same operating point, for robust design and margin checks.
+    ``rocket`` is a Rocket or its :func:`nominal_model`; ``point`` an operating point already flown
+    (default: :func:`operating_point` at ``t_s``). The scale arguments move the plant inside a
+    robustness polytope (mass, inertia, CG, thrust, speed) around the same operating point, for
+    robust design and margin checks.
     """
-    model = model or build_model(nominal_rocket(rocket))
-    op = point or operating_point(rocket, t_s, model)
+    model = nominal_model(rocket)
+    nom = model.rocket
+    op = point or operating_point(model, t_s)
     p = model.params.copy()
     p[P_M0] *= mass_scale
     p[P_M1] *= mass_scale
@@ -186,7 +222,7 @@ def linear_model(
     p[P_THRUST_SCALE] *= thrust_scale
     u_body = max(op.u_m_s * speed_scale, 0.0)
     rigid = _pitch_rhs(model, p, op, u_body)
-    act = rocket.actuator
+    act = nom.actuator
     # small-signal servo: the bottom of the fit (moves below 10 deg / compensation), S0-ACT-3/5
     k_s, j_s = servo_kj(0.0)  # clamped to the 10 deg end of the fit
     delay = 0.5 * (act.servo_period_s + SERVO_LATCH_DESYNC_S) if servo_delay else 0.0
@@ -214,13 +250,13 @@ def linear_model(
     names = STATE_NAMES + ((PADE_STATE,) if servo_delay else ())
     return RocketLinearModel(
         A=np.array(lm.A), B=np.array(lm.B), C=c, D=np.zeros((2, 1)), point=op, state_names=names, servo_k=k_s,
-        servo_j=j_s, servo_delay_s=delay, controller_dt_s=rocket.simulation.controller_dt_s,
+        servo_j=j_s, servo_delay_s=delay, controller_dt_s=nom.simulation.controller_dt_s,
         max_angle_rad=act.max_angle_rad, offset=np.array(lm.info.f0),
     )
 
 
-def tilt_response(rocket: Rocket, t_s: float, dtheta_rad: float = 0.005, horizon_s: float = 0.2,
-                  model: RocketModel | None = None) -> dict[str, np.ndarray]:
+def tilt_response(rocket: Rocket | RocketModel, t_s: float, dtheta_rad: float = 0.005,
+                  horizon_s: float = 0.2) -> dict[str, np.ndarray]:
     """The nonlinear simulator's answer to a small tilt at ``t_s``, for checking a linear model.
 
     The nominal flight is flown to ``t_s`` (as :func:`operating_point`), then continued twice with
@@ -232,8 +268,8 @@ def tilt_response(rocket: Rocket, t_s: float, dtheta_rad: float = 0.005, horizon
     from rocket_env.sim.kernel import advance_serial
     from rocket_env.sim.state import INTEGRATORS, N_EVENTS, N_LOG, S_TH
 
-    nom = nominal_rocket(rocket)
-    model = model or build_model(nom)
+    model = nominal_model(rocket)
+    nom = model.rocket
     sim = nom.simulation
     dt_c = sim.controller_dt_s
     k0 = int(round(t_s / dt_c))
@@ -253,7 +289,7 @@ def tilt_response(rocket: Rocket, t_s: float, dtheta_rad: float = 0.005, horizon
                        log, False, False, False)
         out[k] = states[1, S_TH:S_TH + 2] - states[0, S_TH:S_TH + 2]
     out[0] = (dtheta_rad, 0.0)
-    lm = linear_model(rocket, k0 * dt_c, model=model)
+    lm = linear_model(model, k0 * dt_c)
     ad = lm.discrete()[0]
     x = np.zeros(lm.n_states)
     x[0] = dtheta_rad
@@ -266,9 +302,10 @@ def tilt_response(rocket: Rocket, t_s: float, dtheta_rad: float = 0.005, horizon
             "linear_dtheta_rad": pred[:, 0], "linear_dq_rad_s": pred[:, 1]}
 
 
-def burn_times(rocket: Rocket, n: int = 8, start_s: float = 0.2, margin_s: float = 0.05) -> np.ndarray:
-    """``n`` times spread over the powered flight (from ``start_s`` after ignition to just before burnout)."""
-    m = rocket.motor
+def burn_times(rocket: Rocket | RocketModel, n: int = 8, start_s: float = 0.2, margin_s: float = 0.05) -> np.ndarray:
+    """``n`` times (s since launch) spread over the powered flight (from ``start_s`` after ignition to
+    ``margin_s`` before burnout). ``rocket``: a Rocket or a RocketModel."""
+    m = (rocket.rocket if isinstance(rocket, RocketModel) else rocket).motor
     t0 = m.ignition_delay_s + start_s
     t1 = m.ignition_delay_s + m.motor.burn_time_s - margin_s
     if t1 <= t0:
@@ -276,5 +313,5 @@ def burn_times(rocket: Rocket, n: int = 8, start_s: float = 0.2, margin_s: float
     return np.linspace(t0, t1, n)
 
 
-__all__ = ["OperatingPoint", "RocketLinearModel", "burn_times", "linear_model", "nominal_rocket", "operating_point",
-           "tilt_response"]
+__all__ = ["OperatingPoint", "RocketLinearModel", "burn_times", "linear_model", "nominal_model", "nominal_rocket",
+           "operating_point", "tilt_response"]

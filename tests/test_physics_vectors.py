@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from rocket_env.config import radius_profile
 from rocket_env.physics.atmosphere import isa
 from rocket_env.physics.body import (
     barrowman_cn,
@@ -14,7 +15,6 @@ from rocket_env.physics.body import (
     galejs_cn,
     pitch_damping_coefficient,
     pitch_damping_table,
-    radius_profile,
 )
 from rocket_env.physics.drag import skin_friction_cf
 from rocket_env.physics.fins import (

@@ -18,6 +18,9 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import ArrayLike
+
 from rocket_env.config.motor import Motor, MotorFileError, load_motor
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
@@ -59,20 +62,31 @@ class Body:
         return max(d for _, d in self.stations_m)
 
     def radius_at(self, x_m: float) -> float:
-        """Body radius (m) at station ``x_m`` (tangent ogive or cone in the nose, linear aft)."""
-        if x_m <= 0.0 or x_m > self.length_m:
-            return 0.0
-        ln, dn = self.stations_m[0]
-        if x_m <= ln:
-            rn = dn / 2.0
-            if self.nose_shape == "cone":
-                return rn * x_m / ln
-            rho = (rn * rn + ln * ln) / (2.0 * rn)
-            return math.sqrt(max(rho * rho - (ln - x_m) ** 2, 0.0)) + rn - rho
-        for (x0, d0), (x1, d1) in zip(self.stations_m, self.stations_m[1:], strict=False):
-            if x_m <= x1:
-                return 0.5 * (d0 + (d1 - d0) * (x_m - x0) / (x1 - x0))
-        return self.stations_m[-1][1] / 2.0
+        """Body radius (m) at station ``x_m`` (m from the nose tip): :func:`radius_profile` of this body."""
+        return float(radius_profile(self.nose_shape, self.stations_m, x_m))
+
+
+def radius_profile(nose_shape: str, stations_m: tuple[tuple[float, float], ...], x_m: ArrayLike) -> np.ndarray:
+    """Body radius (m) at stations ``x_m`` (m from the nose tip, scalar or array), S0-GEO-1.
+
+    A tangent ogive (``nose_shape`` "ogive") or cone nose up to the shoulder ``stations_m[0]``, then
+    linear between the ``(x_m, diameter_m)`` stations; 0 ahead of the tip and aft of the last station.
+    The one body profile: the physics (pitch damping, wetted area, fin root radius), the config's
+    checks and the drawings all read it.
+    """
+    x = np.asarray(x_m, dtype=float)
+    ln, dn = stations_m[0]
+    rn = dn / 2.0
+    xs = np.array([s[0] for s in stations_m])
+    rs = np.array([s[1] for s in stations_m]) / 2.0
+    aft = np.interp(x, xs, rs)
+    if nose_shape == "cone":
+        nose = rn * x / ln
+    else:
+        rho = (rn * rn + ln * ln) / (2.0 * rn)
+        nose = np.sqrt(np.maximum(rho * rho - (ln - x) ** 2, 0.0)) + rn - rho
+    r = np.where(x <= ln, nose, aft)
+    return np.where((x < 0.0) | (x > xs[-1]), 0.0, np.maximum(r, 0.0))
 
 
 @dataclass(frozen=True)
@@ -784,6 +798,6 @@ __all__ = [
     "DATA_DIR", "ROCKETS_DIR", "resolve_rocket_path",
     "Actuator", "Aero", "Body", "ControllerConfig", "DEFAULT_ROCKET", "Environment", "FinSet",
     "MassProperties", "MotorConfig", "Rocket", "RocketFileError", "Setpoint", "Simulation",
-    "apply_overrides", "builtin_rockets", "load_rocket", "parse_setpoint", "rocket_from_dict",
+    "apply_overrides", "builtin_rockets", "load_rocket", "parse_setpoint", "radius_profile", "rocket_from_dict",
     "with_changes",
 ]

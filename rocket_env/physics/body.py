@@ -87,23 +87,6 @@ def split_component(comp: np.ndarray, i: int, x_cut: float) -> tuple[float, floa
     return pa, xa, math.pi * (rc * rc - r0 * r0), pb, xb, math.pi * (r1 * r1 - rc * rc)
 
 
-def radius_profile(nose_shape: str, stations_m: tuple[tuple[float, float], ...], x_m: np.ndarray) -> np.ndarray:
-    """Body radius (m) at stations ``x_m`` (array): tangent ogive or cone nose, linear aft (S0-GEO-1)."""
-    x = np.asarray(x_m, dtype=float)
-    ln, dn = stations_m[0]
-    rn = dn / 2.0
-    xs = np.array([s[0] for s in stations_m])
-    rs = np.array([s[1] for s in stations_m]) / 2.0
-    aft = np.interp(x, xs, rs)
-    if nose_shape == "cone":
-        nose = rn * x / ln
-    else:
-        rho = (rn * rn + ln * ln) / (2.0 * rn)
-        nose = np.sqrt(np.maximum(rho * rho - (ln - x) ** 2, 0.0)) + rn - rho
-    r = np.where(x <= ln, nose, aft)
-    return np.where((x < 0.0) | (x > xs[-1]), 0.0, np.maximum(r, 0.0))
-
-
 def pitch_damping_coefficient(radius, x_cg_m, length_m: float, n_panels: int = 200) -> np.ndarray:
     """M_Q = integral of 1.1 r(x) |x - x_cg|^3 dx over the body (m^5), S0-BODY-4 [REC].
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rocket_env.config import Rocket
+from rocket_env.config import Rocket, radius_profile
 from rocket_env.physics import body as body_mod
 from rocket_env.physics.drag import drag_geometry
 from rocket_env.physics.dynamics import aerodynamics
@@ -112,7 +112,7 @@ def build_model(rocket: Rocket) -> RocketModel:
     comps = body_mod.body_components(b.nose_shape, b.stations_m)
 
     def radius(x: np.ndarray) -> np.ndarray:
-        return body_mod.radius_profile(b.nose_shape, b.stations_m, x)
+        return radius_profile(b.nose_shape, b.stations_m, x)
 
     mq = body_mod.pitch_damping_table(radius, length)
     xs = np.linspace(0.0, length, 4001)

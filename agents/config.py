@@ -338,9 +338,11 @@ def to_toml(cfg: Mapping[str, Any]) -> str:
 def save_config(cfg: Mapping[str, Any], run_dir: str | Path) -> None:
     """Write ``config.json`` (what ``--resume`` reads) and ``config.toml`` (the same, to edit and
     reuse with ``--config``) into ``run_dir``."""
+    from rocket_env.jsonio import write_json  # lazy: importing rocket_env registers the envs (~0.2 s)
+
     d = Path(run_dir)
     d.mkdir(parents=True, exist_ok=True)
-    (d / "config.json").write_text(json.dumps(cfg, indent=1) + "\n")
+    write_json(d / "config.json", cfg, end="\n")
     (d / "config.toml").write_text(to_toml(cfg))
 
 

@@ -149,6 +149,7 @@ def evaluate_controller(controller: Any, scenarios: Sequence[Scenario]) -> dict[
     (over the episodes where it applies; NaN where it never does)."""
     from rocket_env.envs.rollout import rollout
     from rocket_env.envs.task import make_task
+    from rocket_env.jsonio import to_json
 
     if not scenarios:
         raise ValueError("evaluate: no scenarios")
@@ -158,7 +159,8 @@ def evaluate_controller(controller: Any, scenarios: Sequence[Scenario]) -> dict[
         ro = rollout(task, controller, sc.seeds)
         metrics = ro.all_metrics()
         fails.append(ro.failed)
-        per.append({"name": sc.name, "env": sc.env, "env_kwargs": _jsonable(sc.env_kwargs), "weight": sc.weight,
+        kwargs = to_json(sc.env_kwargs, nonfinite="keep", default=str)
+        per.append({"name": sc.name, "env": sc.env, "env_kwargs": kwargs, "weight": sc.weight,
                     "n_episodes": len(sc.seeds),
                     "seeds": [int(s) for s in sc.seeds], "mean_cost": float(ro.episode_cost.mean()),
                     "median_cost": float(np.median(ro.episode_cost)), "max_cost": float(ro.episode_cost.max()),
@@ -169,16 +171,6 @@ def evaluate_controller(controller: Any, scenarios: Sequence[Scenario]) -> dict[
     all_fails = np.concatenate(fails)
     return {"mean_cost": mean_cost, "failure_rate": float(all_fails.mean()), "n_episodes": int(all_fails.size),
             "scenarios": per}
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if obj is None or isinstance(obj, bool | int | float | str):
-        return obj
-    return str(obj)
 
 
 def evaluate(policy: str | Path | Any, scenarios: str | Path | Sequence[Scenario] | None = None,

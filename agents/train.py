@@ -91,6 +91,8 @@ def _write_policy_dir(dest: Path, model: Any, vecnormalize: Any, meta: dict[str,
     """Save model + VecNormalize + policy.json into ``dest`` atomically: written to a temporary
     folder, then renamed over ``dest``; ``in_place`` (the final policy, in the run folder itself)
     moves file by file instead, policy.json last, so a policy.json always names a complete model."""
+    from rocket_env.jsonio import write_json
+
     dest.mkdir(parents=True, exist_ok=True) if in_place else dest.parent.mkdir(parents=True, exist_ok=True)
     parent = dest if in_place else dest.parent
     tmp = parent / f".tmp_{dest.name}_{os.getpid()}"
@@ -102,7 +104,7 @@ def _write_policy_dir(dest: Path, model: Any, vecnormalize: Any, meta: dict[str,
         vecnormalize.save(str(tmp / "vecnormalize.pkl"))
     if replay_buffer and hasattr(model, "save_replay_buffer"):
         model.save_replay_buffer(tmp / "replay_buffer.pkl")
-    (tmp / "policy.json").write_text(json.dumps(meta, indent=1) + "\n")
+    write_json(tmp / "policy.json", meta, end="\n")
     if in_place:
         (dest / "policy.json").unlink(missing_ok=True)
         for name in ("model.zip", "vecnormalize.pkl", "replay_buffer.pkl", "policy.json"):

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from rocket_env.jsonio import finite_json
+from rocket_env.jsonio import to_json, write_json
 
 Z95 = 1.959963984540054
 
@@ -208,7 +208,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     (out / "table.md").write_text(doc["table_markdown"] + "\n\n" + scenario_table(rows) + "\n")
     json_path = Path(args.json) if args.json else out / "bench.json"
     json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(finite_json(doc), indent=1))
+    write_json(json_path, to_json(doc))
     print(f"\ntable: {out / 'table.md'}   json: {json_path}   plots: {', '.join(doc['plots'])}")
     print(f"wall time {doc['wall_time_s']:.0f} s")
     return 0

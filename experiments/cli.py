@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
 import sys
 from pathlib import Path
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from rocket_env.config import RocketFileError, load_rocket
-from rocket_env.jsonio import finite_json
+from rocket_env.jsonio import to_json, write_json
 
 _DEG_SUFFIXES = (("_rad_s", "_deg_s"), ("_rad", "_deg"))
 
@@ -105,7 +104,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if args.json:
         doc = dict(out, series={k: v.tolist() for k, v in series.items()})
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(finite_json(doc), indent=1))
+        write_json(args.json, to_json(doc))
         print(f"json        : {args.json}")
     if args.plot != "none":
         from experiments.plots import plot_flight
@@ -151,9 +150,8 @@ def cmd_servo_test(args: argparse.Namespace) -> int:
 
         print(f"  plot           : {plot_servo(resp, f'servo step {args.deg:g} deg', Path(args.plot))}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"rise_time_s": rise, "overshoot_pct": overshoot,
-                                               "first_move_s": first_move, "step_deg": args.deg,
-                                               "compensation": args.compensation}, indent=1))
+        write_json(args.json, {"rise_time_s": rise, "overshoot_pct": overshoot, "first_move_s": first_move,
+                               "step_deg": args.deg, "compensation": args.compensation})
     return 0
 
 
@@ -175,7 +173,7 @@ def cmd_perf(args: argparse.Namespace) -> int:
         res = physics_benchmark(batch=args.batch, quick=args.quick, startup=not args.no_startup)
         print(format_physics(res))
     if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=1))
+        write_json(args.json, res)
     return 0
 
 

@@ -6,11 +6,10 @@ torch and SB3 are imported only when a command runs, so ``rocket-env --help`` st
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
-from rocket_env.jsonio import finite_json
+from rocket_env.jsonio import to_json, write_json
 
 
 def _seed_list(text: str) -> list[int]:
@@ -61,7 +60,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
           f"{res['failure_rate']:.3g}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(finite_json(res), indent=1))
+        write_json(args.json, to_json(res))
         print(f"json        : {args.json}")
     return 0
 

@@ -5,7 +5,6 @@ TVC rocket) and the sample-rate check, as text, JSON and Bode / Nyquist / root-l
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import textwrap
 from pathlib import Path
@@ -51,7 +50,7 @@ def _controller(args: argparse.Namespace, rocket):
 
 def cmd_linearize(args: argparse.Namespace) -> int:
     from rocket_env.config import load_rocket
-    from rocket_env.jsonio import finite_json
+    from rocket_env.jsonio import to_json, write_json
     from rocket_env.linear.margins import (
         loop_margins,
         plot_bode,
@@ -133,7 +132,7 @@ def cmd_linearize(args: argparse.Namespace) -> int:
             "tilt_check": {k2: v.tolist() for k2, v in check.items()},
         }
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(finite_json(doc), indent=1, default=str))
+        write_json(args.json, to_json(doc, default=str))
         print(f"json: {args.json}")
     return 0
 

@@ -7,7 +7,6 @@ inward is SI and radians.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -89,7 +88,7 @@ def _sitl_section(res, error: str | None) -> dict[str, Any]:
 
 
 def _write_json(path: str, res, seed: int | None, error: str | None) -> None:
-    from rocket_env.jsonio import finite_json
+    from rocket_env.jsonio import to_json, write_json
     from rocket_env.physics.model import build_model
 
     doc: dict[str, Any] = {}
@@ -101,7 +100,7 @@ def _write_json(path: str, res, seed: int | None, error: str | None) -> None:
                "stop_reason": res.stop_reason, "series": {}}
     doc["sitl"] = _sitl_section(res, error)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(finite_json(doc), indent=1))
+    write_json(path, to_json(doc))
 
 
 def _print_flight(res) -> None:

@@ -72,6 +72,7 @@ def run_benchmark(timesteps: int = 1_000_000, out: str | Path = "out/rl_benchmar
     from rocket_env.envs.registration import ENV_KWARGS
     from rocket_env.envs.task import make_task
     from rocket_env.flight_computer.controllers import SeedPID
+    from rocket_env.jsonio import write_json
 
     t_start = time.time()
     out = Path(out)
@@ -122,7 +123,7 @@ def run_benchmark(timesteps: int = 1_000_000, out: str | Path = "out/rl_benchmar
         "met": bool(min(r["vs_tuned_pid_pct"] for r in rows if r["controller"].startswith("PPO")) <= 10.0),
         "benchmark_wall_s": time.time() - t_start,
     }
-    (out / "benchmark.json").write_text(json.dumps(doc, indent=1))
+    write_json(out / "benchmark.json", doc)
     return doc
 
 
@@ -153,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     doc = run_benchmark(args.timesteps, args.out, args.seed, args.config, args.held_out)
     print(format_benchmark(doc))
     if args.json:
-        Path(args.json).write_text(json.dumps(doc, indent=1))
+        from rocket_env.jsonio import write_json
+
+        write_json(args.json, doc)
     return 0
 
 

@@ -8,9 +8,7 @@ cost with at most 10 % of the grid's evaluations? Both on the default rocket's s
 from __future__ import annotations
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -88,7 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     res = tuner_benchmark(args.points, args.budget, tuple(args.seeds), args.scenarios, grid_cache=args.grid_cache)
     print(format_tuner(res))
     if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=1))
+        from rocket_env.jsonio import write_json
+
+        write_json(args.json, res)
     return 0
 
 

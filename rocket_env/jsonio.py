@@ -1,23 +1,137 @@
-"""JSON-safe copies of results: non-finite floats become null, numpy scalars plain numbers."""
+"""JSON for results and run files: one converter (:func:`to_json`) and one atomic writer (:func:`write_json`).
+
+Every JSON file the project writes goes through here, so "what does a NaN, an infinity, a numpy
+scalar or a complex look like in our files" has one answer, chosen per file by the options.
+"""
 
 from __future__ import annotations
 
+import json
 import math
-from typing import Any
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 
+NonFinite = Literal["null", "string", "keep"]
+NON_FINITE = ("null", "string", "keep")
 
-def finite_json(obj: Any, drop_private: bool = False) -> Any:
-    """A copy of ``obj`` that ``json.dumps`` writes as valid JSON (NaN and inf -> None);
-    ``drop_private`` leaves out dict keys starting with "_" (in-memory extras of a result)."""
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: finite_json(v, drop_private) for k, v in obj.items()
-                if not (drop_private and str(k).startswith("_"))}
-    if isinstance(obj, list | tuple):
-        return [finite_json(v, drop_private) for v in obj]
-    return obj
+
+def to_json(obj: Any, *, nonfinite: NonFinite = "null", drop_private: bool = False,
+            default: Callable[[Any], Any] | None = None) -> Any:
+    """A copy of ``obj`` made of plain JSON types (dict, list, str, int, float, bool, None).
+
+    Parameters
+    ----------
+    obj
+        Nested dicts (any ``Mapping``), lists, tuples and numpy arrays of numbers, strings, bools,
+        None, numpy scalars, complex numbers and objects with an ``as_dict()`` method.
+    nonfinite
+        How NaN and +-inf floats are written: ``"null"`` (both as None: valid JSON for any reader),
+        ``"string"`` (NaN as None, +-inf as the strings ``"inf"``/``"-inf"``, so a margin that is
+        infinite stays distinguishable from one that is undefined), ``"keep"`` (left as floats; for
+        in-memory copies, ``json.dumps`` would write the non-standard ``NaN``/``Infinity``).
+    drop_private
+        Leave out dict keys starting with ``"_"`` (in-memory extras of a result).
+    default
+        Called on any other object, its result converted in turn (e.g. ``str``); None raises a
+        TypeError naming the type.
+
+    Returns
+    -------
+    Any
+        The converted copy. numpy scalars become Python numbers, tuples and arrays lists, a complex
+        ``[re, im]`` (each part converted as a float), ``as_dict()`` objects their dict. Dict keys
+        that ``json.dumps`` accepts (str, int, float, bool, None) are kept as they are; other keys
+        (numpy scalars converted first) are written with ``str``.
+    """
+    if nonfinite not in NON_FINITE:
+        raise ValueError(f"nonfinite = {nonfinite!r}; allowed: {', '.join(NON_FINITE)}")
+
+    def conv(x: Any) -> Any:
+        if x is None or isinstance(x, bool | str):
+            return x
+        if isinstance(x, np.generic):
+            x = x.item()  # np.float64 -> float, np.int64 -> int, np.bool_ -> bool, np.complex128 -> complex
+            if x is None or isinstance(x, bool | str):
+                return x
+        if isinstance(x, int):
+            return x
+        if isinstance(x, float):
+            x = float(x)
+            if math.isfinite(x) or nonfinite == "keep":
+                return x
+            if nonfinite == "string" and math.isinf(x):
+                return "inf" if x > 0 else "-inf"
+            return None
+        if isinstance(x, complex):
+            return [conv(float(x.real)), conv(float(x.imag))]
+        if isinstance(x, Mapping):
+            return {key(k): conv(v) for k, v in x.items() if not (drop_private and str(k).startswith("_"))}
+        if isinstance(x, list | tuple | np.ndarray):
+            return [conv(v) for v in x]
+        as_dict = getattr(x, "as_dict", None)
+        if callable(as_dict) and not isinstance(x, type):
+            return conv(as_dict())
+        if default is not None:
+            return conv(default(x))
+        raise TypeError(f"not JSON-convertible: {type(x).__name__}")
+
+    def key(k: Any) -> Any:
+        if isinstance(k, np.generic):
+            k = k.item()
+        return k if k is None or isinstance(k, str | int | float | bool) else str(k)
+
+    return conv(obj)
+
+
+def dumps(obj: Any, *, indent: int | None = 1, end: str = "", default: Callable[[Any], Any] | None = None) -> str:
+    """``json.dumps(obj, indent=indent, default=default) + end``: the text :func:`write_json` writes."""
+    return json.dumps(obj, indent=indent, default=default) + end
+
+
+def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 1, end: str = "",
+               default: Callable[[Any], Any] | None = None) -> Path:
+    """Write ``obj`` as JSON to ``path`` atomically: a reader sees the old file or the whole new one.
+
+    The text (:func:`dumps`; convert ``obj`` with :func:`to_json` first where it may hold NaN,
+    numpy values or complex numbers) goes to a temporary file in the same folder, is flushed to
+    disk (fsync) and renamed over ``path`` (``os.replace``), so a kill mid-write never leaves a
+    cut-short file. The folder must exist.
+
+    Parameters
+    ----------
+    path
+        The file to (over)write.
+    obj
+        JSON-ready data.
+    indent
+        ``json.dumps`` indent (1 in every project file; None: one line).
+    end
+        Text after the JSON (``"\\n"`` for files meant to be read in an editor or appended to).
+    default
+        ``json.dumps`` fallback for objects it cannot write (e.g. ``str``).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    p = Path(path)
+    data = dumps(obj, indent=indent, end=end, default=default).encode("utf-8")
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")
+    try:
+        with open(tmp, "xb") as fh:  # plain open: the file gets the usual permissions (umask), as write_text
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return p
+
+
+__all__ = ["NON_FINITE", "NonFinite", "dumps", "to_json", "write_json"]

@@ -69,7 +69,9 @@ class Checkpoint:
                     raise ValueError(f"{meta_path}: the folder holds a search with other settings "
                                      f"({_diff(old, meta)}); resume with the same settings or use another folder")
             else:
-                meta_path.write_text(json.dumps(meta, indent=1))
+                from rocket_env.jsonio import write_json  # lazy: importing rocket_env registers the envs
+
+                write_json(meta_path, meta)
         if self.path.is_file():
             for n, line in enumerate(self.path.read_text().splitlines(), 1):
                 if not line.strip():

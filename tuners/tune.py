@@ -4,7 +4,6 @@ along the burn, plots, and a JSON result in the flight-computer convention."""
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
@@ -179,12 +178,11 @@ def _strip(scored: dict[str, Any]) -> dict[str, Any]:
 
 def write_result(result: dict[str, Any], path: str | Path) -> Path:
     """The JSON result (private entries dropped, non-finite numbers as null)."""
-    from rocket_env.jsonio import finite_json
+    from rocket_env.jsonio import to_json, write_json
 
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(finite_json(result, drop_private=True), indent=1))
-    return p
+    return write_json(p, to_json(result, drop_private=True))
 
 
 __all__ = ["DEFAULT_BUDGET", "ISSUE_EXAMPLE", "METHODS", "SEED_EXAMPLE", "SearchHistory", "default_bounds", "score",

@@ -43,6 +43,8 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
+from rocket_env.jsonio import to_json
+
 __all__ = [
     "Crossover",
     "GainCandidate",
@@ -308,30 +310,6 @@ def _dphase(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 
-def _json(x: Any) -> Any:
-    """JSON-safe value: inf -> "inf"/"-inf", NaN -> None, complex -> [re, im], tuples -> lists."""
-    if isinstance(x, bool | int | str) or x is None:
-        return x
-    if isinstance(x, complex | np.complexfloating):
-        return [_json(float(x.real)), _json(float(x.imag))]
-    if isinstance(x, float | np.floating):
-        x = float(x)
-        if math.isnan(x):
-            return None
-        if math.isinf(x):
-            return "inf" if x > 0 else "-inf"
-        return x
-    if isinstance(x, np.integer | np.bool_):
-        return x.item()
-    if isinstance(x, Crossover | GainCandidate):
-        return x.as_dict()
-    if isinstance(x, list | tuple | np.ndarray):
-        return [_json(e) for e in x]
-    if isinstance(x, Mapping):
-        return {str(k): _json(v) for k, v in x.items()}
-    raise TypeError(f"not JSON-convertible: {type(x).__name__}")
-
-
 @dataclass(frozen=True)
 class Crossover:
     """One gain crossover |L(jω)| = 1: ∠L in (-180°, 180°], the phase margin 180° - |∠L| and the delay
@@ -344,7 +322,7 @@ class Crossover:
     delay_margin_s: float
 
     def as_dict(self) -> dict[str, Any]:
-        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+        return to_json({f.name: getattr(self, f.name) for f in fields(self)}, nonfinite="string")
 
 
 @dataclass(frozen=True)
@@ -359,7 +337,7 @@ class GainCandidate:
     gain_db: float
 
     def as_dict(self) -> dict[str, Any]:
-        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+        return to_json({f.name: getattr(self, f.name) for f in fields(self)}, nonfinite="string")
 
 
 @dataclass(frozen=True)
@@ -403,7 +381,7 @@ class Margins:
     warnings: tuple[str, ...]
 
     def as_dict(self) -> dict[str, Any]:
-        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+        return to_json({f.name: getattr(self, f.name) for f in fields(self)}, nonfinite="string")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -746,7 +724,7 @@ def sample_rate_check(crossover_hz: float, rates_hz: Mapping[str, float]) -> dic
         if math.isnan(fc) or fc == 0:
             out[name] = {
                 "rate_hz": fs,
-                "crossover_hz": _json(fc),
+                "crossover_hz": to_json(fc, nonfinite="string"),
                 "ratio": "inf",
                 "status": "no_crossover",
                 "ok": True,

@@ -37,57 +37,95 @@ class ConfigError(ValueError):
     """A bad config file or value (a ``ValueError``, so the CLI reports it with exit code 2)."""
 
 
-# --- the schema: key -> (check, allowed text) -------------------------------------------------------
+# --- the schema: key -> check(name, value), raising a ValueError "NAME = VALUE; allowed: ..." ---------
+# (rocket_env.validate is imported inside the checks: importing rocket_env registers the envs, and
+# reading agents.config should stay quick)
+
+Check = Callable[[str, Any], None]
 
 
-def _int(lo: int | None = None, hi: int | None = None) -> tuple[Callable[[Any], bool], str]:
-    def ok(v: Any) -> bool:
-        return isinstance(v, int) and not isinstance(v, bool) and (lo is None or v >= lo) and (hi is None or v <= hi)
-
+def _int(lo: int | None = None, hi: int | None = None) -> Check:
     text = "an integer" + (f" >= {lo}" if lo is not None else "") + (f" <= {hi}" if hi is not None else "")
-    return ok, text
+
+    def check(name: str, v: Any) -> None:
+        from rocket_env.validate import integer
+
+        integer(name, v, lo, hi, allowed=text, style="plain")
+
+    return check
 
 
-def _float(lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> tuple[Callable, str]:
-    def ok(v: Any) -> bool:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            return False
-        if lo is not None and (v <= lo if lo_open else v < lo):
-            return False
-        return hi is None or v <= hi
-
+def _float(lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> Check:
     text = "a finite number" + (f" {'>' if lo_open else '>='} {lo:g}" if lo is not None else "")
     text += f" <= {hi:g}" if hi is not None else ""
-    return ok, text
+
+    def check(name: str, v: Any) -> None:
+        from rocket_env.validate import in_range
+
+        in_range(name, v, lo, hi, lo_open=lo_open, allowed=text, style="plain")
+
+    return check
 
 
-def _bool() -> tuple[Callable[[Any], bool], str]:
-    return (lambda v: isinstance(v, bool)), "true or false"
+def _bool() -> Check:
+    def check(name: str, v: Any) -> None:
+        from rocket_env.validate import boolean
+
+        boolean(name, v, allowed="true or false", style="plain")
+
+    return check
 
 
-def _choice(options: tuple[str, ...]) -> tuple[Callable[[Any], bool], str]:
-    return (lambda v: v in options), "one of " + ", ".join(repr(o) for o in options)
+def _choice(options: tuple[str, ...]) -> Check:
+    text = "one of " + ", ".join(repr(o) for o in options)
+
+    def check(name: str, v: Any) -> None:
+        from rocket_env.validate import one_of
+
+        one_of(name, v, options, allowed=text, style="plain")
+
+    return check
 
 
-def _str() -> tuple[Callable[[Any], bool], str]:
-    return (lambda v: isinstance(v, str) and bool(v)), "a non-empty string"
+def _str() -> Check:
+    def check(name: str, v: Any) -> None:
+        from rocket_env.validate import error
+
+        if not (isinstance(v, str) and v):
+            raise error(name, v, "a non-empty string", style="plain")
+
+    return check
 
 
-def _float_or_str(prefix: str) -> tuple[Callable[[Any], bool], str]:
-    f_ok, _ = _float(0.0, lo_open=True)
-    return (lambda v: f_ok(v) or (isinstance(v, str) and v.startswith(prefix))), f"a number > 0 or '{prefix}...'"
+def _float_or_str(prefix: str) -> Check:
+    number = _float(0.0, lo_open=True)
+
+    def check(name: str, v: Any) -> None:
+        from rocket_env.validate import error
+
+        if isinstance(v, str) and v.startswith(prefix):
+            return
+        try:
+            number(name, v)
+        except ValueError:
+            raise error(name, v, f"a number > 0 or '{prefix}...'", style="plain") from None
+
+    return check
 
 
-def _net_arch(heads: tuple[str, ...]) -> tuple[Callable[[Any], bool], str]:
+def _net_arch(heads: tuple[str, ...]) -> Check:
     def layers(v: Any) -> bool:
         return isinstance(v, list) and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in v)
 
-    def ok(v: Any) -> bool:
-        if isinstance(v, Mapping):
-            return set(v) == set(heads) and all(layers(x) for x in v.values())
-        return layers(v)
+    def check(name: str, v: Any) -> None:
+        from rocket_env.validate import error
 
-    return ok, f"a list of layer sizes (e.g. [64, 64]) or a table with keys {', '.join(heads)}"
+        ok = (set(v) == set(heads) and all(layers(x) for x in v.values())) if isinstance(v, Mapping) else layers(v)
+        if not ok:
+            raise error(name, v, f"a list of layer sizes (e.g. [64, 64]) or a table with keys {', '.join(heads)}",
+                        style="plain")
+
+    return check
 
 
 _RUN = {
@@ -243,9 +281,10 @@ def validate(cfg: Mapping[str, Any], where: str = "config") -> None:
             if key not in schema:
                 raise ConfigError(f"{where}: unknown key [{section}] {key!r} for {algo}; allowed: "
                                   f"{', '.join(sorted(schema))}")
-            ok, allowed = schema[key]
-            if not ok(value):
-                raise ConfigError(f"{where}: [{section}] {key} = {value!r}; allowed: {allowed}")
+            try:
+                schema[key](f"{where}: [{section}] {key}", value)
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
     for key in ("env", "timesteps", "n_envs", "seed"):
         if key not in run:
             raise ConfigError(f"{where}: [run] {key} is missing")

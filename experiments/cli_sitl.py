@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from rocket_env.config import load_rocket
+from rocket_env.validate import nonnegative, positive
 
 SITL_USAGE = ("rocket-env sitl [ROCKET] [--json PATH] [--mode lockstep|realtime] [--seed N] [--set S.F=V ...] "
               "[options] -- PROGRAM ARGS...\n"
@@ -116,14 +117,6 @@ def _print_flight(res) -> None:
     print(f"events      : {events or 'none'}; stopped by {s['stop_reason']} at {s['flight_time_s']:.2f} s")
 
 
-def _check_nonneg(name: str, value: float | None) -> float:
-    if value is None:
-        return 0.0
-    if not (math.isfinite(value) and value >= 0.0):
-        raise ValueError(f"{name} = {value!r} must be a finite number >= 0")
-    return value
-
-
 def cmd_sitl(args: argparse.Namespace) -> int:
     from rocket_env.sitl.protocol import SensorNoise, SitlError
     from rocket_env.sitl.runner import run_sitl
@@ -134,16 +127,16 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     if sum(sources) != 1:
         raise ValueError("give exactly one flight program: '-- PROGRAM ARGS...', --python FLIGHT.py or "
                          "--serial PORT")
-    for name, v in (("--timeout", args.timeout), ("--startup-timeout", args.startup_timeout)):
-        if not (math.isfinite(v) and v > 0.0):
-            raise ValueError(f"{name} = {v!r} must be a number of seconds > 0")
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0.0):
-        raise ValueError(f"--duration = {args.duration!r} must be a number of seconds > 0")
+    for name, v in (("--timeout", args.timeout), ("--startup-timeout", args.startup_timeout),
+                    ("--duration", args.duration)):
+        if v is not None:
+            positive(name, v, allowed="a number of seconds > 0")
+    sd = {flag: 0.0 if v is None else nonnegative(flag, v) for flag, v in (
+        ("--noise-attitude", args.noise_attitude), ("--noise-gyro", args.noise_gyro),
+        ("--noise-accel", args.noise_accel), ("--noise-alt", args.noise_alt))}
     noise = SensorNoise(
-        attitude_sd_rad=math.radians(_check_nonneg("--noise-attitude", args.noise_attitude)),
-        gyro_sd_rad_s=math.radians(_check_nonneg("--noise-gyro", args.noise_gyro)),
-        accel_sd_g=_check_nonneg("--noise-accel", args.noise_accel),
-        altitude_sd_m=_check_nonneg("--noise-alt", args.noise_alt),
+        attitude_sd_rad=math.radians(sd["--noise-attitude"]), gyro_sd_rad_s=math.radians(sd["--noise-gyro"]),
+        accel_sd_g=sd["--noise-accel"], altitude_sd_m=sd["--noise-alt"],
     )
     if args.python is not None:
         from rocket_env.sitl.python_flight import load_flight_module

@@ -173,12 +173,13 @@ class _Runner:
 
 
 def _check_bounds(bounds: Sequence[tuple[float, float]], names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    from rocket_env.validate import error  # lazy: importing rocket_env registers the envs
+
     lo = np.array([b[0] for b in bounds], dtype=float)
     hi = np.array([b[1] for b in bounds], dtype=float)
     for n, a, b in zip(names, lo, hi, strict=True):
         if not (math.isfinite(a) and math.isfinite(b) and 0.0 < a < b):
-            raise ValueError(f"bounds for {n}: ({a!r}, {b!r}); allowed: 0 < low < high, finite "
-                             "(the search is in log space)")
+            raise error(f"bounds for {n}", (float(a), float(b)), "0 < low < high, finite (the search is in log space)")
     return np.log(lo), np.log(hi)
 
 

@@ -36,6 +36,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from rocket_env.config import Rocket
+from rocket_env.validate import integer
 
 ROCKET_FRACTION = 0.7
 """Rocket length as a fraction of the frame's smaller side."""
@@ -158,14 +159,6 @@ class FrameState:
     alpha_rad: float
     wind_m_s: float
     label: str = ""
-
-
-def _check_size(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise ValueError(f"{name} = {value!r}: must be an int >= {MIN_FRAME_PX} (pixels)")
-    if value < MIN_FRAME_PX:
-        raise ValueError(f"{name} = {value!r}: must be >= {MIN_FRAME_PX} pixels")
-    return int(value)
 
 
 def _finite(*values: float) -> bool:
@@ -335,8 +328,8 @@ def draw_frame(outline: RocketOutline, state: FrameState, width: int = 400, heig
     and its marks; a non-finite actuator angle draws the fins and nozzle undeflected); stations are
     clipped to [-L, 2L] and the thrust fraction to [0, 1].
     """
-    width = _check_size("width", width)
-    height = _check_size("height", height)
+    width = integer("width", width, lo=MIN_FRAME_PX, allowed=f"an integer >= {MIN_FRAME_PX} (pixels)")
+    height = integer("height", height, lo=MIN_FRAME_PX, allowed=f"an integer >= {MIN_FRAME_PX} (pixels)")
     img = _background(width, height).copy()
     draw = ImageDraw.Draw(img)
     side = min(width, height)

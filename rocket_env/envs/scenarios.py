@@ -35,6 +35,7 @@ from typing import Any
 from rocket_env.config import Rocket
 from rocket_env.envs.registration import ENV_KWARGS, NAMESPACE
 from rocket_env.envs.task import Task, make_task
+from rocket_env.validate import integer
 
 SEED_STRIDE = 1000  # seeds of scenario k start at seed0 + 1000 k
 _TOP_KEYS = {"name", "description", "tune_seed0", "validation_seed0", "scenario", "rocket"}
@@ -129,8 +130,8 @@ def scenario_set_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
     items = raw.get("scenario")
     if not isinstance(items, list) or not items:
         raise ValueError(f"{source}: needs at least one [[scenario]] table")
-    seed0 = _int(raw.get("tune_seed0", 0), "tune_seed0", source)
-    vseed0 = _int(raw.get("validation_seed0", 100_000), "validation_seed0", source)
+    seed0 = integer(f"{source}: tune_seed0", raw.get("tune_seed0", 0), style="plain")
+    vseed0 = integer(f"{source}: validation_seed0", raw.get("validation_seed0", 100_000), style="plain")
     rocket = rocket if rocket is not None else raw.get("rocket")
     scenarios = []
     for k, item in enumerate(items):
@@ -163,8 +164,8 @@ def scenario_set_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
             raise ValueError(f"{where} ({name}): {exc}") from None
         except ValueError as exc:
             raise ValueError(f"{where} ({name}): {exc}") from None
-        n_tune = _int(item.get("episodes", 8), "episodes", where, lo=0)
-        n_val = _int(item.get("validation_episodes", 16), "validation_episodes", where, lo=0)
+        n_tune = integer(f"{where}: episodes", item.get("episodes", 8), lo=0, style="plain")
+        n_val = integer(f"{where}: validation_episodes", item.get("validation_episodes", 16), lo=0, style="plain")
         weight = item.get("weight", 1.0)
         if not isinstance(weight, (int, float)) or not math.isfinite(weight) or weight <= 0.0:
             raise ValueError(f"{where}: weight = {weight!r}; allowed: a number > 0")
@@ -190,12 +191,6 @@ def load_scenarios(path: str | Path, rocket: str | Path | Rocket | None = None) 
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
     return scenario_set_from_dict(raw, source=str(p), rocket=rocket)
-
-
-def _int(value: Any, name: str, where: str, lo: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or (lo is not None and value < lo):
-        raise ValueError(f"{where}: {name} = {value!r}; allowed: an integer" + (f" >= {lo}" if lo is not None else ""))
-    return value
 
 
 __all__ = ["Scenario", "ScenarioSet", "edge_to_si", "load_scenarios", "scenario_set_from_dict"]

@@ -34,6 +34,7 @@ from rocket_env.physics.params import (
     P_THRUST_SCALE,
     P_WIND,
 )
+from rocket_env.validate import integer, nonnegative, number_or_range, one_of, positive
 
 TASKS = ("hold", "track")
 EPISODE_ENDS = ("burnout", "apogee")
@@ -123,32 +124,6 @@ class Task:
         return self.rocket.environment.gust_period_s
 
 
-def _range(name: str, value: Any, lo_allowed: float = -math.inf, hi_allowed: float = math.inf) -> tuple[float, float]:
-    """A fixed value or a (low, high) pair, checked finite, ordered and inside the allowed interval."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        lo = hi = float(value)
-    else:
-        try:
-            lo, hi = (float(v) for v in value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} = {value!r}; allowed: a number or a (low, high) pair") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-        raise ValueError(f"{name} = {value!r}; allowed: finite numbers with low <= high")
-    if lo < lo_allowed or hi > hi_allowed:
-        raise ValueError(f"{name} = {value!r}; allowed: values in [{lo_allowed:g}, {hi_allowed:g}]")
-    return lo, hi
-
-
-def _nonneg(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r}; allowed: a finite number >= 0") from None
-    if not math.isfinite(v) or v < 0.0:
-        raise ValueError(f"{name} = {value!r}; allowed: a finite number >= 0")
-    return v
-
-
 _RANDOM_LIMITS = {
     "mass_scale": (0.1, 10.0), "inertia_scale": (0.1, 10.0), "cg_offset_m": (-10.0, 10.0),
     "thrust_scale": (0.0, 10.0), "misalignment_rad": (-math.pi / 4, math.pi / 4),
@@ -205,10 +180,8 @@ def make_task(
     ``"gyro"`` integration, ``"complementary"``, ``"kalman"``); ``estimator_params`` replaces its
     default parameter row. With an estimator the observation's gyro is its bias-corrected rate.
     """
-    if task not in TASKS:
-        raise ValueError(f"task = {task!r}; allowed: {', '.join(TASKS)}")
-    if episode_end not in EPISODE_ENDS:
-        raise ValueError(f"episode_end = {episode_end!r}; allowed: {', '.join(EPISODE_ENDS)}")
+    one_of("task", task, TASKS, style="plain")
+    one_of("episode_end", episode_end, EPISODE_ENDS, style="plain")
     over = dict(overrides) if isinstance(overrides, Mapping) else {}
     over_list = list(overrides) if overrides is not None and not isinstance(overrides, Mapping) else []
     if motor is not None:
@@ -223,13 +196,11 @@ def make_task(
         r = load_rocket(rocket, overrides=merged or None)
     sim_changes: dict[str, Any] = {}
     if physics_dt_s is not None:
-        sim_changes["physics_dt_s"] = _positive("physics_dt_s", physics_dt_s)
+        sim_changes["physics_dt_s"] = positive("physics_dt_s", physics_dt_s, style="plain")
     if controller_dt_s is not None:
-        sim_changes["controller_dt_s"] = _positive("controller_dt_s", controller_dt_s)
+        sim_changes["controller_dt_s"] = positive("controller_dt_s", controller_dt_s, style="plain")
     if integrator is not None:
-        if integrator not in ("rk4", "seed"):
-            raise ValueError(f"integrator = {integrator!r}; allowed: rk4, seed")
-        sim_changes["integrator"] = integrator
+        sim_changes["integrator"] = one_of("integrator", integrator, ("rk4", "seed"), style="plain")
     if sim_changes:
         r = with_changes(r, simulation=sim_changes)
     sim = r.simulation
@@ -261,18 +232,18 @@ def make_task(
         raise ValueError(f"setpoint_kinds = {setpoint_kinds!r}; allowed: a non-empty subset of {SETPOINT_KINDS}")
 
     env = r.environment
-    wind = _range("wind_speed_m_s", env.wind_speed_m_s if wind_speed_m_s is None else wind_speed_m_s, -100.0, 100.0)
-    gust = _range("gust_sd_m_s", env.gust_sd_m_s if gust_sd_m_s is None else gust_sd_m_s, 0.0, 50.0)
+    wind = number_or_range("wind_speed_m_s", env.wind_speed_m_s if wind_speed_m_s is None else wind_speed_m_s,
+                           -100.0, 100.0, style="plain")
+    gust = number_or_range("gust_sd_m_s", env.gust_sd_m_s if gust_sd_m_s is None else gust_sd_m_s, 0.0, 50.0,
+                           style="plain")
     rand: dict[str, tuple[float, float]] = {}
     for key, value in (randomize or {}).items():
         if key not in RANDOMIZABLE:
             raise ValueError(f"randomize key {key!r}; allowed: {', '.join(RANDOMIZABLE)} "
                              "(wind and gusts: the wind_speed_m_s and gust_sd_m_s kwargs)")
-        rand[key] = _range(f"randomize[{key!r}]", value, *_RANDOM_LIMITS[key])
-    latency = sensor_latency_steps
-    if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or not 0 <= latency <= 100:
-        raise ValueError(f"sensor_latency_steps = {latency!r}; allowed: an integer in [0, 100]")
-    t_max = sim.duration_s if max_time_s is None else _positive("max_time_s", max_time_s)
+        rand[key] = number_or_range(f"randomize[{key!r}]", value, *_RANDOM_LIMITS[key], style="plain")
+    latency = integer("sensor_latency_steps", sensor_latency_steps, 0, 100, style="plain")
+    t_max = sim.duration_s if max_time_s is None else positive("max_time_s", max_time_s, style="plain")
     from rocket_env.flight_computer.estimators import N_EST_PARAM, default_params, estimator_code
 
     try:
@@ -288,26 +259,20 @@ def make_task(
                              "(build them with rocket_env.flight_computer.estimators.*_params)")
     return Task(
         name=name, rocket=r, task=task, setpoint=sp, setpoint_kinds=kinds,
-        setpoint_step_rad=_range("setpoint_step_rad", setpoint_step_rad, 0.0, math.pi),
-        setpoint_ramp_rad_s=_range("setpoint_ramp_rad_s", setpoint_ramp_rad_s, 0.0, 10.0),
-        setpoint_time_s=_range("setpoint_time_s", setpoint_time_s, 0.0, 1e4),
-        episode_end=episode_end, after_burnout_s=_nonneg("after_burnout_s", after_burnout_s), max_time_s=t_max,
+        setpoint_step_rad=number_or_range("setpoint_step_rad", setpoint_step_rad, 0.0, math.pi, style="plain"),
+        setpoint_ramp_rad_s=number_or_range("setpoint_ramp_rad_s", setpoint_ramp_rad_s, 0.0, 10.0, style="plain"),
+        setpoint_time_s=number_or_range("setpoint_time_s", setpoint_time_s, 0.0, 1e4, style="plain"),
+        episode_end=episode_end, after_burnout_s=nonnegative("after_burnout_s", after_burnout_s, style="plain"),
+        max_time_s=t_max,
         wind_speed_m_s=wind, gust_sd_m_s=gust, randomize=rand,
-        attitude_noise_sd_rad=_nonneg("attitude_noise_sd_rad", attitude_noise_sd_rad),
-        gyro_noise_sd_rad_s=_nonneg("gyro_noise_sd_rad_s", gyro_noise_sd_rad_s),
-        gyro_bias_sd_rad_s=_nonneg("gyro_bias_sd_rad_s", gyro_bias_sd_rad_s),
-        accel_noise_sd_g=_nonneg("accel_noise_sd_g", accel_noise_sd_g),
-        sensor_latency_steps=int(latency), cost_weights=CostWeights.from_any(
+        attitude_noise_sd_rad=nonnegative("attitude_noise_sd_rad", attitude_noise_sd_rad, style="plain"),
+        gyro_noise_sd_rad_s=nonnegative("gyro_noise_sd_rad_s", gyro_noise_sd_rad_s, style="plain"),
+        gyro_bias_sd_rad_s=nonnegative("gyro_bias_sd_rad_s", gyro_bias_sd_rad_s, style="plain"),
+        accel_noise_sd_g=nonnegative("accel_noise_sd_g", accel_noise_sd_g, style="plain"),
+        sensor_latency_steps=latency, cost_weights=CostWeights.from_any(
             dict(cost_weights) if isinstance(cost_weights, Mapping) else cost_weights),
         model=build_model(r), estimator=est_kind, estimator_params=est_row,
     )
-
-
-def _positive(name: str, value: Any) -> float:
-    v = _nonneg(name, value)
-    if v == 0.0:
-        raise ValueError(f"{name} = {value!r}; allowed: a finite number > 0")
-    return v
 
 
 @dataclass

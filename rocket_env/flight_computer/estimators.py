@@ -81,6 +81,7 @@ from numba import njit
 
 from rocket_env.flight_computer.sensors import Sensors, SensorSpec, specific_force_from_acceleration
 from rocket_env.physics.constants import G0
+from rocket_env.validate import nonnegative, positive
 
 # --- kinds ---------------------------------------------------------------------------------------
 EST_NONE, EST_GYRO, EST_COMPLEMENTARY, EST_KALMAN = 0, 1, 2, 3
@@ -232,19 +233,10 @@ def estimator_step_batch(kind, xs, ps, gyro, ax, az, dt_s, theta_out, rate_out):
 
 
 # --- parameter rows --------------------------------------------------------------------------------
-def _check(name: str, value, allowed: str, ok) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name} = {value!r}: not a number; allowed: {allowed}")
-    v = float(value)
-    if not (math.isfinite(v) and ok(v)):
-        raise ValueError(f"{name} = {value!r}: out of range; allowed: {allowed}")
-    return v
-
-
 def _row(accel_band_g: float, accel_hold_s: float, init_from_accel: bool, calibrate_bias: bool, fn: str) -> np.ndarray:
     p = np.zeros(N_EST_PARAM)
-    p[PE_BAND] = _check(f"{fn}: accel_band_g", accel_band_g, "a number > 0 (g)", lambda v: v > 0.0)
-    p[PE_HOLD] = _check(f"{fn}: accel_hold_s", accel_hold_s, "a number >= 0 (s)", lambda v: v >= 0.0)
+    p[PE_BAND] = positive(f"{fn}: accel_band_g", accel_band_g, allowed="a number > 0 (g)")
+    p[PE_HOLD] = nonnegative(f"{fn}: accel_hold_s", accel_hold_s, allowed="a number >= 0 (s)")
     p[PE_INIT_ACC] = 1.0 if init_from_accel else 0.0
     p[PE_CAL_BIAS] = 1.0 if calibrate_bias else 0.0
     return p
@@ -263,7 +255,7 @@ def complementary_params(tau_s: float, accel_band_g: float = DEFAULT_ACCEL_BAND_
     """Parameter row of :data:`EST_COMPLEMENTARY` with time constant ``tau_s`` (s) and the
     accelerometer gate (band around 1 g, hold time)."""
     p = _row(accel_band_g, accel_hold_s, init_from_accel, calibrate_bias, "complementary_params")
-    p[PE_TAU] = _check("complementary_params: tau_s", tau_s, "a number > 0 (s)", lambda v: v > 0.0)
+    p[PE_TAU] = positive("complementary_params: tau_s", tau_s, allowed="a number > 0 (s)")
     return p
 
 
@@ -283,17 +275,14 @@ def kalman_params(gyro_noise_sd_rad_s: float, bias_walk_rad_s2: float, accel_til
     (sqrt(P_theta + R)) is rejected as not gravity (0: no gate)."""
     fn = "kalman_params"
     p = _row(accel_band_g, accel_hold_s, init_from_accel, calibrate_bias, fn)
-    p[PE_GYRO_SD] = _check(f"{fn}: gyro_noise_sd_rad_s", gyro_noise_sd_rad_s, "a number >= 0 (rad/s)",
-                           lambda v: v >= 0.0)
-    p[PE_WALK] = _check(f"{fn}: bias_walk_rad_s2", bias_walk_rad_s2, "a number >= 0 (rad/s/sqrt(s))",
-                        lambda v: v >= 0.0)
-    p[PE_TILT_SD] = _check(f"{fn}: accel_tilt_sd_rad", accel_tilt_sd_rad, "a number > 0 (rad)", lambda v: v > 0.0)
-    p[PE_TH0_SD] = _check(f"{fn}: theta0_sd_rad", theta0_sd_rad, "a number > 0 (rad)", lambda v: v > 0.0)
+    p[PE_GYRO_SD] = nonnegative(f"{fn}: gyro_noise_sd_rad_s", gyro_noise_sd_rad_s, allowed="a number >= 0 (rad/s)")
+    p[PE_WALK] = nonnegative(f"{fn}: bias_walk_rad_s2", bias_walk_rad_s2, allowed="a number >= 0 (rad/s/sqrt(s))")
+    p[PE_TILT_SD] = positive(f"{fn}: accel_tilt_sd_rad", accel_tilt_sd_rad, allowed="a number > 0 (rad)")
+    p[PE_TH0_SD] = positive(f"{fn}: theta0_sd_rad", theta0_sd_rad, allowed="a number > 0 (rad)")
     if bias0_sd_rad_s is None:
         bias0_sd_rad_s = max(p[PE_GYRO_SD], 1e-6) if calibrate_bias else math.radians(2.0)
-    p[PE_B0_SD] = _check(f"{fn}: bias0_sd_rad_s", bias0_sd_rad_s, "a number > 0 (rad/s)", lambda v: v > 0.0)
-    p[PE_GATE] = _check(f"{fn}: innovation_gate_sd", innovation_gate_sd, "a number >= 0 (0: no gate)",
-                        lambda v: v >= 0.0)
+    p[PE_B0_SD] = positive(f"{fn}: bias0_sd_rad_s", bias0_sd_rad_s, allowed="a number > 0 (rad/s)")
+    p[PE_GATE] = nonnegative(f"{fn}: innovation_gate_sd", innovation_gate_sd, allowed="a number >= 0 (0: no gate)")
     return p
 
 

@@ -26,6 +26,8 @@ import scipy.linalg
 import scipy.optimize
 from numpy.typing import ArrayLike
 
+from rocket_env.validate import positive
+
 __all__ = [
     "ColumnInfo",
     "LinearModel",
@@ -63,14 +65,6 @@ def _vector(name: str, value: ArrayLike, *, allow_empty: bool = False) -> np.nda
             "allowed: finite floats only"
         )
     return arr
-
-
-def _positive(name: str, value: float, *, below: float | None = None) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v <= 0.0 or (below is not None and v >= below):
-        allowed = f"a finite number > 0{'' if below is None else f' and < {below:g}'}"
-        raise ValueError(f"{name} = {value!r}: allowed: {allowed}")
-    return v
 
 
 def _count(name: str, value: int, *, extra: str = "") -> int:
@@ -392,11 +386,11 @@ def linearize(
     x0 = _vector("x0", x0)
     u0 = _vector("u0", u0, allow_empty=True)
     n, m = x0.size, u0.size
-    rel_step = _positive("rel_step", rel_step)
-    tol = _positive("tol", tol, below=1.0)
-    atol = _positive("atol", atol)
-    zero_tol = _positive("zero_tol", zero_tol, below=1.0)
-    kink_tol = _positive("kink_tol", kink_tol)
+    rel_step = positive("rel_step", rel_step, style="colon")
+    tol = positive("tol", tol, below=1.0, style="colon")
+    atol = positive("atol", atol, style="colon")
+    zero_tol = positive("zero_tol", zero_tol, below=1.0, style="colon")
+    kink_tol = positive("kink_tol", kink_tol, style="colon")
     _count("max_halvings", max_halvings)
     if kink_side not in ("forward", "backward"):
         raise ValueError(f"kink_side = {kink_side!r}: allowed: 'forward' or 'backward'")
@@ -638,7 +632,7 @@ def trim(
     nfree = len(fx) + len(fu)
     if nfree == 0:
         raise ValueError("free_x = [] and free_u = []: nothing to trim; allowed: at least one free index")
-    cost_tol = _positive("cost_tol", cost_tol)
+    cost_tol = positive("cost_tol", cost_tol, style="colon")
     if method not in ("auto", "least_squares", "nelder-mead"):
         raise ValueError(f"method = {method!r}: allowed: 'auto', 'least_squares' or 'nelder-mead'")
     _count("nm_maxiter", nm_maxiter)
@@ -818,7 +812,7 @@ def discretize_zoh(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[np.ndarray, n
         raise ValueError(f"B has shape {b.shape}, A has shape {a.shape}: allowed: B of shape ({n}, m)")
     if not np.all(np.isfinite(b)):
         raise ValueError("B has non-finite entries: allowed: finite values only")
-    dt = _positive("dt", dt)
+    dt = positive("dt", dt, style="colon")
     m = b.shape[1]
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = a * dt, b * dt

@@ -1,7 +1,7 @@
 """A trained policy as a :class:`rocket_env.sim.Controller`: the rollout harness, the benchmark and
 the envs fly it like the PID or the LQR.
 
-The policy sees the env's observation vector (``Observation.features``, exactly what the env
+The policy sees the env's observation vector (``SensedState.features``, exactly what the env
 returns), normalised with the statistics saved with the model (never updated while flying), and
 acts deterministically. Its normalised action a in [-1, 1] becomes the command a x max_angle_rad
 (mount or fin angle before the reduction, rad) of the rocket it was trained on.
@@ -12,11 +12,14 @@ from __future__ import annotations
 import json
 import pickle
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from agents.config import ConfigError
+
+if TYPE_CHECKING:
+    from rocket_env.sim import SensedState, TrueState
 
 
 class PolicyController:
@@ -79,11 +82,12 @@ class PolicyController:
     def reset(self, n: int) -> None:
         """Nothing to reset: the policy is memoryless (its memory is in the observation)."""
 
-    def act(self, obs: Any) -> np.ndarray:
-        """Commands (rad, shape (N,)) for a batch ``Observation`` flown through the env core; rows that
+    def act(self, obs: SensedState | TrueState) -> np.ndarray:
+        """Commands (rad, shape (N,)) for a batch :class:`~rocket_env.sim.SensedState` flown through the
+        env core (a ``TrueState`` from ``simulate`` has no observation vector: an error); rows that
         are not ``active`` get 0."""
         if getattr(obs, "features", None) is None:
-            raise ValueError("PolicyController needs the env's observation vector (Observation.features), which "
+            raise ValueError("PolicyController needs the env's observation vector (SensedState.features), which "
                              "only the env core provides: fly it with rocket_env.envs.rollout.rollout(task, policy, "
                              "seeds) or through a RocketEnv, not with plain rocket_env.sim.simulate")
         a = self.actions(obs.features)

@@ -15,7 +15,7 @@ import pytest
 from agents.config import ConfigError, load_config, read_config_file, save_config, to_toml
 from rocket_env.envs.registration import ENV_KWARGS
 from rocket_env.envs.task import make_task
-from rocket_env.sim import Observation
+from rocket_env.sim import SensedState, TrueState
 
 HOLD = "RocketEnv/TVCHold-v0"
 ROOT = Path(__file__).resolve().parents[1]
@@ -120,10 +120,14 @@ def test_policy_controller_needs_the_env_features_and_zeroes_inactive_rows():
 
     pc = PolicyController(Fixed(), None, max_angle_rad=0.2)
     n = 3
-    obs = Observation(t_s=0.0, theta_rad=np.zeros(n), q_rad_s=np.zeros(n), altitude_m=np.zeros(n),
-                      vx_m_s=np.zeros(n), vz_m_s=np.zeros(n), actuator_rad=np.zeros(n),
+    true = TrueState(t_s=0.0, theta_rad=np.zeros(n), q_rad_s=np.zeros(n), altitude_m=np.zeros(n),
+                     vx_m_s=np.zeros(n), vz_m_s=np.zeros(n), actuator_rad=np.zeros(n),
+                     active=np.array([True, False, True]))
+    with pytest.raises(ValueError, match="SensedState.features.*rollout"):
+        pc.act(true)
+    obs = SensedState(t_s=0.0, theta_rad=np.zeros(n), q_rad_s=np.zeros(n), actuator_rad=np.zeros(n),
                       active=np.array([True, False, True]))
-    with pytest.raises(ValueError, match="Observation.features.*rollout"):
+    with pytest.raises(ValueError, match="SensedState.features.*rollout"):
         pc.act(obs)
     obs.features = np.zeros((n, 10), dtype=np.float32)
     np.testing.assert_array_equal(pc.act(obs), [0.1, 0.0, 0.1])

@@ -19,7 +19,7 @@ from rocket_env.envs import ENV_IDS, RocketEnv, RocketSB3VecEnv, RocketVectorEnv
 from rocket_env.envs.core import OBS_NAMES
 from rocket_env.envs.cost import COST_COMPONENTS, CostWeights, trajectory_cost
 from rocket_env.flight_computer.controllers import SeedPID
-from rocket_env.sim import Observation, simulate
+from rocket_env.sim import SensedState, simulate
 
 SHORT = dict(max_time_s=0.4)  # 40-step episodes, so autoresets happen within a test
 
@@ -178,9 +178,8 @@ def _pid_through_env(rocket_name: str, setpoint: str, **kw):
     umax = r.actuator.max_angle_rad
     thetas, ts = [info["theta_rad"]], [info["t_s"]]
     while True:
-        o = Observation(t_s=info["t_s"], theta_rad=np.array([info["theta_rad"]]), q_rad_s=np.array([info["q_rad_s"]]),
-                        altitude_m=np.zeros(1), vx_m_s=np.zeros(1), vz_m_s=np.zeros(1), actuator_rad=np.zeros(1),
-                        active=np.ones(1, dtype=bool))
+        o = SensedState(t_s=info["t_s"], theta_rad=np.array([info["theta_rad"]]), q_rad_s=np.array([info["q_rad_s"]]),
+                        actuator_rad=np.zeros(1), active=np.ones(1, dtype=bool))
         a = pid.act(o) / umax
         obs, rew, term, trunc, info = env.step(a.astype(np.float64))
         thetas.append(info["theta_rad"])
@@ -430,8 +429,8 @@ def test_attitude_estimators_feed_the_observation_from_sensed_gyro_and_accel(est
         sp = obs[2]
         theta_fc = sp - obs[0]  # what the flight computer believes
         errors.append(theta_fc - info["theta_rad"])
-        o = Observation(t_s=k * 0.01, theta_rad=np.array([theta_fc], dtype=float), q_rad_s=np.array([obs[1]], float),
-                        altitude_m=None, vx_m_s=None, vz_m_s=None, actuator_rad=None, active=None)
+        o = SensedState(t_s=k * 0.01, theta_rad=np.array([theta_fc], dtype=float), q_rad_s=np.array([obs[1]], float),
+                        actuator_rad=None, active=None)
         obs, _, te, tr, info = env.step(pid.act(o) / env.task.rocket.actuator.max_angle_rad)
         k += 1
         if te or tr:

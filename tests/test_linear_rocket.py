@@ -20,7 +20,7 @@ from rocket_env.linear.loops import pid_loop, state_feedback_loop
 from rocket_env.linear.margins import loop_margins
 from rocket_env.linear.rocket_model import linear_model, tilt_response
 from rocket_env.physics.constants import G0
-from rocket_env.sim import Observation
+from rocket_env.sim import SensedState
 from tuners.lqr import design_lqr, dlqr, lqr_weights
 from tuners.robust import design_robust
 
@@ -132,8 +132,8 @@ def test_state_feedback_reads_only_theta_q_setpoint_and_clock():
     sched = design_lqr(TVC, n_points=3)
     ctrl = sched.controller()
     ctrl.reset(2)
-    obs = Observation(t_s=0.5, theta_rad=np.array([0.01, -0.02]), q_rad_s=np.zeros(2), altitude_m=None, vx_m_s=None,
-                      vz_m_s=None, actuator_rad=None, active=None, setpoint_rad=np.zeros(2))
+    obs = SensedState(t_s=0.5, theta_rad=np.array([0.01, -0.02]), q_rad_s=np.zeros(2), actuator_rad=None, active=None,
+                      setpoint_rad=np.zeros(2))
     u = ctrl.act(obs)
     assert u.shape == (2,) and np.all(np.isfinite(u)) and u[0] < 0.0 < u[1]  # pushes back toward vertical
     with pytest.raises(ValueError, match="times_s must increase"):

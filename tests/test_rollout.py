@@ -12,7 +12,7 @@ from rocket_env.envs.registration import ENV_KWARGS
 from rocket_env.envs.rollout import rollout, step_response_metrics
 from rocket_env.envs.task import make_task
 from rocket_env.flight_computer.controllers import SeedPID
-from rocket_env.sim import Observation
+from rocket_env.sim import SensedState
 
 TRACK = dict(ENV_KWARGS["TVCTrack-v0"], gyro_noise_sd_rad_s=0.01, max_time_s=1.5)
 
@@ -31,8 +31,8 @@ def test_rollout_rows_equal_scalar_envs_with_the_same_seed():
         while True:
             t = k * task.controller_dt_s
             o = b.obs64[0]
-            obs = Observation(t_s=t, theta_rad=np.array([o[2] - o[0]]), q_rad_s=np.array([o[1]]), altitude_m=None,
-                              vx_m_s=None, vz_m_s=None, actuator_rad=None, active=None, setpoint_rad=np.array([o[2]]))
+            obs = SensedState(t_s=t, theta_rad=np.array([o[2] - o[0]]), q_rad_s=np.array([o[1]]), actuator_rad=None,
+                              active=None, setpoint_rad=np.array([o[2]]))
             a = pid.act(obs) / task.rocket.actuator.max_angle_rad
             _, _, te, tr, info = env.step(a)
             thetas.append(info["theta_rad"])

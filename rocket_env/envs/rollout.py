@@ -36,7 +36,7 @@ from rocket_env.envs.core import (
 from rocket_env.envs.cost import COST_COMPONENTS, N_COST
 from rocket_env.envs.task import Task
 from rocket_env.physics.params import P_DMAX
-from rocket_env.sim import Controller, Observation
+from rocket_env.sim import Controller, SensedState
 from rocket_env.sim.state import EVENT_NAMES
 
 SATURATION_FRACTION = 0.999  # |a| at or above this fraction of full travel counts as saturated
@@ -151,7 +151,6 @@ def rollout(
     dmax = batch.params[:, P_DMAX]
     controller.reset(n)
     dt = task.controller_dt_s
-    zeros = np.zeros(n)
     k = 0
     while k < max_ticks and not np.all(batch.done):
         active = ~batch.done
@@ -159,9 +158,9 @@ def rollout(
         k += 1
         obs = batch.obs64
         sp = obs[:, O_SP].copy()
-        o = Observation(t_s=t, theta_rad=sp - obs[:, O_ERR], q_rad_s=obs[:, O_GYRO].copy(), altitude_m=zeros,
-                        vx_m_s=zeros, vz_m_s=zeros, actuator_rad=batch.out[:, OUT_ACT].copy(), active=active,
-                        setpoint_rad=sp, features=batch.obs.copy())
+        o = SensedState(t_s=t, theta_rad=sp - obs[:, O_ERR], q_rad_s=obs[:, O_GYRO].copy(),
+                        actuator_rad=batch.out[:, OUT_ACT].copy(), active=active, setpoint_rad=sp,
+                        features=batch.obs.copy())
         cmd = np.asarray(controller.act(o), dtype=np.float64).reshape(-1)
         if cmd.shape[0] != n:
             raise ValueError(f"controller returned {cmd.shape[0]} commands for {n} rockets")

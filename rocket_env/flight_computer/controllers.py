@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from rocket_env.config import ControllerConfig, Rocket, Setpoint, parse_setpoint
-from rocket_env.sim import Controller, Observation
+from rocket_env.sim import Controller, SensedState, TrueState
 
 THRUST_FLOOR_N = 1e-3  # S0-CTRL-7 [CODE]: the torque controller divides by max(thrust, 1 mN)
 
@@ -138,7 +138,7 @@ class SeedPID:
         self.t_prev = t_s
         return u_servo
 
-    def act(self, obs: Observation) -> np.ndarray:
+    def act(self, obs: TrueState | SensedState) -> np.ndarray:
         """Actuator command (mount or fin angle, rad, before the reduction) for the simulator."""
         return self.servo_command(obs.t_s, obs.theta_rad, obs.q_rad_s, obs.setpoint_rad) / self.reduction
 
@@ -220,7 +220,7 @@ class StateFeedbackController:
 
         return mix(self.K), mix(self.Ad), mix(self.Bd), mix(self.L), mix(self.k_i)
 
-    def act(self, obs: Observation) -> np.ndarray:
+    def act(self, obs: TrueState | SensedState) -> np.ndarray:
         theta = np.asarray(obs.theta_rad, dtype=float)
         if self.x_hat.shape[0] != theta.shape[0]:
             self.reset(theta.shape[0])

@@ -74,13 +74,13 @@ Angles are unwrapped (theta may pass +-pi); the accelerometer innovation is wrap
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 from numba import njit
 
 from rocket_env.flight_computer.sensors import Sensors, SensorSpec, specific_force_from_acceleration
 from rocket_env.physics.constants import G0
+from rocket_env.sim import SensedState, TrueState
 from rocket_env.validate import nonnegative, positive
 
 # --- kinds ---------------------------------------------------------------------------------------
@@ -416,10 +416,10 @@ class AttitudeEstimator:
 class EstimatingController:
     """A :class:`rocket_env.sim.Controller` that flies ``inner`` on sensed, estimated attitude.
 
-    Each tick: the true state of the :class:`~rocket_env.sim.Observation` goes through
-    ``sensors`` (bias, noise, sample-and-hold, saturation), ``estimator`` turns the gyro and
-    accelerometer readings into theta_hat, and ``inner`` sees ``theta_rad = theta_hat`` and
-    ``q_rad_s = gyro - b_hat`` (altitude replaced by the barometer reading; velocities unchanged).
+    Each tick: the :class:`~rocket_env.sim.TrueState` goes through ``sensors`` (bias, noise,
+    sample-and-hold, saturation), ``estimator`` turns the gyro and accelerometer readings into
+    theta_hat, and ``inner`` sees a :class:`~rocket_env.sim.SensedState` with ``theta_rad =
+    theta_hat``, ``q_rad_s = gyro - b_hat`` and the barometer's ``altitude_m`` (no velocities).
 
     The accelerometer truth: :func:`rocket_env.sim.simulate` passes only (theta, Q, altitude, VX,
     VZ, actuator), not the full state :func:`~rocket_env.physics.dynamics.forces` needs (gusts,
@@ -463,7 +463,7 @@ class EstimatingController:
         self._z = np.zeros(n)
         self._rows = []
 
-    def act(self, obs):
+    def act(self, obs: TrueState) -> np.ndarray:
         t = float(obs.t_s)
         vx = np.asarray(obs.vx_m_s, dtype=np.float64)
         vz = np.asarray(obs.vz_m_s, dtype=np.float64)
@@ -489,7 +489,8 @@ class EstimatingController:
                                        "gyro_rad_s", "accel_x_g", "accel_z_g", "baro_alt_m")}))
         if self.estimator.kind == EST_NONE:  # "true": the inner controller sees the true state
             return self.inner.act(obs)
-        sensed = replace(obs, theta_rad=theta_hat, q_rad_s=rate, altitude_m=r["baro_alt_m"])
+        sensed = SensedState(t_s=obs.t_s, theta_rad=theta_hat, q_rad_s=rate, actuator_rad=obs.actuator_rad,
+                             active=obs.active, setpoint_rad=obs.setpoint_rad, altitude_m=r["baro_alt_m"])
         return self.inner.act(sensed)
 
     def history(self) -> dict[str, np.ndarray]:

@@ -6,7 +6,7 @@
 - :mod:`~rocket_env.sim.simulate`: :func:`simulate`, the Python driver, and its :class:`Flight`.
 """
 
-from rocket_env.sim.controller import Controller, Observation
+from rocket_env.sim.controller import Controller, SensedState, TrueState
 from rocket_env.sim.simulate import Flight, draw_gusts, simulate
 
-__all__ = ["Controller", "Flight", "Observation", "draw_gusts", "simulate"]
+__all__ = ["Controller", "Flight", "SensedState", "TrueState", "draw_gusts", "simulate"]

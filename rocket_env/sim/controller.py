@@ -4,7 +4,7 @@ Two distinct views: :class:`TrueState` is what :func:`rocket_env.sim.simulate` p
 simulator's true states); :class:`SensedState` is what the env core passes
 (:func:`rocket_env.envs.rollout.rollout`): sensed attitude and rate, the setpoint and the env's
 observation vector, no velocities. Both carry the fields a classical controller reads
-(``t_s``, ``theta_rad``, ``q_rad_s``, ``actuator_rad``, ``active``).
+(``t_s``, ``theta_rad``, ``q_rad_s``, ``actuator_rad``, ``active``, ``setpoint_rad``).
 """
 
 from __future__ import annotations
@@ -16,27 +16,45 @@ import numpy as np
 
 
 @dataclass
-class Observation:
-    """What the flight computer sees at one tick, batched over N rockets (S0-CTRL-2).
+class TrueState:
+    """The simulator's true state at one tick, batched over N rockets (S0-CTRL-2): what
+    :func:`rocket_env.sim.simulate` passes. Arrays have shape (N,).
 
-    :func:`simulate` passes the true states. Flown through the env core
-    (:func:`rocket_env.envs.rollout.rollout`), ``theta_rad`` and ``q_rad_s`` are the sensed
-    attitude and gyro rate, ``setpoint_rad`` is each rocket's own setpoint program at ``t_s``
-    (controllers use it instead of their own program when it is given) and ``features`` is the
-    env's observation vector (N, OBS_DIM), for learned policies. The velocity fields are zero
-    there: a flight computer does not know them.
+    ``setpoint_rad`` is None there: each controller flies its own setpoint program.
     """
 
-    t_s: float
-    theta_rad: np.ndarray
-    q_rad_s: np.ndarray
+    t_s: float  # flight time (s)
+    theta_rad: np.ndarray  # pitch angle from vertical (rad)
+    q_rad_s: np.ndarray  # pitch rate (rad/s)
     altitude_m: np.ndarray
     vx_m_s: np.ndarray
     vz_m_s: np.ndarray
-    actuator_rad: np.ndarray
-    active: np.ndarray
+    actuator_rad: np.ndarray  # mount or fin angle (rad, before the reduction)
+    active: np.ndarray  # bool: still flying
+    setpoint_rad: np.ndarray | None = None
+
+
+@dataclass
+class SensedState:
+    """What the flight computer senses at one tick, batched over N rockets: what the env core
+    passes (:func:`rocket_env.envs.rollout.rollout`). Arrays have shape (N,).
+
+    ``theta_rad`` and ``q_rad_s`` are the sensed (or estimated) attitude and gyro rate, not the
+    truth; there are no velocities: a flight computer does not know them. ``setpoint_rad`` is each
+    rocket's own setpoint program at ``t_s`` (controllers use it instead of their own program when
+    it is given); ``features`` is the env's observation vector (N, OBS_DIM), for learned policies.
+    :class:`rocket_env.flight_computer.estimators.EstimatingController` passes one to its inner
+    controller with the barometer's ``altitude_m`` and without ``features``.
+    """
+
+    t_s: float  # flight time (s)
+    theta_rad: np.ndarray  # sensed or estimated pitch angle (rad)
+    q_rad_s: np.ndarray  # gyro rate, bias-corrected where an estimator runs (rad/s)
+    actuator_rad: np.ndarray  # mount or fin angle (rad, before the reduction)
+    active: np.ndarray  # bool: still flying
     setpoint_rad: np.ndarray | None = None
     features: np.ndarray | None = None
+    altitude_m: np.ndarray | None = None  # barometer altitude (m), where one is read
 
 
 class Controller(Protocol):
@@ -45,6 +63,4 @@ class Controller(Protocol):
 
     def reset(self, n: int) -> None: ...
 
-    def act(self, obs: Observation) -> np.ndarray: ...
-
-
+    def act(self, obs: TrueState | SensedState) -> np.ndarray: ...

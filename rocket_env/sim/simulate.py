@@ -21,7 +21,7 @@ import numpy as np
 from rocket_env.config import Rocket
 from rocket_env.physics.model import RocketModel, build_model
 from rocket_env.physics.params import P_GUST_PERIOD, P_NRED, P_WIND
-from rocket_env.sim.controller import Controller, Observation
+from rocket_env.sim.controller import Controller, TrueState
 from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, advance_parallel, advance_serial
 from rocket_env.sim.state import (
     EVENT_NAMES,
@@ -111,7 +111,7 @@ def draw_gusts(rng: np.random.Generator, n: int, duration_s: float, period_s: fl
 
 def simulate(
     rocket_or_model: Rocket | RocketModel,
-    controller: Controller | Callable[[Observation], np.ndarray] | None = None,
+    controller: Controller | Callable[[TrueState], np.ndarray] | None = None,
     n: int = 1,
     rng: np.random.Generator | None = None,
     params: dict[str, np.ndarray | float] | None = None,
@@ -122,7 +122,7 @@ def simulate(
 ) -> Flight:
     """Fly ``n`` rockets of one design at once (issue 2 §5).
 
-    ``controller`` is called every flight-computer period with an :class:`Observation` and returns
+    ``controller`` is called every flight-computer period with a :class:`TrueState` and returns
     the actuator commands (rad); None flies with a zero command. ``params`` replaces per-rocket
     parameters by name (``rocket_env.physics.model.PARAM_NAMES``: mass, inertia, CG, thrust scale,
     wind, misalignment, servo compensation, initial tilt ``theta0_rad`` and rate ``q0_rad_s``, ...).
@@ -157,7 +157,7 @@ def simulate(
         t = tick * sim.controller_dt_s
         active = states[:, S_ACTIVE] > 0.0
         if act is not None:
-            obs = Observation(
+            obs = TrueState(
                 t_s=t, theta_rad=states[:, S_TH].copy(), q_rad_s=states[:, S_Q].copy(),
                 altitude_m=states[:, S_X].copy(), vx_m_s=states[:, S_VX].copy(), vz_m_s=states[:, S_VZ].copy(),
                 actuator_rad=states[:, S_SPOS] / p[:, P_NRED], active=active,

@@ -31,7 +31,7 @@ from rocket_env.physics.params import (
     P_RAIL_LEN,
     P_WIND,
 )
-from rocket_env.sim import Flight, Observation
+from rocket_env.sim import Flight, TrueState
 from rocket_env.sim.state import N_STATE, S_ONPAD, S_ONRAIL, S_Q, S_SPOS, S_TH, S_VX, S_VZ, S_X
 from rocket_env.sitl.protocol import (
     MODES,
@@ -94,7 +94,7 @@ class SitlController:
         self.t0_wall: float | None = None
         self.max_lag_s = 0.0
 
-    def sample(self, obs: Observation) -> tuple[SensorSample, float]:
+    def sample(self, obs: TrueState) -> tuple[SensorSample, float]:
         """The sensor sample at this tick (and the wind it saw), from the true state (S0-SITL-1)."""
         from rocket_env.envs.core import sense
         from rocket_env.sim.kernel import wind_at
@@ -121,7 +121,7 @@ class SitlController:
         wind = float(wind_at(float(obs.t_s), self.p, self.gust, float(self.p[P_WIND])))
         return SensorSample(float(obs.t_s), float(h[0]), float(h[1]), float(h[2]), float(h[3]), alt), wind
 
-    def act(self, obs: Observation) -> np.ndarray:
+    def act(self, obs: TrueState) -> np.ndarray:
         """Sample, exchange with the program, return the actuator command (rad, before the reduction)."""
         tick = self.tick
         t = float(obs.t_s)
@@ -157,7 +157,7 @@ class _Replay:
     def reset(self, n: int) -> None:
         self.k = 0
 
-    def act(self, obs: Observation) -> np.ndarray:
+    def act(self, obs: TrueState) -> np.ndarray:
         c = self.commands[self.k]
         self.k += 1
         return np.array([c])

@@ -151,6 +151,7 @@ def evaluate_controller(controller: Any, scenarios: ScenarioSet, split: str = "v
     it never does)."""
     from rocket_env.envs.rollout import rollout
     from rocket_env.envs.scenarios import weighted_score
+    from rocket_env.jsonio import to_json
 
     per, fails = [], []
     for sc in scenarios.scenarios:
@@ -160,7 +161,8 @@ def evaluate_controller(controller: Any, scenarios: ScenarioSet, split: str = "v
         ro = rollout(sc.task, controller, seeds)
         metrics = ro.all_metrics()
         fails.append(ro.failed)
-        per.append({"name": sc.name, "env": sc.env_id, "env_kwargs": _jsonable(sc.kwargs), "weight": sc.weight,
+        kwargs = to_json(sc.kwargs, nonfinite="keep", default=str)
+        per.append({"name": sc.name, "env": sc.env_id, "env_kwargs": kwargs, "weight": sc.weight,
                     "n_episodes": len(seeds),
                     "seeds": [int(s) for s in seeds], "mean_cost": float(ro.episode_cost.mean()),
                     "median_cost": float(np.median(ro.episode_cost)), "max_cost": float(ro.episode_cost.max()),
@@ -172,16 +174,6 @@ def evaluate_controller(controller: Any, scenarios: ScenarioSet, split: str = "v
     all_fails = np.concatenate(fails)
     return {"mean_cost": mean_cost, "failure_rate": float(all_fails.mean()), "n_episodes": int(all_fails.size),
             "scenarios": per}
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if obj is None or isinstance(obj, bool | int | float | str):
-        return obj
-    return str(obj)
 
 
 def evaluate(policy: str | Path | Any, scenarios: str | Path | ScenarioSet | None = None,

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.config import ConfigError
+from rocket_env.jsonio import write_json
 
 POLICY_FORMAT = 1  # the version of policy.json's layout
 CHECKPOINTS = "checkpoints"
@@ -89,7 +90,7 @@ def write_policy_dir(dest: Path, model: Any, vecnormalize: Any, meta: dict[str, 
         vecnormalize.save(str(tmp / VECNORMALIZE))
     if replay_buffer and hasattr(model, "save_replay_buffer"):
         model.save_replay_buffer(tmp / REPLAY_BUFFER)
-    (tmp / POLICY_META).write_text(json.dumps(meta, indent=1) + "\n")
+    write_json(tmp / POLICY_META, meta, end="\n")
     if in_place:
         (dest / POLICY_META).unlink(missing_ok=True)
         for name in (MODEL, VECNORMALIZE, REPLAY_BUFFER, POLICY_META):

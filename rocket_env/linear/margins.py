@@ -60,6 +60,8 @@ import control
 import numpy as np
 import scipy.optimize
 
+from rocket_env.jsonio import to_json
+
 __all__ = [
     "Crossover",
     "GainCandidate",
@@ -312,35 +314,12 @@ def _dphase(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 
-def _json(x: Any) -> Any:
-    """JSON-safe value: inf -> "inf"/"-inf", NaN -> None, complex -> [re, im], tuples -> lists."""
-    if isinstance(x, bool | int | str) or x is None:
-        return x
-    if isinstance(x, complex | np.complexfloating):
-        return [_json(float(x.real)), _json(float(x.imag))]
-    if isinstance(x, float | np.floating):
-        x = float(x)
-        if math.isnan(x):
-            return None
-        if math.isinf(x):
-            return "inf" if x > 0 else "-inf"
-        return x
-    if isinstance(x, np.integer | np.bool_):
-        return x.item()
-    if isinstance(x, _JsonFields):
-        return x.as_dict()
-    if isinstance(x, list | tuple | np.ndarray):
-        return [_json(e) for e in x]
-    if isinstance(x, Mapping):
-        return {str(k): _json(v) for k, v in x.items()}
-    raise TypeError(f"not JSON-convertible: {type(x).__name__}")
-
-
 class _JsonFields:
-    """``as_dict()`` for the result dataclasses: every field, JSON-safe (see :func:`_json`)."""
+    """``as_dict()`` for the result dataclasses: every field, JSON-safe (``rocket_env.jsonio.to_json``
+    with +-inf written as the strings "inf"/"-inf", NaN as None, a complex as [re, im])."""
 
     def as_dict(self) -> dict[str, Any]:
-        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+        return to_json({f.name: getattr(self, f.name) for f in fields(self)}, nonfinite="string")
 
 
 @dataclass(frozen=True)
@@ -748,7 +727,7 @@ def sample_rate_check(crossover_hz: float, rates_hz: Mapping[str, float]) -> dic
         if math.isnan(fc) or fc == 0:
             out[name] = {
                 "rate_hz": fs,
-                "crossover_hz": _json(fc),
+                "crossover_hz": to_json(fc, nonfinite="string"),
                 "ratio": "inf",
                 "status": "no_crossover",
                 "ok": True,

@@ -1,4 +1,4 @@
-"""``rocket-env sitl`` and ``rocket-env export``: flight code in the loop and flight-code export (issue 8).
+"""``rocket-env sitl`` and ``rocket-env export``: flight code in the loop and flight-code export.
 
 Degrees, g and microseconds live at this edge (and in the SITL line protocol); everything passed
 inward is SI and radians.

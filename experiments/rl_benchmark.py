@@ -3,7 +3,7 @@
     python -m experiments.rl_benchmark [--timesteps 1000000] [--out out/rl_benchmark] [--seed 0]
                                        [--config FILE] [--held-out 100] [--json PATH]
 
-1. Grid-tunes the seed PID (a stand-in until the tuners of issue 5): kp x ki x kd over a grid,
+1. Grid-tunes the seed PID (a coarse stand-in for the tuners): kp x ki x kd over a grid,
    every candidate flown on the same training seeds in one batched rollout, lowest mean cost wins.
 2. Trains PPO with the default config (``agents/configs/ppo_TVCHold-v0.toml``) in
    ``OUT/ppo`` for the largest number of whole rollouts within ``--timesteps`` (or resumes the

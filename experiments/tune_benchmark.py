@@ -1,4 +1,4 @@
-"""Tuner benchmark (issue 5): does the Bayesian tuner reach within 2 % of the dense grid's best
+"""Tuner benchmark: does the Bayesian tuner reach within 2 % of the dense grid's best
 cost with at most 10 % of the grid's evaluations? Both on the default rocket's scenario set
 (tuning split), measured in one run; prints the figures and optionally writes them as JSON.
 

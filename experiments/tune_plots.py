@@ -1,4 +1,4 @@
-"""Plots of a tune (issue 5): responses before and after, convergence, a cost-landscape slice and
+"""Plots of a tune: responses before and after, convergence, a cost-landscape slice and
 the margins along the burn. Degrees only here, at the edge."""
 
 from __future__ import annotations

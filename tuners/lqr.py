@@ -1,4 +1,4 @@
-"""Discrete LQR baseline on the rocket's own linear models, scheduled along the burn (issue 4).
+"""Discrete LQR baseline on the rocket's own linear models, scheduled along the burn.
 
 The weights are the shared cost's (:mod:`rocket_env.envs.cost`): per flight-computer period the env
 charges dt (w_att e^2 + w_rate Q^2 + w_act (u/u_max)^2), so the discrete LQR takes exactly

@@ -1,4 +1,4 @@
-"""Grid and Bayesian search over PID gains, seeded and checkpointed (issue 5).
+"""Grid and Bayesian search over PID gains, seeded and checkpointed.
 
 Both search in log space inside bounds, flying each generation of candidates as one batched
 objective call. Every evaluated candidate is appended (and flushed) to the checkpoint file before

@@ -1,4 +1,4 @@
-"""The rocketeer's main job (issue 5): give the rocket, get PID gains that fly first time, with the
+"""The rocketeer's main job: give the rocket, get PID gains that fly first time, with the
 evidence: validation on held-out episodes, the seed's example gains scored alongside, margins
 along the burn, plots, and a JSON result in the flight-computer convention."""
 
@@ -18,10 +18,10 @@ from tuners.search import SearchHistory, bayes_search, grid_search
 
 METHODS = ("grid", "bayes")
 DEFAULT_BUDGET = {"grid": 512, "bayes": 64}
-# The seed's example gains (S0-CTRL-9, the "TVC" save the default rocket file carries) and the
-# pair issue 5 names as "the seed's example gains"; both are scored on the validation episodes.
+# The seed's example gains (S0-CTRL-9, the "TVC" save the default rocket file carries) and a plain
+# PD pair (kp 0.5, kd 0.05) as a second reference; both are scored on the validation episodes.
 SEED_EXAMPLE = {"kp": 0.6, "ki": 0.05, "kd": 0.2}
-ISSUE_EXAMPLE = {"kp": 0.5, "ki": 0.0, "kd": 0.05}
+PD_EXAMPLE = {"kp": 0.5, "ki": 0.0, "kd": 0.05}
 
 
 def default_bounds(rocket: Rocket, names: tuple[str, ...]) -> dict[str, tuple[float, float]]:
@@ -127,7 +127,7 @@ def tune(
     tuned = objective.gain_dict(bx)
     val = score(objective, tuned)
     base = score(objective, {**objective.fixed, **SEED_EXAMPLE})
-    issue_base = score(objective, {**objective.fixed, **ISSUE_EXAMPLE})
+    pd_base = score(objective, {**objective.fixed, **PD_EXAMPLE})
     margins = objective.margins(bx)
     stable = [m for m in margins if m["stable"]]
     pid = objective.controller(bx[None, :])
@@ -153,8 +153,8 @@ def tune(
         "baseline_gains": {k: float(v) for k, v in SEED_EXAMPLE.items()},
         "baseline_cost": base["cost"],
         "baseline": _strip(base),
-        "issue_example_gains": dict(ISSUE_EXAMPLE),
-        "issue_example_cost": issue_base["cost"],
+        "pd_example_gains": dict(PD_EXAMPLE),
+        "pd_example_cost": pd_base["cost"],
         "improvement_over_baseline": 1.0 - val["cost"] / base["cost"] if base["cost"] > 0 else math.nan,
         "margins_across_burn": margins,
         "phase_margin_deg": min((m["phase_margin_deg"] for m in stable), default=math.nan),
@@ -185,5 +185,5 @@ def write_result(result: dict[str, Any], path: str | Path) -> Path:
     return write_json(p, to_json(result, drop_private=True))
 
 
-__all__ = ["DEFAULT_BUDGET", "ISSUE_EXAMPLE", "METHODS", "SEED_EXAMPLE", "SearchHistory", "default_bounds", "score",
+__all__ = ["DEFAULT_BUDGET", "PD_EXAMPLE", "METHODS", "SEED_EXAMPLE", "SearchHistory", "default_bounds", "score",
            "tune", "write_result"]

@@ -1,4 +1,4 @@
-"""Gymnasium envs over the batched simulator (issue 3): the scalar env, the native vector env and
+"""Gymnasium envs over the batched simulator: the scalar env, the native vector env and
 the SB3 adapter share one compiled core (:mod:`rocket_env.envs.core`) and one task definition
 (:mod:`rocket_env.envs.task`)."""
 

@@ -11,7 +11,7 @@ import gymnasium as gym
 NAMESPACE = "RocketEnv"
 _DEG = math.pi / 180.0
 
-# A small random initial tilt and rate, and wind, for every task (issue 3).
+# A small random initial tilt and rate, and wind, for every task.
 _START = {"theta0_rad": (-2.0 * _DEG, 2.0 * _DEG), "q0_rad_s": (-0.05, 0.05)}
 
 ENV_KWARGS: dict[str, dict[str, Any]] = {

@@ -46,7 +46,7 @@ class RocketEnv(gym.Env):
     | 9   | accel_z_g              | g     | +-16            | sensed: specific force, body z           |
 
     The attitude itself is the true pitch angle plus white noise (``attitude_noise_sd_rad``)
-    until the estimators of issue 8 supply it; with the default zero noise it is the true state.
+    with ``attitude_estimator = "true"`` (the default); with the default zero noise it is the true state.
 
     ## Rewards
 

@@ -1,5 +1,5 @@
 """What an episode is: the rocket, the setpoint program, the randomised conditions, the sensors,
-the end of the episode and the cost weights (issue 3). One validated :class:`Task` drives the
+the end of the episode and the cost weights. One validated :class:`Task` drives the
 scalar env, the native vector env and the SB3 adapter alike, and :func:`draw_episode` is the one
 place where an episode's random draws are made, so that every env flavour draws the same numbers
 in the same order from the same Generator.

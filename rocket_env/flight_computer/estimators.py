@@ -1,4 +1,4 @@
-"""Pitch-attitude estimators of a flight computer (issue 8; seed 002 ch. 9-11, reference notes E1-E6).
+"""Pitch-attitude estimators of a flight computer (seed 002 ch. 9-11).
 
 What a real flight computer has is a gyro (rate + bias + noise) and an accelerometer (specific
 force, :mod:`rocket_env.flight_computer.sensors`); it does not know theta. Three estimators, one compiled contract:

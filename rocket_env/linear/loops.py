@@ -1,4 +1,4 @@
-"""The rocket's control loops as linear discrete systems, for margins (issue 4).
+"""The rocket's control loops as linear discrete systems, for margins.
 
 Each loop is broken at the actuator command (the plant input), the point a rocketeer would add
 gain or delay, and returned as a SISO python-control ``StateSpace`` at the controller period with

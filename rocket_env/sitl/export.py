@@ -1,4 +1,4 @@
-"""Flight-code export: the seed PID with tuned gains as C and an Arduino sketch (issue 8, S0-CTRL-1..9).
+"""Flight-code export: the seed PID with tuned gains as C and an Arduino sketch (S0-CTRL-1..9).
 
 The simulated gains only hold if the flight computer runs exactly the simulator's controller
 (seed 000 §2.5), so the export writes the structure of :class:`rocket_env.flight_computer.controllers.SeedPID`

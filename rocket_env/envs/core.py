@@ -359,12 +359,6 @@ class RocketBatch:
     def reward(self) -> np.ndarray:
         return -self.out[:, OUT_COST]
 
-    def frame_state(self, i: int):
-        """The renderer's view of row ``i`` (forces, CP, CG at the current time)."""
-        from rocket_env.envs.rendering import frame_state
-
-        return frame_state(self, i)
-
 
 def check_actions(actions: np.ndarray, n: int) -> np.ndarray:
     """Actions as a contiguous float64 (n,) array; a clear error for a wrong shape or NaN/inf."""

@@ -1,4 +1,4 @@
-"""Rocket linear models, the loops with the PID and state feedback, LQR and robust design (issue 4)."""
+"""Rocket linear models, the loops with the PID and state feedback, LQR and robust design."""
 
 from __future__ import annotations
 
@@ -10,36 +10,35 @@ import pytest
 from scipy.signal import cont2discrete
 
 from experiments.cli import main
-from rocket_env.config import load_rocket
 from rocket_env.envs.cost import CostWeights
-from rocket_env.envs.registration import ENV_KWARGS
 from rocket_env.envs.rollout import rollout
-from rocket_env.envs.task import make_task
 from rocket_env.flight_computer.controllers import SeedPID, StateFeedbackController
 from rocket_env.linear.loops import pid_loop, state_feedback_loop
 from rocket_env.linear.margins import loop_margins
 from rocket_env.linear.rocket_model import linear_model, nominal_model, tilt_response
 from rocket_env.physics.constants import G0
-from rocket_env.physics.model import build_model
 from rocket_env.sim import SensedState
 from tuners.lqr import design_lqr, dlqr, lqr_weights
 from tuners.robust import design_robust
 
-TVC = load_rocket("tvc")
-FINS = load_rocket("active_fins")
+
+@pytest.fixture(scope="module")
+def tvc_1s(tvc_rocket):
+    return linear_model(tvc_rocket, 1.0)
 
 
 @pytest.fixture(scope="module")
-def tvc_1s():
-    return linear_model(TVC, 1.0)
+def tvc_lqr(tvc_rocket):
+    """The scheduled LQR of the TVC rocket (8 points; between them gains and observer are interpolated)."""
+    return design_lqr(tvc_rocket)
 
 
-def test_model_entries_have_their_physical_meaning(tvc_1s):
+def test_model_entries_have_their_physical_meaning(tvc_1s, tvc_rocket, fins_rocket):
     lm, op = tvc_1s, tvc_1s.point
     a = lm.A
     assert a[0, 1] == pytest.approx(1.0) and np.allclose(a[0, [0, 2, 3, 4]], 0.0, atol=1e-9)  # theta' = Q
     # the TVC moment per rad of mount angle: T (x_t - x_cg) / Iy
-    m = TVC.motor
+    m = tvc_rocket.motor
     assert a[1, 3] == pytest.approx(op.thrust_n * (m.mount_m - op.cg_m) / op.iy_kg_m2, rel=1e-4)
     assert a[2, 3] == pytest.approx(op.thrust_n / op.mass_kg, rel=1e-4)  # side force per rad
     assert a[2, 0] == pytest.approx(-G0, rel=1e-6)  # gravity into w
@@ -50,14 +49,14 @@ def test_model_entries_have_their_physical_meaning(tvc_1s):
     assert a[4, 3] == pytest.approx(-lm.servo_k) and a[4, 4] == pytest.approx(-lm.servo_j)
     assert lm.B[4, 0] == pytest.approx(lm.servo_k) and np.allclose(lm.B[:4, 0], 0.0)
     assert np.any(lm.poles().real > 0.0)  # open-loop unstable
-    fins = linear_model(FINS, 2.0)
+    fins = linear_model(fins_rocket, 2.0)
     assert fins.A[1, 2] < 0.0  # the fin-stabilised rocket: restoring moment from w
     assert fins.A[1, 3] < 0.0  # canards ahead of the CG: a positive fin angle pitches down (S0-CONV-8)
 
 
-@pytest.mark.parametrize(("rocket", "t_s"), [(TVC, 1.0), (TVC, 2.5), (FINS, 2.0)])
-def test_linear_model_predicts_the_simulators_tilt_response(rocket, t_s):
-    r = tilt_response(rocket, t_s, dtheta_rad=0.005, horizon_s=0.2)
+@pytest.mark.parametrize(("name", "t_s"), [("tvc", 1.0), ("tvc", 2.5), ("active_fins", 2.0)])
+def test_linear_model_predicts_the_simulators_tilt_response(rockets, name, t_s):
+    r = tilt_response(rockets[name], t_s, dtheta_rad=0.005, horizon_s=0.2)
     growth = r["dtheta_rad"] - r["dtheta_rad"][0]
     lin = r["linear_dtheta_rad"] - r["linear_dtheta_rad"][0]
     np.testing.assert_allclose(r["linear_dtheta_rad"], r["dtheta_rad"], rtol=0.02)
@@ -66,43 +65,43 @@ def test_linear_model_predicts_the_simulators_tilt_response(rocket, t_s):
     np.testing.assert_allclose(r["linear_dq_rad_s"], r["dq_rad_s"], rtol=0.15, atol=2e-4)
 
 
-def test_the_rocket_is_converted_once_and_the_model_passed_down(tvc_1s, monkeypatch):
+def test_the_rocket_is_converted_once_and_the_model_passed_down(tvc_1s, tvc_rocket, tvc_model, monkeypatch):
     import importlib
 
     rocket_model = importlib.import_module("rocket_env.linear.rocket_model")
     simulate = importlib.import_module("rocket_env.sim.simulate")  # the module, not the function of that name
 
-    model = nominal_model(TVC)
+    model = nominal_model(tvc_rocket)
     assert nominal_model(model) is model  # a nominal model is used as it is
     assert model.rocket.environment.wind_speed_m_s == 0.0 and model.rocket.actuator.misalignment_rad == 0.0
-    rebuilt = nominal_model(build_model(TVC))  # the windy, misaligned rocket's model: rebuilt nominal
+    rebuilt = nominal_model(tvc_model)  # the windy, misaligned rocket's model: rebuilt nominal
     assert rebuilt.rocket.environment.wind_speed_m_s == 0.0 and np.array_equal(rebuilt.params, model.params)
     lm = linear_model(model, 1.0)
     assert np.array_equal(lm.A, tvc_1s.A) and np.array_equal(lm.B, tvc_1s.B) and lm.point == tvc_1s.point
     built = []
     for module in (rocket_model, simulate):
         monkeypatch.setattr(module, "build_model", lambda r, f=module.build_model: built.append(r) or f(r))
-    design_lqr(TVC, n_points=2)
+    design_lqr(tvc_rocket, n_points=2)
     assert len(built) == 1  # once, at the entry; every linear model and nominal flight reuses it
     built.clear()
     design_lqr(model, n_points=2)
     assert built == []
 
 
-def test_discrete_model_is_the_zoh_of_the_continuous_one(tvc_1s):
+def test_discrete_model_is_the_zoh_of_the_continuous_one(tvc_1s, tvc_rocket):
     ad, bd, c, d = tvc_1s.discrete()
     ref = cont2discrete((tvc_1s.A, tvc_1s.B, tvc_1s.C, tvc_1s.D), 0.01, method="zoh")
     np.testing.assert_allclose(ad, ref[0], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(bd, ref[1], rtol=1e-9, atol=1e-12)
     ss = tvc_1s.statespace(discrete=True)
     assert ss.dt == 0.01 and ss.nstates == 5 and ss.ninputs == 1 and ss.noutputs == 2
-    delayed = linear_model(TVC, 1.0, servo_delay=True)
+    delayed = linear_model(tvc_rocket, 1.0, servo_delay=True)
     assert delayed.n_states == 6 and delayed.servo_delay_s == pytest.approx(0.5 * 0.021)
 
 
-def test_pid_loop_closed_loop_poles_equal_the_explicit_closed_loop(tvc_1s):
+def test_pid_loop_closed_loop_poles_equal_the_explicit_closed_loop(tvc_1s, tvc_rocket):
     kp, kd = 0.6, 0.2
-    pid = SeedPID(kp=kp, ki=0.0, kd=kd, max_angle_rad=TVC.actuator.max_angle_rad)
+    pid = SeedPID(kp=kp, ki=0.0, kd=kd, max_angle_rad=tvc_rocket.actuator.max_angle_rad)
     m = loop_margins(pid_loop(tvc_1s, pid))
     ad, bd, c, _ = tvc_1s.discrete()
     n, dt = ad.shape[0], 0.01
@@ -131,7 +130,7 @@ def test_lqr_weights_are_the_shared_cost():
     assert q[0, 0] == pytest.approx(0.01 * qc[0, 0]) and r[0, 0] == pytest.approx(0.01 * rc[0, 0])
 
 
-def test_dlqr_solves_the_riccati_equation(tvc_1s):
+def test_dlqr_solves_the_riccati_equation(tvc_1s, rng):
     ad, bd, _, _ = tvc_1s.discrete()
     q, r = lqr_weights(CostWeights(), 5, 0.01, 0.17)
     k = dlqr(ad, bd, q, r)
@@ -147,13 +146,12 @@ def test_dlqr_solves_the_riccati_equation(tvc_1s):
         return float(x0 @ p @ x0)
 
     base = cost(k)
-    rng = np.random.default_rng(0)
     for _ in range(5):
         assert cost(k + 0.02 * rng.standard_normal(k.shape) * np.abs(k)) > base
 
 
-def test_state_feedback_reads_only_theta_q_setpoint_and_clock():
-    sched = design_lqr(TVC, n_points=3)
+def test_state_feedback_reads_only_theta_q_setpoint_and_clock(tvc_rocket):
+    sched = design_lqr(tvc_rocket, n_points=3)
     ctrl = sched.controller()
     ctrl.reset(2)
     obs = SensedState(t_s=0.5, theta_rad=np.array([0.01, -0.02]), q_rad_s=np.zeros(2), actuator_rad=None, active=None,
@@ -165,40 +163,36 @@ def test_state_feedback_reads_only_theta_q_setpoint_and_clock():
 
 
 @pytest.mark.slow
-def test_scheduled_lqr_flies_hold_and_track_and_beats_the_seed_pid_on_hold():
-    sched = design_lqr(TVC)
+@pytest.mark.parametrize("env_id", ["TVCHold-v0", "TVCTrack-v0"])
+def test_scheduled_lqr_flies_hold_and_track_and_beats_the_seed_pid_on_hold(tvc_lqr, tasks, env_id):
+    task = tasks[env_id]
     seeds = range(500, 516)
-    for env_id in ("TVCHold-v0", "TVCTrack-v0"):
-        task = make_task(**ENV_KWARGS[env_id])
-        lqr = rollout(task, sched.controller(), seeds)
-        assert not lqr.failed.any(), env_id
-        if env_id == "TVCHold-v0":
-            pid = rollout(task, SeedPID.for_rocket(task.rocket), seeds)
-            assert lqr.episode_cost.mean() < pid.episode_cost.mean()
+    lqr = rollout(task, tvc_lqr.controller(), seeds)
+    assert not lqr.failed.any()
+    if env_id == "TVCHold-v0":
+        pid = rollout(task, SeedPID.for_rocket(task.rocket), seeds)
+        assert lqr.episode_cost.mean() < pid.episode_cost.mean()
 
 
-def test_scheduled_lqr_loop_has_margins_across_the_burn():
-    sched = design_lqr(TVC)  # 8 points; between them the gains and observer are interpolated
-    ctrl = sched.controller()
-    for t in (0.5, 1.5, 2.5):
-        lm = linear_model(TVC, t, servo_delay=True)
-        m = loop_margins(state_feedback_loop(lm, ctrl, t))
-        assert m.stable and m.phase_margin_deg > 15.0 and m.gain_margin_db > 2.0, t
+@pytest.mark.parametrize("t_s", [0.5, 1.5, 2.5])
+def test_scheduled_lqr_loop_has_margins_across_the_burn(tvc_lqr, tvc_rocket, t_s):
+    lm = linear_model(tvc_rocket, t_s, servo_delay=True)
+    m = loop_margins(state_feedback_loop(lm, tvc_lqr.controller(), t_s))
+    assert m.stable and m.phase_margin_deg > 15.0 and m.gain_margin_db > 2.0
 
 
-def test_robust_gain_is_certified_on_a_small_polytope_and_checked_inside():
+def test_robust_gain_is_certified_on_a_small_polytope_and_checked_inside(tvc_rocket, hold_task):
     poly = {"mass_scale": (0.95, 1.05), "speed_scale": (0.7, 1.3)}
-    res = design_robust(TVC, polytope=poly, n_check=6, decay_per_s=0.2)
+    res = design_robust(tvc_rocket, polytope=poly, n_check=6, decay_per_s=0.2)
     assert res.feasible and res.n_vertices == 4
     assert res.certified_rho == pytest.approx(math.exp(-0.2 * 0.01))
     assert res.interior_check["max_vertex_spectral_radius"] <= res.certified_rho + 1e-4
     assert res.interior_check["all_stable"] == 1.0 and res.interior_check["max_spectral_radius"] < 1.0
     assert math.isfinite(res.cost_bound) and res.cost_bound > 0.0
-    task = make_task(**ENV_KWARGS["TVCHold-v0"])
-    flown = rollout(task, res.controller(), range(8))
+    flown = rollout(hold_task, res.controller(), range(8))
     assert not flown.failed.any()
     with pytest.raises(ValueError, match="polytope axes"):
-        design_robust(TVC, polytope={"colour": (0.0, 1.0)})
+        design_robust(tvc_rocket, polytope={"colour": (0.0, 1.0)})
 
 
 def test_cli_linearize_writes_json_and_plots(tmp_path, capsys):

@@ -17,8 +17,14 @@ from rocket_env.sim import SensedState
 TRACK = dict(ENV_KWARGS["TVCTrack-v0"], gyro_noise_sd_rad_s=0.01, max_time_s=1.5)
 
 
-def test_rollout_rows_equal_scalar_envs_with_the_same_seed():
-    task = make_task(**TRACK)
+@pytest.fixture(scope="module")
+def noisy_track_task():
+    """The TVC tracking task with a noisy gyro, cut at 1.5 s."""
+    return make_task(**TRACK)
+
+
+def test_rollout_rows_equal_scalar_envs_with_the_same_seed(noisy_track_task):
+    task = noisy_track_task
     seeds = [3, 17, 99]
     ro = rollout(task, SeedPID.for_rocket(task.rocket), seeds)
     for row, seed in enumerate(seeds):
@@ -45,8 +51,8 @@ def test_rollout_rows_equal_scalar_envs_with_the_same_seed():
         assert ro.cost_components[row].sum() == pytest.approx(info["episode_cost"], rel=1e-12)
 
 
-def test_per_row_gains_equal_separate_rollouts():
-    task = make_task(**TRACK)
+def test_per_row_gains_equal_separate_rollouts(noisy_track_task):
+    task = noisy_track_task
     seeds = [1, 2]
     both = rollout(task, SeedPID.for_rocket(task.rocket, kp=np.array([0.4, 0.9]), kd=np.array([0.1, 0.25])), seeds)
     for k, (kp, kd) in enumerate([(0.4, 0.1), (0.9, 0.25)]):
@@ -55,8 +61,8 @@ def test_per_row_gains_equal_separate_rollouts():
         assert both.episode_cost[k] == one.episode_cost[0]
 
 
-def test_rows_may_fly_different_tasks_of_one_rocket():
-    base = make_task(**ENV_KWARGS["TVCHold-v0"])
+def test_rows_may_fly_different_tasks_of_one_rocket(hold_task, fins_track_task):
+    base = hold_task
     step = make_task(**dict(ENV_KWARGS["TVCTrack-v0"], setpoint="step:10@0.5", max_time_s=1.0))
     ro = rollout(base, SeedPID.for_rocket(base.rocket), [0, 0], tasks=[base, step])
     assert ro.steps[0] == base.episode_ticks and ro.steps[1] == 100
@@ -64,9 +70,8 @@ def test_rows_may_fly_different_tasks_of_one_rocket():
     assert ro.setpoint_rad[1, 60] == pytest.approx(math.radians(10)) and ro.setpoint_rad[0, 60] == 0.0
     m = ro.metrics(1)
     assert 0.0 <= m["overshoot_pct"] < 100.0 and 0.0 < m["rise_time_s"] < 0.5
-    other_rocket = make_task(**ENV_KWARGS["FinsTrack-v0"])
     with pytest.raises(ValueError, match="differs"):
-        rollout(base, SeedPID.for_rocket(base.rocket), [0], tasks=[other_rocket])
+        rollout(base, SeedPID.for_rocket(base.rocket), [0], tasks=[fins_track_task])
 
 
 def test_step_response_metrics_of_a_first_order_lag():
@@ -82,8 +87,8 @@ def test_step_response_metrics_of_a_first_order_lag():
     assert m2["overshoot_pct"] == pytest.approx(20.0, abs=1e-3) and math.isnan(m2["settling_time_s"])
 
 
-def test_non_finite_controller_output_is_an_error():
-    task = make_task(**TRACK)
+def test_non_finite_controller_output_is_an_error(noisy_track_task):
+    task = noisy_track_task
 
     class Bad:
         def reset(self, n):

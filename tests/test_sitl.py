@@ -1,4 +1,4 @@
-"""SITL runner and flight-code export (issue 8, S0-SITL-1, S0-CTRL-1..9).
+"""SITL runner and flight-code export (S0-SITL-1, S0-CTRL-1..9).
 
 The exported C PID, compiled with this machine's C compiler and flown through the SITL line
 protocol in lock-step, must fly the trajectory of the Python SeedPID to 1e-9 rad; misbehaving
@@ -20,6 +20,7 @@ import types
 
 import numpy as np
 import pytest
+from fixtures.rockets import CALM
 
 from experiments.cli import main
 from rocket_env.config import load_rocket
@@ -37,7 +38,6 @@ CXX = shutil.which("c++") or shutil.which("g++")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc/gcc) on this machine")
 needs_cxx = pytest.mark.skipif(CXX is None, reason="no C++ compiler (c++/g++) for the Arduino sketch check")
 C_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"]
-CALM = ["environment.wind_speed=0", "environment.gust_sd=0", "actuator.misalignment=0"]
 
 
 def build_c(rocket, out_dir, gains=None):
@@ -50,29 +50,24 @@ def build_c(rocket, out_dir, gains=None):
 
 
 @pytest.fixture(scope="module")
-def default_rocket():
-    return load_rocket("tvc")
-
-
-@pytest.fixture(scope="module")
-def flight_sitl(default_rocket, tmp_path_factory):
+def flight_sitl(tvc_rocket, tmp_path_factory):
     if CC is None:
         pytest.skip("no C compiler (cc/gcc) on this machine")
-    return build_c(default_rocket, tmp_path_factory.mktemp("flight_code"))
+    return build_c(tvc_rocket, tmp_path_factory.mktemp("flight_code"))
 
 
 @pytest.fixture(scope="module")
-def python_pid_flight(default_rocket):
+def python_pid_flight(tvc_rocket):
     """The simulator's own flight with the seed PID, gusts seeded 0."""
-    return simulate(default_rocket, SeedPID.for_rocket(default_rocket), rng=np.random.default_rng(0))
+    return simulate(tvc_rocket, SeedPID.for_rocket(tvc_rocket), rng=np.random.default_rng(0))
 
 
 # --- C in the loop equals the Python PID ----------------------------------------------------------
 
 
 @needs_cc
-def test_exported_c_flies_the_python_pid_trajectory(default_rocket, flight_sitl, python_pid_flight):
-    res = run_sitl(default_rocket, [str(flight_sitl)], rng=np.random.default_rng(0))
+def test_exported_c_flies_the_python_pid_trajectory(tvc_rocket, flight_sitl, python_pid_flight):
+    res = run_sitl(tvc_rocket, [str(flight_sitl)], rng=np.random.default_rng(0))
     ref = python_pid_flight
     th, th_ref = res.flight.channel("theta_rad", 0), ref.channel("theta_rad", 0)
     assert th.shape == th_ref.shape == (1001,)
@@ -120,10 +115,10 @@ def test_exported_c_canards_and_no_anti_windup(tmp_path):
 
 
 @needs_cc
-def test_seed_protocol_plots_and_parachute(default_rocket, flight_sitl):
+def test_seed_protocol_plots_and_parachute(tvc_rocket, flight_sitl):
     """The seed's flight computer: 'A', 'R' (4 fields), attitude from the gyro; the parachute
     flag ends the flight; P lines become plots."""
-    res = run_sitl(default_rocket, [str(flight_sitl), "--seed-protocol", "--plot", "--parachute-drop", "1"],
+    res = run_sitl(tvc_rocket, [str(flight_sitl), "--seed-protocol", "--plot", "--parachute-drop", "1"],
                    rng=np.random.default_rng(0))
     assert res.stop_reason == "parachute"
     t = res.flight.channel("t_s", 0)
@@ -138,13 +133,13 @@ def test_seed_protocol_plots_and_parachute(default_rocket, flight_sitl):
 # --- Python flight modules ------------------------------------------------------------------------
 
 
-def test_python_flight_module_equals_the_python_pid(default_rocket, python_pid_flight):
-    res = run_sitl(default_rocket, SeedPIDFlight(default_rocket), rng=np.random.default_rng(0))
+def test_python_flight_module_equals_the_python_pid(tvc_rocket, python_pid_flight):
+    res = run_sitl(tvc_rocket, SeedPIDFlight(tvc_rocket), rng=np.random.default_rng(0))
     assert np.max(np.abs(res.flight.channel("theta_rad", 0) - python_pid_flight.channel("theta_rad", 0))) <= 1e-9
 
 
-def test_python_flight_module_api():
-    rocket = load_rocket("tvc", CALM)
+def test_python_flight_module_api(calm_tvc_rocket):
+    rocket = calm_tvc_rocket
     mod = types.SimpleNamespace(LOOP_PERIOD_S=0.02, seen=[])
 
     def setup(api: FlightAPI) -> None:
@@ -166,8 +161,8 @@ def test_python_flight_module_api():
     assert res.plots["alt"][0].shape == (51,)
 
 
-def test_python_flight_module_exception_keeps_the_log():
-    rocket = load_rocket("tvc", CALM)
+def test_python_flight_module_exception_keeps_the_log(calm_tvc_rocket):
+    rocket = calm_tvc_rocket
 
     def loop(api):
         if api.millis() >= 300:
@@ -211,10 +206,9 @@ def fake(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def calm_zero_flight():
+def calm_zero_flight(calm_tvc_rocket):
     """The calm rocket flown with a zero command: what the fake program flies before it fails."""
-    rocket = load_rocket("tvc", CALM)
-    return rocket, simulate(rocket, None, duration_s=1.0)
+    return calm_tvc_rocket, simulate(calm_tvc_rocket, None, duration_s=1.0)
 
 
 def _check_partial(err: SitlError, ref, ticks: int) -> None:
@@ -263,21 +257,24 @@ def test_crash_reports_exit_code_and_stderr(fake, calm_zero_flight):
     assert err.result.exit_code == 3
 
 
-def test_exit_without_handshake_and_bad_handshakes(tmp_path, calm_zero_flight):
-    rocket, _ = calm_zero_flight
+def test_exit_without_handshake_and_a_program_that_cannot_start(tmp_path, calm_tvc_rocket):
     with pytest.raises(SitlError, match="exited with code 0 at t = 0.000 s") as ei:
-        run_sitl(rocket, [sys.executable, "-c", "pass"])
+        run_sitl(calm_tvc_rocket, [sys.executable, "-c", "pass"])
     assert ei.value.flight is None
-    for line, what in (("hello", "malformed handshake 'hello'"), ("A,1500", "not a whole multiple")):
-        with pytest.raises(SitlError, match=what) as ei:
-            run_sitl(rocket, [sys.executable, "-c", f"print({line!r}, flush=True); import sys; sys.stdin.read()"])
-        assert ei.value.kind == "handshake"
     with pytest.raises(SitlError, match="cannot start the flight program"):
-        run_sitl(rocket, [str(tmp_path / "no_such_program")])
+        run_sitl(calm_tvc_rocket, [str(tmp_path / "no_such_program")])
 
 
-def test_sensor_noise_is_seeded():
-    rocket = load_rocket("tvc", CALM)
+@pytest.mark.parametrize(("line", "what"), [("hello", "malformed handshake 'hello'"),
+                                            ("A,1500", "not a whole multiple")])
+def test_bad_handshakes_are_refused(calm_tvc_rocket, line, what):
+    with pytest.raises(SitlError, match=what) as ei:
+        run_sitl(calm_tvc_rocket, [sys.executable, "-c", f"print({line!r}, flush=True); import sys; sys.stdin.read()"])
+    assert ei.value.kind == "handshake"
+
+
+def test_sensor_noise_is_seeded(calm_tvc_rocket):
+    rocket = calm_tvc_rocket
     noise = SensorSpec(attitude_noise_sd_rad=math.radians(0.5), gyro_noise_sd_rad_s=0.01, accel_noise_sd_g=0.05,
                        baro_noise_sd_m=0.3)
     runs = [run_sitl(rocket, SeedPIDFlight(rocket), noise=noise, noise_rng=np.random.default_rng(7),
@@ -291,33 +288,44 @@ def test_sensor_noise_is_seeded():
         SensorSpec(gyro_noise_sd_rad_s=-1.0)
 
 
-def test_sitl_sensor_spec_errors_name_the_field_the_value_and_what_is_allowed(tmp_path):
-    rocket = load_rocket("tvc", CALM)
+@pytest.fixture
+def marking_program(tmp_path):
+    """A flight program that leaves a marker file once started: (the command line, the marker path)."""
+    marker = tmp_path / "started"
+    return [sys.executable, "-c", f"open({str(marker)!r}, 'w').close(); print('A', flush=True)"], marker
+
+
+def test_sitl_sensor_spec_errors_name_the_field_the_value_and_what_is_allowed(calm_tvc_rocket, marking_program):
     with pytest.raises(ValueError, match=r"^SensorSpec\.attitude_noise_sd_rad = -0\.1: out of range; allowed: a finite "
                        r"number >= 0$"):
         SensorSpec(attitude_noise_sd_rad=-0.1)
-    # what the SITL does not fly (bias, period, full scale, GNSS) is refused before the program starts
-    marker = tmp_path / "started"
-    program = [sys.executable, "-c", f"open({str(marker)!r}, 'w').close(); print('A', flush=True)"]
-    for spec, field, value, allowed in (
-            (SensorSpec(gyro_bias_sd_rad_s=0.01), "gyro_bias_sd_rad_s", "0.01", "0.0"),
-            (SensorSpec(accel_full_scale_g=8.0), "accel_full_scale_g", "8.0", "16.0"),
-            (MPU6050_BMP280, "gyro_bias_sd_rad_s", repr(MPU6050_BMP280.gyro_bias_sd_rad_s), "0.0")):
-        with pytest.raises(ValueError, match=rf"^SITL: noise\.{field} = {re.escape(value)}; allowed: "
-                           rf"{re.escape(allowed)} \(.*attitude_noise_sd_rad, gyro_noise_sd_rad_s, accel_noise_sd_g, "
-                           r"baro_noise_sd_m only\)$"):
-            run_sitl(rocket, program, noise=spec, noise_rng=np.random.default_rng(0))
-    assert not marker.exists()
+    program, _ = marking_program
     with pytest.raises(ValueError, match=r"^SITL: noise = 0\.1; allowed: a rocket_env\.flight_computer\.sensors\."
                        r"SensorSpec or None$"):
-        run_sitl(rocket, program, noise=0.1)
+        run_sitl(calm_tvc_rocket, program, noise=0.1)
+
+
+@pytest.mark.parametrize(("spec", "field", "value", "allowed"), [
+    (SensorSpec(gyro_bias_sd_rad_s=0.01), "gyro_bias_sd_rad_s", "0.01", "0.0"),
+    (SensorSpec(accel_full_scale_g=8.0), "accel_full_scale_g", "8.0", "16.0"),
+    (MPU6050_BMP280, "gyro_bias_sd_rad_s", repr(MPU6050_BMP280.gyro_bias_sd_rad_s), "0.0"),
+], ids=["gyro_bias", "accel_full_scale", "MPU6050_BMP280"])
+def test_sitl_refuses_sensor_figures_it_does_not_fly_before_the_program_starts(calm_tvc_rocket, marking_program,
+                                                                               spec, field, value, allowed):
+    """Bias, period, full scale and GNSS are not flown by the SITL: refused, naming the field and value."""
+    program, marker = marking_program
+    with pytest.raises(ValueError, match=rf"^SITL: noise\.{field} = {re.escape(value)}; allowed: "
+                       rf"{re.escape(allowed)} \(.*attitude_noise_sd_rad, gyro_noise_sd_rad_s, accel_noise_sd_g, "
+                       r"baro_noise_sd_m only\)$"):
+        run_sitl(calm_tvc_rocket, program, noise=spec, noise_rng=np.random.default_rng(0))
+    assert not marker.exists()
 
 
 @needs_cc
-def test_realtime_mode(default_rocket, flight_sitl):
+def test_realtime_mode(tvc_rocket, flight_sitl):
     """The seed's mode: the simulator paces itself to the wall clock, the program keeps its own."""
     t0 = time.monotonic()
-    res = run_sitl(default_rocket, [str(flight_sitl), "--realtime"], mode="realtime", duration_s=0.5,
+    res = run_sitl(tvc_rocket, [str(flight_sitl), "--realtime"], mode="realtime", duration_s=0.5,
                    rng=np.random.default_rng(0))
     assert time.monotonic() - t0 >= 0.45
     assert res.stop_reason == "duration" and res.flight.channel("t_s", 0)[-1] == pytest.approx(0.5)
@@ -389,24 +397,27 @@ def test_serial_transport_needs_pyserial(monkeypatch):
 # --- export ----------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize(("raw", "msg"), [
+    ({"gains": {"kp": "0.6", "ki": 0, "kd": 0}}, r"gains\.kp = '0\.6': must be a finite number"),
+    ({"gains": {"kp": True, "ki": 0, "kd": 0}}, r"gains\.kp = True: must be a finite number"),
+    ({"gains": {"kp": 0.6, "ki": 0}}, r"missing gains\.kd"),
+    ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "kq": 1}}, r"unknown key gains\.kq; allowed: kp, ki"),
+    ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "derivative_on": "rate"}}, r"gains\.derivative_on = 'rate'"),
+    ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "reference_thrust_n": 0}}, r"reference_thrust_n = 0: must be"),
+    ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "anti_windup": 1}}, r"anti_windup = 1: must be true or false"),
+    ({"gains": [0.6, 0, 0]}, r"'gains' must be an object"),
+    ({"result": 1}, r"no 'gains' object"),
+], ids=["kp_string", "kp_bool", "missing_kd", "unknown_key", "derivative_on", "reference_thrust", "anti_windup",
+        "gains_not_object", "no_gains"])
+def test_bad_gains_name_the_key_and_what_is_allowed(raw, msg):
+    with pytest.raises(GainsFileError, match=msg):
+        validate_gains(raw, "tune.json")
+
+
 def test_gains_validation(tmp_path):
     assert validate_gains({"gains": {"kp": 1, "ki": 0.1, "kd": 0.3, "anti_windup": False}}) == \
         {"kp": 1.0, "ki": 0.1, "kd": 0.3, "anti_windup": False}
     assert validate_gains({"kp": 1, "ki": 0, "kd": 0, "cost": 3.2})["kp"] == 1.0  # a plain object
-    bad = [
-        ({"gains": {"kp": "0.6", "ki": 0, "kd": 0}}, r"gains\.kp = '0\.6': must be a finite number"),
-        ({"gains": {"kp": True, "ki": 0, "kd": 0}}, r"gains\.kp = True: must be a finite number"),
-        ({"gains": {"kp": 0.6, "ki": 0}}, r"missing gains\.kd"),
-        ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "kq": 1}}, r"unknown key gains\.kq; allowed: kp, ki"),
-        ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "derivative_on": "rate"}}, r"gains\.derivative_on = 'rate'"),
-        ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "reference_thrust_n": 0}}, r"reference_thrust_n = 0: must be"),
-        ({"gains": {"kp": 0.6, "ki": 0, "kd": 0, "anti_windup": 1}}, r"anti_windup = 1: must be true or false"),
-        ({"gains": [0.6, 0, 0]}, r"'gains' must be an object"),
-        ({"result": 1}, r"no 'gains' object"),
-    ]
-    for raw, msg in bad:
-        with pytest.raises(GainsFileError, match=msg):
-            validate_gains(raw, "tune.json")
     path = tmp_path / "tune.json"
     path.write_text("{not json")
     with pytest.raises(GainsFileError, match="tune.json: not valid JSON"):
@@ -482,8 +493,8 @@ ARDUINO_STUB = textwrap.dedent("""
 
 @needs_cc
 @needs_cxx
-def test_arduino_sketch_compiles_and_flies_the_same(tmp_path, default_rocket, python_pid_flight):
-    export_flight_code(default_rocket, tmp_path, lang="arduino")
+def test_arduino_sketch_compiles_and_flies_the_same(tmp_path, tvc_rocket, python_pid_flight):
+    export_flight_code(tvc_rocket, tmp_path, lang="arduino")
     sketch = tmp_path / "rocket_pid"
     (tmp_path / "Arduino.h").write_text(ARDUINO_STUB)
     (tmp_path / "main.cpp").write_text("void setup();\nvoid loop();\nint main() { setup(); for (;;) loop(); }\n")
@@ -494,5 +505,5 @@ def test_arduino_sketch_compiles_and_flies_the_same(tmp_path, default_rocket, py
     exe = tmp_path / "sketch"
     subprocess.run([*cxx, "-o", str(exe), str(tmp_path / "main.cpp"), str(tmp_path / "sketch.o"),
                     str(tmp_path / "pid.o"), "-lm"], check=True)
-    res = run_sitl(default_rocket, [str(exe)], rng=np.random.default_rng(0))
+    res = run_sitl(tvc_rocket, [str(exe)], rng=np.random.default_rng(0))
     assert np.max(np.abs(res.flight.channel("theta_rad", 0) - python_pid_flight.channel("theta_rad", 0))) <= 1e-9

@@ -219,7 +219,7 @@ def test_ppo_smoke_run_saves_a_complete_run_folder(ppo_run):
 
 
 @pytest.mark.slow
-def test_loaded_ppo_policy_acts_exactly_as_the_in_memory_model(ppo_run):
+def test_loaded_ppo_policy_acts_exactly_as_the_in_memory_model(ppo_run, hold_task):
     from agents.policy import PolicyController
     from rocket_env.envs.rollout import rollout
 
@@ -228,9 +228,8 @@ def test_loaded_ppo_policy_acts_exactly_as_the_in_memory_model(ppo_run):
     expected, _ = ppo_run.model.predict(ppo_run.vecnormalize.normalize_obs(obs), deterministic=True)
     np.testing.assert_array_equal(loaded.actions(obs), expected.reshape(-1))
     # flown by the rollout harness: the same episodes, to the bit
-    task = make_task(**ENV_KWARGS["TVCHold-v0"])
     mem = PolicyController(ppo_run.model, ppo_run.vecnormalize, math.radians(10.0))
-    a, b = rollout(task, mem, [1, 2, 3]), rollout(task, loaded, [1, 2, 3])
+    a, b = rollout(hold_task, mem, [1, 2, 3]), rollout(hold_task, loaded, [1, 2, 3])
     np.testing.assert_array_equal(a.theta_rad, b.theta_rad)
     np.testing.assert_array_equal(a.episode_cost, b.episode_cost)
 

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from rocket_env.config import load_rocket
 from rocket_env.flight_computer.controllers import SeedPID, canards_ahead_of_cg
 
 DMAX = math.radians(10)
@@ -78,13 +77,12 @@ def test_setpoint_program_and_batch_independence():
                                single.servo_command(0.8, theta[1:2], np.zeros(1))[0])
 
 
-def test_canards_flip_the_gain_sign():
-    fins = load_rocket("active_fins")
-    assert canards_ahead_of_cg(fins)
-    pid = SeedPID.for_rocket(fins)
+def test_canards_flip_the_gain_sign(fins_rocket, tvc_rocket):
+    assert canards_ahead_of_cg(fins_rocket)
+    pid = SeedPID.for_rocket(fins_rocket)
     assert pid.k_all == -1.0
-    assert not canards_ahead_of_cg(load_rocket("tvc"))
-    assert SeedPID.for_rocket(load_rocket("tvc")).k_all == 1.0
+    assert not canards_ahead_of_cg(tvc_rocket)
+    assert SeedPID.for_rocket(tvc_rocket).k_all == 1.0
 
 
 def test_bad_gains_are_rejected():

@@ -11,7 +11,6 @@ import pytest
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 from experiments.cli import main
-from rocket_env.config import load_rocket
 from rocket_env.envs.scenarios import load_scenarios, scenario_path, scenario_set_from_dict, weighted_score
 from tuners.objective import Objective
 from tuners.search import bayes_search, grid_search
@@ -118,8 +117,8 @@ def test_bad_bounds_are_refused(bounds):
         grid_search(linear_cost, bounds, 9, ("kp", "kd"), progress=False)
 
 
-def test_objective_flies_candidates_by_scenarios_in_one_batch_and_matches_single_flights():
-    rocket = load_rocket()
+def test_objective_flies_candidates_by_scenarios_in_one_batch_and_matches_single_flights(tvc_rocket):
+    rocket = tvc_rocket
     scen = load_scenarios(TINY)
     ob = Objective(rocket, scen)
     x = np.array([[0.6, 0.05, 0.2], [2.0, 0.2, 0.4]])
@@ -133,11 +132,11 @@ def test_objective_flies_candidates_by_scenarios_in_one_batch_and_matches_single
         Objective(rocket, scen, names=("kp", "gain"))
 
 
-def test_one_scenario_weighted_score_for_the_tuners_and_evaluate():
+def test_one_scenario_weighted_score_for_the_tuners_and_evaluate(tvc_rocket):
     from agents.evaluate import evaluate_controller
     from rocket_env.flight_computer.controllers import SeedPID
 
-    rocket = load_rocket()
+    rocket = tvc_rocket
     scen = load_scenarios(TINY)
     scen.scenarios[1].weight = 3.0
     x = np.array([[0.6, 0.05, 0.2]])
@@ -150,10 +149,10 @@ def test_one_scenario_weighted_score_for_the_tuners_and_evaluate():
     assert ev.shared_cost[0] == pytest.approx(res["mean_cost"], rel=1e-12)
 
 
-def test_built_in_scenario_sets_by_name_and_by_the_rockets_actuator():
+def test_built_in_scenario_sets_by_name_and_by_the_rockets_actuator(fins_rocket):
     assert scenario_path("tiny") == scenario_path("tiny.toml") and scenario_path("tiny").is_file()
     assert scenario_path(None).name == "tvc_default.toml"
-    assert scenario_path(None, load_rocket("active_fins")).name == "fins_step.toml"
+    assert scenario_path(None, fins_rocket).name == "fins_step.toml"
     with pytest.raises(ValueError, match=r"--scenarios nope: not a file nor a built-in set \(fins_step, tiny"):
         scenario_path("nope")
 
@@ -172,8 +171,8 @@ def test_scenario_seeds_for_tuning_and_validation_never_meet():
         scenario_set_from_dict({"scenario": [{"env": "TVCHold-v0", "kwargs": {"wind_speed_m_s": [3, 1]}}]})
 
 
-def test_default_bounds_come_from_the_lqr_scale_and_hold_the_seed_gains():
-    b = default_bounds(load_rocket(), ("kp", "ki", "kd"))
+def test_default_bounds_come_from_the_lqr_scale_and_hold_the_seed_gains(tvc_rocket):
+    b = default_bounds(tvc_rocket, ("kp", "ki", "kd"))
     assert b["kp"][0] < 0.6 < b["kp"][1] and b["kd"][0] < 0.2 < b["kd"][1] and b["ki"][0] < 0.05 < b["ki"][1]
 
 

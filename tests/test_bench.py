@@ -1,4 +1,4 @@
-"""`rocket-env bench` end to end on a tiny scenario set (issue 7)."""
+"""`rocket-env bench` end to end on the built-in tiny scenario set, and its markdown table."""
 
 from __future__ import annotations
 

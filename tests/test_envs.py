@@ -1,4 +1,4 @@
-"""The Gymnasium envs (issue 3): registration, checkers, seeding, vector/scalar/SB3 equality,
+"""The Gymnasium envs: registration, checkers, seeding, vector/scalar/SB3 equality,
 the PID flown through the env against the simulator, the cost, sensors and bad input."""
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import rocket_env  # noqa: F401  (registers the ids)
-from rocket_env.config import load_rocket
 from rocket_env.envs import ENV_IDS, RocketEnv, RocketSB3VecEnv, RocketVectorEnv
 from rocket_env.envs.core import OBS_NAMES
 from rocket_env.envs.cost import COST_COMPONENTS, CostWeights, trajectory_cost
@@ -101,7 +100,7 @@ def test_same_seed_same_actions_same_everything(env_id):
 
 
 @pytest.mark.parametrize("env_id", ["RocketEnv/TVCTrack-v0", "RocketEnv/FinsTrack-v0"])
-def test_vector_env_equals_scalar_envs_side_by_side(env_id):
+def test_vector_env_equals_scalar_envs_side_by_side(env_id, rng):
     n = 4
     venv = gym.make_vec(env_id, num_envs=n, **SHORT)
     assert isinstance(venv, RocketVectorEnv)
@@ -110,7 +109,6 @@ def test_vector_env_equals_scalar_envs_side_by_side(env_id):
     vobs, vinfo = venv.reset(seed=7)
     sobs = [e.reset(seed=7 + i)[0] for i, e in enumerate(envs)]
     np.testing.assert_array_equal(vobs, np.stack(sobs))
-    rng = np.random.default_rng(0)
     pending = [False] * n  # NEXT_STEP: the step after an episode ends resets it
     n_resets = 0
     for _ in range(100):
@@ -168,8 +166,9 @@ def test_sb3_adapter_trains_with_ppo_briefly():
     assert model.num_timesteps >= 256
 
 
-def _pid_through_env(rocket_name: str, setpoint: str, **kw):
-    r = load_rocket(rocket_name)
+def _pid_through_env(rockets, rocket_name: str, setpoint: str, **kw):
+    """Fly the seed PID through the scalar env on the built-in rocket ``rocket_name`` (``rockets``: the fixture)."""
+    r = rockets[rocket_name]
     env = RocketEnv(rocket=rocket_name, task="track" if setpoint != "zero" else "hold", setpoint=setpoint,
                     wind_speed_m_s=r.environment.wind_speed_m_s, gust_sd_m_s=0.0, **kw)
     pid = SeedPID.for_rocket(r, setpoint=setpoint)
@@ -190,9 +189,9 @@ def _pid_through_env(rocket_name: str, setpoint: str, **kw):
 
 @pytest.mark.parametrize(("rocket_name", "setpoint"), [("tvc", "zero"), ("tvc", "step:10@0.5"),
                                                        ("active_fins", "ramp:5@0.5")])
-def test_pid_through_env_equals_simulator(rocket_name, setpoint):
+def test_pid_through_env_equals_simulator(rockets, rocket_name, setpoint):
     kw = {"max_time_s": 3.0} if rocket_name == "active_fins" else {}
-    r, t, theta_env, term = _pid_through_env(rocket_name, setpoint, **kw)
+    r, t, theta_env, term = _pid_through_env(rockets, rocket_name, setpoint, **kw)
     assert not term  # no failure: the PID holds it
     flight = simulate(r, SeedPID.for_rocket(r, setpoint=setpoint), gust_sd_m_s=0.0, duration_s=t[-1] + 1e-9)
     theta_sim = flight.channel("theta_rad", 0)
@@ -244,14 +243,14 @@ def test_failure_terminates_with_bounded_penalty():
         env.step(np.array([0.0], dtype=np.float32))
 
 
-def test_hold_truncates_at_burnout_plus_half_second():
-    r, t, theta, term = _pid_through_env("tvc", "zero")
+def test_hold_truncates_at_burnout_plus_half_second(rockets):
+    r, t, theta, term = _pid_through_env(rockets, "tvc", "zero")
     burn = r.motor.motor.burn_time_s
     assert not term
     assert t[-1] == pytest.approx(round((burn + 0.5) / 0.01) * 0.01, abs=1e-9)
 
 
-def test_fins_track_ends_at_apogee_without_penalty():
+def test_fins_track_ends_at_apogee_without_penalty(fins_rocket):
     # calm air, no tilt, fins at zero: the low-thrust (T/W ~ 1.3) stable rocket gravity-turns
     # from the 0.1 deg misalignment and reaches apogee well before burnout, without tumbling
     env = gym.make("RocketEnv/FinsTrack-v0", setpoint="zero", wind_speed_m_s=0.0, gust_sd_m_s=0.0, randomize={})
@@ -261,7 +260,7 @@ def test_fins_track_ends_at_apogee_without_penalty():
         if te or tr:
             break
     assert te and not tr and not info["failure"] and info["cost_failure"] == 0.0
-    flight = simulate(load_rocket("active_fins"), None, gust_sd_m_s=0.0, params={"wind_speed_m_s": 0.0})
+    flight = simulate(fins_rocket, None, gust_sd_m_s=0.0, params={"wind_speed_m_s": 0.0})
     assert info["t_s"] == pytest.approx(flight.event_times(0)["apogee"], abs=0.0101)
 
 

@@ -1,4 +1,4 @@
-"""Attitude estimators (issue 8): seed 002's worked examples (reference notes TV-26, TV-27, TV-36,
+"""Attitude estimators: seed 002's worked examples (reference notes TV-26, TV-27, TV-36,
 TV-37, 9.3.4, Ex 9.2.1-style statistics), gyro drift, the complementary filter's tau response, the
 Kalman filter's bias convergence and consistency, the honest accelerometer gating under thrust, the
 default rocket flown by the seed PID on sensed, estimated attitude, reproducibility, the compiled
@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
-from rocket_env.config import load_rocket
 from rocket_env.flight_computer.controllers import SeedPID
 from rocket_env.flight_computer.estimators import (
     EST_COMPLEMENTARY,
@@ -282,8 +281,8 @@ def test_kalman_innovation_gate_rejects_a_one_g_reading_along_the_thrust_line():
 GYRO_BIAS = np.array([1.0, -1.0, 0.5]) * DEG
 
 
-def _fly_estimated(kind, params, seed=7, gust_seed=1, spec=MPU6050_BMP280):
-    rocket = load_rocket("tvc")
+def _fly_estimated(rocket, kind, params, seed=7, gust_seed=1, spec=MPU6050_BMP280):
+    """Fly ``rocket`` (3 rows) on the seed PID fed by the ``kind`` estimator from biased sensors."""
     ctrl = EstimatingController(SeedPID.for_rocket(rocket), Sensors(spec), AttitudeEstimator(kind, params),
                                 np.random.default_rng(seed),
                                 sensor_biases=dict(gyro_bias_rad_s=GYRO_BIAS, accel_bias_g=0.005))
@@ -297,8 +296,8 @@ def _fly_estimated(kind, params, seed=7, gust_seed=1, spec=MPU6050_BMP280):
 
 @pytest.mark.parametrize("kind,params", [("complementary", complementary_params(1.0)),
                                          ("kalman", kalman_params_from_spec(MPU6050_BMP280))])
-def test_default_rocket_flies_on_the_filtered_attitude_within_one_degree(kind, params):
-    flight, h, t, burn = _fly_estimated(kind, params)
+def test_default_rocket_flies_on_the_filtered_attitude_within_one_degree(tvc_rocket, kind, params):
+    flight, h, t, burn = _fly_estimated(tvc_rocket, kind, params)
     err = h["theta_hat_rad"] - h["theta_true_rad"]
     assert burn.sum() > 300
     max_err = np.abs(err[burn]).max(axis=0)
@@ -313,8 +312,8 @@ def test_default_rocket_flies_on_the_filtered_attitude_within_one_degree(kind, p
     assert flight.summary(0)["apogee_m"] > 100.0  # climbed past 100 m in the 4 s flown
 
 
-def test_default_rocket_on_plain_gyro_integration_drifts_at_the_bias():
-    flight, h, t, burn = _fly_estimated("gyro", gyro_params())
+def test_default_rocket_on_plain_gyro_integration_drifts_at_the_bias(tvc_rocket):
+    flight, h, t, burn = _fly_estimated(tvc_rocket, "gyro", gyro_params())
     err = h["theta_hat_rad"] - h["theta_true_rad"]
     slopes = np.array([np.polyfit(t[burn], err[burn, i], 1)[0] for i in range(3)])
     np.testing.assert_allclose(slopes, GYRO_BIAS, rtol=0.03)  # figures: 0.990, -1.003, 0.500 deg/s
@@ -322,8 +321,8 @@ def test_default_rocket_on_plain_gyro_integration_drifts_at_the_bias():
     assert np.all(h["bias_hat_rad_s"] == 0.0)
 
 
-def test_true_kind_flies_exactly_the_plain_pid():
-    rocket = load_rocket("tvc")
+def test_true_kind_flies_exactly_the_plain_pid(tvc_rocket):
+    rocket = tvc_rocket
     plain = simulate(rocket, SeedPID.for_rocket(rocket), n=2, rng=np.random.default_rng(1), duration_s=2.0)
     ctrl = EstimatingController(SeedPID.for_rocket(rocket), Sensors(MPU6050_BMP280), AttitudeEstimator("true"),
                                 np.random.default_rng(0))
@@ -332,11 +331,11 @@ def test_true_kind_flies_exactly_the_plain_pid():
     assert np.all(np.isnan(ctrl.history()["theta_hat_rad"]))
 
 
-def test_estimated_flights_are_reproducible_from_the_seed():
+def test_estimated_flights_are_reproducible_from_the_seed(tvc_rocket):
     p = kalman_params_from_spec(MPU6050_BMP280)
-    a = _fly_estimated("kalman", p, seed=3)[1]
-    b = _fly_estimated("kalman", p, seed=3)[1]
-    c = _fly_estimated("kalman", p, seed=4)[1]
+    a = _fly_estimated(tvc_rocket, "kalman", p, seed=3)[1]
+    b = _fly_estimated(tvc_rocket, "kalman", p, seed=3)[1]
+    c = _fly_estimated(tvc_rocket, "kalman", p, seed=4)[1]
     for key in ("theta_hat_rad", "theta_true_rad", "gyro_rad_s", "accel_x_g"):
         np.testing.assert_array_equal(a[key], b[key])
     assert not np.array_equal(a["theta_hat_rad"], c["theta_hat_rad"])
@@ -354,10 +353,9 @@ def test_est_none_is_loud_and_codes_are_stable():
     assert estimator_rate(EST_NONE, x, 0.1) == 0.1
 
 
-def test_compiled_step_runs_on_arrays():
+def test_compiled_step_runs_on_arrays(rng):
     """A speed sanity check (no timing assertion): the njit kernels compile and run on batches."""
     n = 4096
-    rng = np.random.default_rng(0)
     gyro = 0.01 + 0.001 * rng.standard_normal(n)
     ax = 1.0 + 0.004 * rng.standard_normal(n)
     az = 0.004 * rng.standard_normal(n)

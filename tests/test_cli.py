@@ -9,6 +9,7 @@ import re
 
 import numpy as np
 import pytest
+from fixtures.rockets import CALM_SET_ARGS
 
 from experiments.cli import main
 
@@ -19,7 +20,6 @@ REQUIRED_SERIES = (
     "t_s", "theta_deg", "q_deg_s", "alpha_deg", "actuator_deg", "actuator_cmd_deg", "altitude_m", "downrange_m",
     "thrust_n", "cp_m", "cg_m", "mass_kg", "iy_kg_m2", "setpoint_deg",
 )
-CALM = ["--set", "environment.wind_speed=0", "--set", "actuator.misalignment=0", "--set", "environment.gust_sd=0"]
 
 
 @pytest.fixture(autouse=True)
@@ -146,7 +146,7 @@ def test_fly_step_setpoint(capsys, tmp_path):
 
 
 def test_fly_calm_air_no_misalignment_flies_straight_up(capsys, tmp_path):
-    out, doc = fly(capsys, tmp_path, *CALM)
+    out, doc = fly(capsys, tmp_path, *CALM_SET_ARGS)
     assert "with --set overrides" in out
     t, theta, down = series(doc, "t_s"), series(doc, "theta_deg"), series(doc, "downrange_m")
     burn = t <= doc["events_s"]["burnout"] + 1e-9
@@ -187,25 +187,18 @@ def test_fly_bad_override_returns_2(capsys, tmp_path):
     assert not (tmp_path / "j.json").exists()
 
 
-def test_fly_missing_rocket_file_returns_2(capsys):
-    rc = main(["fly", "does_not_exist.toml", "--plot", "none"])
+@pytest.mark.parametrize(("args", "fragments"), [
+    (["fly", "does_not_exist.toml", "--plot", "none"], ("does_not_exist.toml", "not found", "active_fins", "passive",
+                                                        "tvc")),
+    (["fly", "--setpoint", "jump:1@2", "--plot", "none"], ("setpoint", "jump:1@2")),
+    (["servo-test", "--deg", "-5"], ("--deg", "-5")),
+], ids=["fly_missing_rocket_file", "fly_bad_setpoint", "servo_test_bad_step"])
+def test_bad_input_returns_2_and_names_it(capsys, args, fragments):
+    rc = main(args)
     err = capsys.readouterr().err
     assert rc == 2
-    assert "does_not_exist.toml" in err and "not found" in err
-    assert "active_fins" in err and "passive" in err and "tvc" in err
-
-
-def test_fly_bad_setpoint_returns_2(capsys):
-    rc = main(["fly", "--setpoint", "jump:1@2", "--plot", "none"])
-    err = capsys.readouterr().err
-    assert rc == 2 and "setpoint" in err and "jump:1@2" in err
-
-
-def test_servo_test_bad_step_returns_2(capsys):
-    rc = main(["servo-test", "--deg", "-5"])
-    err = capsys.readouterr().err
-    assert rc == 2
-    assert "--deg" in err and "-5" in err
+    for fragment in fragments:
+        assert fragment in err, fragment
 
 
 # ---------------------------------------------------------------------------------------------

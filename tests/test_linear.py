@@ -15,30 +15,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 import scipy.signal
+from fixtures.printed import assert_matrix_printed, assert_printed
 from fixtures.transport import CBAR, CDCLS, CLA, CMADOT, IYY, MASS, RTOD, S, adc, transp
 
 from rocket_env.linear.numerical import LinearModel, discretize_zoh, linearize, poles, trim
-
-
-def half_unit(printed: str) -> float:
-    """Half a unit in the last digit of a number as printed ("-25.7" -> 0.05, "1.6852E+01" -> 5e-4)."""
-    mantissa, _, exponent = printed.upper().partition("E")
-    decimals = len(mantissa.partition(".")[2])
-    return 0.5 * 10.0 ** (-decimals + (int(exponent) if exponent else 0))
-
-
-def assert_printed(actual: float, printed: str, *, units: float = 1.0) -> None:
-    """|actual - printed| <= units x half a unit of the last printed digit."""
-    tol = units * half_unit(printed)
-    assert abs(actual - float(printed)) <= tol * (1 + 1e-9), f"{actual!r} vs printed {printed} (+-{tol:g})"
-
-
-def assert_matrix_printed(actual: np.ndarray, printed: list[list[str]], *, units: float = 1.0) -> None:
-    for i, row in enumerate(printed):
-        for j, p in enumerate(row):
-            tol = units * half_unit(p)
-            assert abs(actual[i, j] - float(p)) <= tol * (1 + 1e-9), f"[{i},{j}] {actual[i, j]!r} vs {p} (+-{tol:g})"
-
 
 # --- the transport aircraft (notes §4.1), trimmed as TRIM.m does it (§1.6) -----------------------------
 
@@ -105,12 +85,13 @@ def test_t2_transport_level_trims_table_3_6_1(row, method):
     np.testing.assert_allclose(r.residual, r.xdot[[0, 1, 3]], rtol=0, atol=0)
 
 
-def test_t2_initial_costs_are_the_notes_not_the_books():
+@pytest.mark.parametrize(("h", "v", "printed"), [(0.0, 170.0, "1.93"), (0.0, 500.0, "16.5"), (30000.0, 500.0, "0.92")],
+                         ids=["h0_V170", "h0_V500", "h30k_V500"])
+def test_t2_initial_costs_are_the_notes_not_the_books(h, v, printed):
     """T2: the book's initial costs (28.9, 3.54, 10.8) are not reproducible (notes T2); the listing's guess
     gives the notes' 1.93, 16.5 and 0.92 (clean). Recorded so that nobody uses the book's as test values."""
-    for (h, v), printed in zip([(0.0, 170.0), (0.0, 500.0), (30000.0, 500.0)], ["1.93", "16.5", "0.92"], strict=True):
-        xd = transp([v, 0.1, 0.1, 0.0, h, 0.0], [0.1, -10.0, 0.25, 0.0])
-        assert_printed(xd[0] ** 2 + 100 * xd[1] ** 2 + 10 * xd[3] ** 2, printed)
+    xd = transp([v, 0.1, 0.1, 0.0, h, 0.0], [0.1, -10.0, 0.25, 0.0])
+    assert_printed(xd[0] ** 2 + 100 * xd[1] ** 2 + 10 * xd[3] ** 2, printed)
 
 
 def test_t3_transport_trim_250fps(t3_trim):
@@ -551,17 +532,20 @@ def test_trim_respects_bounds():
 # --- discretisation and poles -------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("system", ["random", "t5_transport"])
 @pytest.mark.parametrize("dt", [0.001, 0.02, 0.5])
-def test_discretize_zoh_matches_scipy(dt, t5_model):
+def test_discretize_zoh_matches_scipy(dt, system, t5_model):
     """Eq. (3.2-10/11) by the block exponential, against scipy.signal.cont2discrete(method='zoh'), on a
     random system and on the T5 transport Jacobian (which has a near-zero altitude pole)."""
-    rng = np.random.default_rng(7)
-    systems = [(rng.normal(size=(4, 4)), rng.normal(size=(4, 2))), (t5_model.A, t5_model.B)]
-    for A, B in systems:
-        Ad, Bd = discretize_zoh(A, B, dt)
-        ref = scipy.signal.cont2discrete((A, B, np.eye(A.shape[0]), np.zeros_like(B)), dt, method="zoh")
-        np.testing.assert_allclose(Ad, ref[0], rtol=1e-10, atol=1e-13)
-        np.testing.assert_allclose(Bd, ref[1], rtol=1e-10, atol=1e-13)
+    if system == "random":
+        rng = np.random.default_rng(7)
+        A, B = rng.normal(size=(4, 4)), rng.normal(size=(4, 2))
+    else:
+        A, B = t5_model.A, t5_model.B
+    Ad, Bd = discretize_zoh(A, B, dt)
+    ref = scipy.signal.cont2discrete((A, B, np.eye(A.shape[0]), np.zeros_like(B)), dt, method="zoh")
+    np.testing.assert_allclose(Ad, ref[0], rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(Bd, ref[1], rtol=1e-10, atol=1e-13)
 
 
 def test_discretize_zoh_singular_A_double_integrator():

@@ -1,4 +1,4 @@
-"""rocket_env.linear.margins: Nyquist-based stability margins of LTI loops (issue 4).
+"""rocket_env.linear.margins: Nyquist-based stability margins of LTI loops.
 
 Reference vectors: ../shared/reference/seed-002-control-estimation.md §2.5 (TV-24, TV-29, TV-30, TV-31, with
 errata 23 and 31), seed-003-simulation-tools.md T14 (Ex. 3.9-1, 3.9-4, 3.9-5, 3.9-6) and
@@ -14,21 +14,12 @@ import math
 import control
 import numpy as np
 import pytest
+from fixtures.printed import assert_printed
 
 from experiments.margin_plots import plot_bode, plot_nyquist, plot_root_locus
 from rocket_env.linear.margins import Margins, loop_margins, margins_across, sample_rate_check
 
 s = control.tf("s")
-
-
-def half_unit(printed: str) -> float:
-    decimals = len(printed.partition(".")[2])
-    return 0.5 * 10.0 ** (-decimals)
-
-
-def assert_printed(actual: float, printed: str, *, units: float = 1.0) -> None:
-    tol = units * half_unit(printed)
-    assert abs(actual - float(printed)) <= tol * (1 + 1e-9), f"{actual!r} vs printed {printed} (+-{tol:g})"
 
 
 def closed_loop_stable(L, k: float) -> bool:
@@ -117,19 +108,28 @@ def test_tv30_ex_13_8_1_adding_a_pole():
     assert_printed(m7.phase_margin_deg, "81.5")
 
 
-def test_tv31_ex_13_8_2_final_controller():
+def tv31_loop() -> control.TransferFunction:
+    """TV-31 (Ex 13.8.2): the plant G times the final controller C."""
     G = (24 * s + 1) / (s**3 + 4 * s**2 + 16 * s + 8)
     C = 0.306 * (s + 0.5) / (s**2 + 0.03 * s)
-    for L in (G * C, control.ss(G * C)):
-        m = loop_margins(L)
-        assert m.stable and m.nyquist_agrees
-        assert_printed(m.phase_margin_deg, "85.38")
-        assert_printed(m.gain_margin_db, "16.48")
-        # the requirement list: GM > 12 dB, PM > 70°
-        assert m.gain_margin_db > 12 and m.phase_margin_deg > 70
+    return G * C
+
+
+@pytest.mark.parametrize("form", ["tf", "ss"])
+def test_tv31_ex_13_8_2_final_controller(form):
+    L = tv31_loop() if form == "tf" else control.ss(tv31_loop())
+    m = loop_margins(L)
+    assert m.stable and m.nyquist_agrees
+    assert_printed(m.phase_margin_deg, "85.38")
+    assert_printed(m.gain_margin_db, "16.48")
+    # the requirement list: GM > 12 dB, PM > 70°
+    assert m.gain_margin_db > 12 and m.phase_margin_deg > 70
+
+
+def test_tv31_ex_13_8_2_step_metrics():
     # step metrics (python-control's step_info; no helper here): rise 3.98 s, 2 % transient 7.2 s,
     # overshoot 1.4 % (erratum 31: the book says "no overshoot")
-    info = control.step_info(control.feedback(G * C, 1), T=np.linspace(0, 60, 60001))
+    info = control.step_info(control.feedback(tv31_loop(), 1), T=np.linspace(0, 60, 60001))
     assert_printed(info["RiseTime"], "3.98")
     assert_printed(info["SettlingTime"], "7.2")
     assert_printed(info["Overshoot"], "1.4")
@@ -157,33 +157,41 @@ def test_tv24_ex_13_1_1_pole_placement_as_a_loop():
 # --------------------------------------------------------------------------------------------------
 
 
-def test_t14_ex_3_9_1_conditional_stability():
-    K_b = (19 + math.sqrt(19**2 + 4 * 6 * 52)) / 12  # boundary 6K^2 - 19K - 52 = 0
-    w_b = math.sqrt(13 + 6 * K_b)
-    assert_printed(K_b, "4.92603")
-    assert_printed(w_b, "6.52351")
+# Ex 3.9-1: the gain boundary 6K^2 - 19K - 52 = 0 and its crossing frequency
+K_B = (19 + math.sqrt(19**2 + 4 * 6 * 52)) / 12
+W_B = math.sqrt(13 + 6 * K_B)
 
-    def GH(K):
-        return K * (s + 2) * (s + 4) / (s * (s**2 - 4 * s + 13))
 
-    for L in (GH(10), control.ss(GH(10))):
-        m = loop_margins(L)
-        assert m.open_loop_unstable == 2 and m.open_loop_boundary == 1
-        assert m.stable and m.closed_loop_unstable == 0
-        # Z = P + N: two counter-clockwise encirclements of -1 cancel the two RHP poles
-        assert m.nyquist_encirclements == -2 and m.nyquist_closed_loop_unstable == 0 and m.nyquist_agrees
-        assert m.k_low == pytest.approx(K_b / 10, rel=1e-9)
-        assert m.gain_margin_lower_db == pytest.approx(20 * math.log10(K_b / 10), rel=1e-9)
-        assert m.gain_margin_lower_rad_s == pytest.approx(w_b, rel=1e-9)
-        assert m.k_high == math.inf and m.gain_margin_db == math.inf
-        assert m.stable_gain_intervals == ((pytest.approx(K_b / 10, rel=1e-9), math.inf),)
-    assert closed_loop_stable(GH(10), 1.001 * K_b / 10) and not closed_loop_stable(GH(10), 0.999 * K_b / 10)
+def GH(K):
+    """Ex 3.9-1's loop K (s + 2)(s + 4) / (s (s^2 - 4 s + 13)): open-loop unstable, conditionally stable."""
+    return K * (s + 2) * (s + 4) / (s * (s**2 - 4 * s + 13))
+
+
+@pytest.mark.parametrize("form", ["tf", "ss"])
+def test_t14_ex_3_9_1_conditional_stability(form):
+    L = GH(10) if form == "tf" else control.ss(GH(10))
+    m = loop_margins(L)
+    assert m.open_loop_unstable == 2 and m.open_loop_boundary == 1
+    assert m.stable and m.closed_loop_unstable == 0
+    # Z = P + N: two counter-clockwise encirclements of -1 cancel the two RHP poles
+    assert m.nyquist_encirclements == -2 and m.nyquist_closed_loop_unstable == 0 and m.nyquist_agrees
+    assert m.k_low == pytest.approx(K_B / 10, rel=1e-9)
+    assert m.gain_margin_lower_db == pytest.approx(20 * math.log10(K_B / 10), rel=1e-9)
+    assert m.gain_margin_lower_rad_s == pytest.approx(W_B, rel=1e-9)
+    assert m.k_high == math.inf and m.gain_margin_db == math.inf
+    assert m.stable_gain_intervals == ((pytest.approx(K_B / 10, rel=1e-9), math.inf),)
+
+
+def test_t14_ex_3_9_1_gain_boundary_and_the_unstable_small_gain():
+    assert_printed(K_B, "4.92603")
+    assert_printed(W_B, "6.52351")
+    assert closed_loop_stable(GH(10), 1.001 * K_B / 10) and not closed_loop_stable(GH(10), 0.999 * K_B / 10)
     # small K: Z = 2 (unstable), and the Nyquist count says the same
     m3 = loop_margins(GH(3))
     assert not m3.stable and m3.closed_loop_unstable == 2 and m3.nyquist_closed_loop_unstable == 2
     assert m3.nyquist_agrees and m3.nyquist_encirclements == 0
     assert math.isnan(m3.phase_margin_deg) and math.isnan(m3.gain_margin_db) and math.isnan(m3.gain_margin_lower_db)
-    assert m3.stable_gain_intervals == ((pytest.approx(K_b / 3, rel=1e-9), math.inf),)
+    assert m3.stable_gain_intervals == ((pytest.approx(K_B / 3, rel=1e-9), math.inf),)
 
 
 def test_t14_ex_3_9_4_passive_lag():
@@ -303,15 +311,16 @@ def test_discrete_open_loop_unstable_loop():
     assert mt.gain_margin_db == pytest.approx(m.gain_margin_db, abs=1e-6)
 
 
-def test_multiple_integrator_poles_at_z_1_are_on_the_boundary():
+@pytest.mark.parametrize("as_tf", [False, True], ids=["L", "tf(L)"])
+def test_multiple_integrator_poles_at_z_1_are_on_the_boundary(as_tf):
     dt = 0.01
     z = control.tf([1, 0], [1], dt)
     pid = 2.0 + 0.5 * dt / 2 * (z + 1) / (z - 1) + 0.8 * (z - 1) / (dt * z)
     L = pid * control.c2d(control.ss(10 / s**2), dt, "zoh")
-    for loop in (L, control.tf(L)):  # as a polynomial, (z - 1)^3 comes out as 1 + 1.5e-5 e^{2πjk/3}
-        m = loop_margins(loop)
-        assert m.open_loop_unstable == 0 and m.open_loop_boundary == 3
-        assert m.stable and m.nyquist_agrees
+    # as a polynomial, (z - 1)^3 comes out as 1 + 1.5e-5 e^{2πjk/3}
+    m = loop_margins(control.tf(L) if as_tf else L)
+    assert m.open_loop_unstable == 0 and m.open_loop_boundary == 3
+    assert m.stable and m.nyquist_agrees
 
 
 def test_simple_loops():

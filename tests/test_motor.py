@@ -243,17 +243,18 @@ def test_burnt_fraction(motor: Motor) -> None:
     np.testing.assert_allclose(frac, motor.impulse(t) / motor.total_impulse_ns)
 
 
-def test_scalar_and_vector_agree(motor: Motor) -> None:
+@pytest.mark.parametrize("method", ["thrust", "impulse", "burnt_fraction"])
+def test_scalar_and_vector_agree(motor: Motor, method: str) -> None:
+    fn = getattr(motor, method)
     t = _dense_times(motor, per_segment=3)
-    for fn in (motor.thrust, motor.impulse, motor.burnt_fraction):
-        vec = fn(t)
-        assert isinstance(vec, np.ndarray) and vec.shape == t.shape
-        scal = np.array([fn(float(x)) for x in t])
-        assert all(isinstance(fn(float(x)), float) for x in t[:3])
-        np.testing.assert_array_equal(vec, scal)
-        grid = t[: 2 * (t.size // 2)].reshape(2, -1)
-        np.testing.assert_array_equal(fn(grid), vec[: grid.size].reshape(grid.shape))
-        np.testing.assert_array_equal(fn(list(t[:4])), vec[:4])
+    vec = fn(t)
+    assert isinstance(vec, np.ndarray) and vec.shape == t.shape
+    scal = np.array([fn(float(x)) for x in t])
+    assert all(isinstance(fn(float(x)), float) for x in t[:3])
+    np.testing.assert_array_equal(vec, scal)
+    grid = t[: 2 * (t.size // 2)].reshape(2, -1)
+    np.testing.assert_array_equal(fn(grid), vec[: grid.size].reshape(grid.shape))
+    np.testing.assert_array_equal(fn(list(t[:4])), vec[:4])
 
 
 def test_motor_equality_and_repr() -> None:
@@ -338,6 +339,19 @@ def test_csv_reader_self_contained(tmp_path: Path) -> None:
 # Malformed files
 # ---------------------------------------------------------------------------------------------
 
+def _malformed_message(path: Path, text: str, read, needles: list[str]) -> str:
+    """Write ``text`` to ``path``, expect ``read(path)`` to raise MotorFileError naming the file
+    and every needle; the message."""
+    path.write_text(text)
+    with pytest.raises(MotorFileError) as exc:
+        read(path)
+    msg = str(exc.value)
+    assert path.name in msg
+    for needle in needles:
+        assert needle in msg, (needle, msg)
+    return msg
+
+
 GOOD_HEADER = "T1 24 70 3-5-7 0.010 0.030 Test"
 ENG_CASES = {
     "no_rows": ("; only a header\n" + GOOD_HEADER + "\n;\n", ["no data rows", "line 2"]),
@@ -398,13 +412,8 @@ ENG_CASES = {
 def test_malformed_eng(tmp_path: Path, case: str) -> None:
     text, needles = ENG_CASES[case]
     path = tmp_path / f"Bad_{case}.eng"
-    path.write_text(text)
-    with pytest.raises(MotorFileError) as exc:
-        read_eng(path)
-    msg = str(exc.value)
-    assert path.name in msg and str(path) in msg
-    for needle in needles:
-        assert needle in msg, (needle, msg)
+    msg = _malformed_message(path, text, read_eng, needles)
+    assert str(path) in msg
     with pytest.raises(MotorFileError):  # the same through load_motor
         load_motor(path)
 
@@ -425,14 +434,7 @@ CSV_CASES = {
 @pytest.mark.parametrize("case", sorted(CSV_CASES))
 def test_malformed_csv(tmp_path: Path, case: str) -> None:
     text, needles = CSV_CASES[case]
-    path = tmp_path / f"Bad_{case}.csv"
-    path.write_text(text)
-    with pytest.raises(MotorFileError) as exc:
-        read_thrustcurve_csv(path)
-    msg = str(exc.value)
-    assert path.name in msg
-    for needle in needles:
-        assert needle in msg, (needle, msg)
+    _malformed_message(tmp_path / f"Bad_{case}.csv", text, read_thrustcurve_csv, needles)
 
 
 def test_unreadable_files(tmp_path: Path) -> None:

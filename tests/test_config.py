@@ -387,16 +387,21 @@ def test_malformed_motor_file(tmp_path, monkeypatch):
 def test_rocket_from_dict():
     raw = tomllib.loads(TVC)
     assert rocket_from_dict(raw, source="raw") == replace(load_rocket("tvc"), source="raw")
-    raw["mass"]["liftoff_kg"] = float("nan")  # impossible from a TOML number, but a dict can hold it
-    with pytest.raises(RocketFileError, match=r"raw: \[mass\] liftoff_kg = nan: must be finite"):
-        rocket_from_dict(raw, source="raw")
+
+
+@pytest.mark.parametrize(("keys", "value", "match"), [
+    (("mass", "liftoff_kg"), float("nan"), r"raw: \[mass\] liftoff_kg = nan: must be finite"),  # not from TOML
+    (("aero",), 3, r"raw: \[aero\] = 3: must be a table"),
+    (("fins",), {"name": "tail"}, r"fins = .*must be an array of tables"),
+], ids=["nan", "section_not_a_table", "fins_not_an_array"])
+def test_rocket_from_dict_validates_what_a_dict_can_hold(keys, value, match):
+    """A dict can hold what a TOML file cannot (NaN, a number for a section): checked all the same."""
     raw = tomllib.loads(TVC)
-    raw["aero"] = 3
-    with pytest.raises(RocketFileError, match=r"raw: \[aero\] = 3: must be a table"):
-        rocket_from_dict(raw, source="raw")
-    raw = tomllib.loads(TVC)
-    raw["fins"] = {"name": "tail"}
-    with pytest.raises(RocketFileError, match=r"fins = .*must be an array of tables"):
+    table = raw
+    for key in keys[:-1]:
+        table = table[key]
+    table[keys[-1]] = value
+    with pytest.raises(RocketFileError, match=match):
         rocket_from_dict(raw, source="raw")
 
 

@@ -164,7 +164,7 @@ def test_t4_linearisation_vs_the_books_numerical_matrix(t4_model):
     """T4: the book's *numerical* A differs from its algebraic one by "2 in the fifth digit" (seed 003 text
     after Example 3.7-1). Ours equals the algebraic one, so it can only match the numerical one to about
     2 units of the 5th digit (largest: A[1,1] -0.512342 vs -0.51232, 2.2 units): tested at 2.5 units
-    (5 half-units), not at printed precision; see the report of this test file."""
+    (5 half-units), not at printed precision, and the failure at printed precision is asserted."""
     assert_matrix_printed(t4_model.A, T4_NUMERICAL_A, units=5.0)
     with pytest.raises(AssertionError):  # at printed precision it does not match: documented, not hidden
         assert_matrix_printed(t4_model.A, T4_NUMERICAL_A)

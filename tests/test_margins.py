@@ -127,8 +127,8 @@ def test_tv31_ex_13_8_2_final_controller(form):
 
 
 def test_tv31_ex_13_8_2_step_metrics():
-    # step metrics (python-control's step_info; no helper here): rise 3.98 s, 2 % transient 7.2 s,
-    # overshoot 1.4 % (erratum 31: the book says "no overshoot")
+    """TV-31's closed-loop step (python-control's step_info; the package has no helper for it): rise 3.98 s,
+    2 % transient 7.2 s, overshoot 1.4 % (erratum 31: the book says "no overshoot")."""
     info = control.step_info(control.feedback(tv31_loop(), 1), T=np.linspace(0, 60, 60001))
     assert_printed(info["RiseTime"], "3.98")
     assert_printed(info["SettlingTime"], "7.2")

@@ -353,23 +353,26 @@ def test_bad_actions_name_the_value():
     assert env.batch.ep[0, 6] == 1.0  # EP_LAST: the clipped action
 
 
-def test_vector_env_autoreset_modes():
+@pytest.mark.parametrize("mode", ["SameStep", "Disabled"])
+def test_vector_env_autoreset_modes(mode):
     kw = dict(rocket_env.envs.ENV_KWARGS["TVCHold-v0"], max_time_s=0.05)  # 5-step episodes
-    for mode in ("SameStep", "Disabled"):
-        venv = RocketVectorEnv(num_envs=2, autoreset_mode=mode, **kw)
-        assert venv.metadata["autoreset_mode"].value == mode
-        venv.reset(seed=0)
-        for _ in range(5):
-            obs, rew, term, trunc, info = venv.step(np.zeros((2, 1)))
-        assert np.all(trunc)
-        if mode == "SameStep":
-            assert np.all(info["_final_obs"]) and info["final_info"]["t_s"][0] == pytest.approx(0.05)
-            assert info["t_s"][0] == 0.0  # already the new episode
-        else:
-            obs, rew, term, trunc, info = venv.step(np.zeros((2, 1)))
-            assert np.all(rew == 0.0) and info["t_s"][0] == pytest.approx(0.05)  # stays ended
-            obs, info = venv.reset(options={"reset_mask": np.array([True, False])})
-            assert info["t_s"][0] == 0.0 and info["t_s"][1] == pytest.approx(0.05)
+    venv = RocketVectorEnv(num_envs=2, autoreset_mode=mode, **kw)
+    assert venv.metadata["autoreset_mode"].value == mode
+    venv.reset(seed=0)
+    for _ in range(5):
+        obs, rew, term, trunc, info = venv.step(np.zeros((2, 1)))
+    assert np.all(trunc)
+    if mode == "SameStep":
+        assert np.all(info["_final_obs"]) and info["final_info"]["t_s"][0] == pytest.approx(0.05)
+        assert info["t_s"][0] == 0.0  # already the new episode
+    else:
+        obs, rew, term, trunc, info = venv.step(np.zeros((2, 1)))
+        assert np.all(rew == 0.0) and info["t_s"][0] == pytest.approx(0.05)  # stays ended
+        obs, info = venv.reset(options={"reset_mask": np.array([True, False])})
+        assert info["t_s"][0] == 0.0 and info["t_s"][1] == pytest.approx(0.05)
+
+
+def test_unknown_autoreset_mode_is_an_error():
     with pytest.raises(ValueError, match="autoreset_mode = 'Sometimes'"):
         RocketVectorEnv(num_envs=2, autoreset_mode="Sometimes")
 

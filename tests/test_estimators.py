@@ -376,25 +376,29 @@ def test_compiled_step_runs_on_arrays(rng):
 
 
 # --- bad parameters ----------------------------------------------------------------------------------
-def test_bad_parameters_raise_clear_errors():
-    with pytest.raises(ValueError, match=r"complementary_params: tau_s = 0.0: out of range; allowed: a number > 0"):
-        complementary_params(0.0)
-    with pytest.raises(ValueError, match=r"accel_band_g = -0.1: out of range"):
-        complementary_params(1.0, accel_band_g=-0.1)
-    with pytest.raises(ValueError, match=r"kalman_params: accel_tilt_sd_rad = 0"):
-        kalman_params(0.001, 1e-4, 0)
-    with pytest.raises(ValueError, match=r"kalman_params: gyro_noise_sd_rad_s = nan"):
-        kalman_params(float("nan"), 1e-4, 0.01)
-    with pytest.raises(ValueError, match=r"bias_walk_rad_s2 = 'x': not a number"):
-        kalman_params(0.001, "x", 0.01)
-    with pytest.raises(ValueError, match=r"unknown estimator 'ekf'; allowed: true, gyro, complementary, kalman"):
-        estimator_code("ekf")
-    with pytest.raises(ValueError, match=r"unknown estimator code 7"):
-        estimator_code(7)
-    with pytest.raises(ValueError, match=r"params shape \(5,\)"):
-        AttitudeEstimator("kalman", np.zeros(5))
-    with pytest.raises(ValueError, match="tau_s > 0"):
-        AttitudeEstimator("complementary", gyro_params())
+@pytest.mark.parametrize(("call", "match"), [
+    (lambda: complementary_params(0.0), r"complementary_params: tau_s = 0.0: out of range; allowed: a number > 0"),
+    (lambda: complementary_params(1.0, accel_band_g=-0.1), r"accel_band_g = -0.1: out of range"),
+    (lambda: kalman_params(0.001, 1e-4, 0), r"kalman_params: accel_tilt_sd_rad = 0"),
+    (lambda: kalman_params(float("nan"), 1e-4, 0.01), r"kalman_params: gyro_noise_sd_rad_s = nan"),
+    (lambda: kalman_params(0.001, "x", 0.01), r"bias_walk_rad_s2 = 'x': not a number"),
+    (lambda: estimator_code("ekf"), r"unknown estimator 'ekf'; allowed: true, gyro, complementary, kalman"),
+    (lambda: estimator_code(7), r"unknown estimator code 7"),
+    (lambda: AttitudeEstimator("kalman", np.zeros(5)), r"params shape \(5,\)"),
+    (lambda: AttitudeEstimator("complementary", gyro_params()), "tau_s > 0"),
+    (lambda: estimator_step(EST_GYRO, np.zeros(N_EST_STATE), gyro_params(), 0.0, 1.0, 0.0, 0.0), "dt_s must be > 0"),
+    (lambda: estimator_init(9, np.zeros(N_EST_STATE), gyro_params(), 0.0, 0.0, 1.0, 0.0), "unknown estimator kind"),
+    (lambda: EstimatingController(SeedPID(0.6, 0.0, 0.2, 0.17), Sensors(), AttitudeEstimator("gyro"), 42),
+     "Generator"),
+], ids=["tau_zero", "accel_band_negative", "kalman_tilt_sd_zero", "kalman_gyro_sd_nan", "kalman_walk_not_number",
+        "unknown_name", "unknown_code", "params_shape", "complementary_with_gyro_params", "step_dt_zero",
+        "init_unknown_kind", "rng_not_a_generator"])
+def test_bad_parameters_raise_clear_errors(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def test_bad_samples_raise_clear_errors():
     est = AttitudeEstimator("gyro", gyro_params())
     est.reset(2)
     est.update(0.0, np.zeros(2), np.ones(2), np.zeros(2))
@@ -402,10 +406,3 @@ def test_bad_parameters_raise_clear_errors():
         est.update(0.0, np.zeros(2), np.ones(2), np.zeros(2))
     with pytest.raises(ValueError, match=r"gyro has shape \(3,\)"):
         est.update(0.01, np.zeros(3), np.ones(2), np.zeros(2))
-    x = np.zeros(N_EST_STATE)
-    with pytest.raises(ValueError, match="dt_s must be > 0"):
-        estimator_step(EST_GYRO, x, gyro_params(), 0.0, 1.0, 0.0, 0.0)
-    with pytest.raises(ValueError, match="unknown estimator kind"):
-        estimator_init(9, x, gyro_params(), 0.0, 0.0, 1.0, 0.0)
-    with pytest.raises(ValueError, match="Generator"):
-        EstimatingController(SeedPID(0.6, 0.0, 0.2, 0.17), Sensors(), AttitudeEstimator("gyro"), 42)

@@ -266,7 +266,8 @@ def test_exit_without_handshake_and_a_program_that_cannot_start(tmp_path, calm_t
 
 
 @pytest.mark.parametrize(("line", "what"), [("hello", "malformed handshake 'hello'"),
-                                            ("A,1500", "not a whole multiple")])
+                                            ("A,1500", "not a whole multiple")],
+                         ids=["malformed", "period_not_a_multiple"])
 def test_bad_handshakes_are_refused(calm_tvc_rocket, line, what):
     with pytest.raises(SitlError, match=what) as ei:
         run_sitl(calm_tvc_rocket, [sys.executable, "-c", f"print({line!r}, flush=True); import sys; sys.stdin.read()"])

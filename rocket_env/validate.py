@@ -145,9 +145,10 @@ def integer(name: str, value: Any, lo: int | None = None, hi: int | None = None,
     text = allowed if allowed is not None else "an integer" + (f" {bounds}" if bounds else "")
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise error(name, value, text, "not an integer", style)
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
+    number = int(value)  # exact for any Integral; numbers.Integral itself declares no comparison operators
+    if (lo is not None and number < lo) or (hi is not None and number > hi):
         raise error(name, value, text, "out of range", style)
-    return int(value)
+    return number
 
 
 def boolean(name: str, value: Any, *, allowed: str | None = None, style: Style = "reason") -> bool:

@@ -133,9 +133,9 @@ class Motor:
         for name, value in (("diameter", self.diameter_m), ("length", self.length_m)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise MotorFileError(f"{src}: {name} {value!r} m is not allowed; it must be finite and >= 0")
-        for name, value in (("propellant mass", self.propellant_mass_kg), ("total mass", self.total_mass_kg)):
-            if value is not None and not (math.isfinite(value) and value >= 0.0):
-                raise MotorFileError(f"{src}: {name} {value!r} kg is not allowed; it must be finite and >= 0")
+        for name, mass in (("propellant mass", self.propellant_mass_kg), ("total mass", self.total_mass_kg)):
+            if mass is not None and not (math.isfinite(mass) and mass >= 0.0):
+                raise MotorFileError(f"{src}: {name} {mass!r} kg is not allowed; it must be finite and >= 0")
         if (
             self.propellant_mass_kg is not None
             and self.total_mass_kg is not None

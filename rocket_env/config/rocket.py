@@ -16,7 +16,7 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -274,8 +274,15 @@ def _k(base: str, attr: str | None = None, **kw: Any) -> _Key:
     return _Key(base=base, attr=attr or base, **kw)
 
 
-_POS = {"lo": 0.0, "lo_open": True}
-_NONNEG = {"lo": 0.0}
+class _Bounds(TypedDict, total=False):
+    """Range keywords of :class:`_Key` shared by many keys (typed, so ``**`` cannot fill ``attr``)."""
+
+    lo: float
+    lo_open: bool
+
+
+_POS: _Bounds = {"lo": 0.0, "lo_open": True}
+_NONNEG: _Bounds = {"lo": 0.0}
 
 _SCHEMA: dict[str, tuple[_Key, ...]] = {
     "rocket": (_k("name", kind="str"),),
@@ -395,7 +402,7 @@ class _Reader:
             elif spec.required:
                 self.fail(spec.base + _suffix_hint(spec), "<missing>", f"required; {spec.allowed()}")
 
-    def fail(self, key: str, value: Any, allowed: str) -> None:
+    def fail(self, key: str, value: Any, allowed: str) -> NoReturn:
         raise RocketFileError(f"{self.source}: [{self.section}] {key} = {value!r}: {allowed}")
 
     def convert(self, spec: _Key, key: str, value: Any) -> Any:
@@ -664,6 +671,7 @@ def _motor(r: _Reader, body: Body, base_dir: Path | None) -> MotorConfig:
         motor, problem = None, str(exc)
     if problem:  # outside the except block, so the error is not chained to the reader's
         r.fail("file", v["file"], problem)
+    assert motor is not None  # problem is empty only when load_motor returned a Motor
     v.setdefault("mount_m", body.length_m)
     v.setdefault("thrust_scale", 1.0)
     if v["mount_m"] > body.length_m + 1e-9:

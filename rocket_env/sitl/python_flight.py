@@ -128,6 +128,7 @@ class PythonFlight:
 
     def exchange(self, tick: int, sample: SensorSample) -> tuple[float, bool]:
         api = self.api
+        assert api is not None  # the runner opens the link before the first exchange
         api._sample, api._t_s = sample, sample.t_s
         self._call("loop", sample.t_s, tick)
         api._sample = None
@@ -145,6 +146,7 @@ def load_flight_module(spec: str | Path) -> Any:
             raise ValueError(f"flight module {str(path)!r}: no such file")
         name = f"rocket_env_flight_{path.stem}"
         mod_spec = importlib.util.spec_from_file_location(name, path)
+        assert mod_spec is not None and mod_spec.loader is not None  # a .py path always gets a source loader
         module = importlib.util.module_from_spec(mod_spec)
         sys.modules[name] = module
         mod_spec.loader.exec_module(module)

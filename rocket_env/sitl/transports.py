@@ -13,7 +13,7 @@ import subprocess
 import threading
 from collections import deque
 from collections.abc import Sequence
-from typing import Protocol
+from typing import IO, Protocol
 
 from rocket_env.sitl.errors import SitlError, TransportClosed
 
@@ -69,6 +69,11 @@ class ProcessTransport:
                                          stderr=subprocess.PIPE, cwd=cwd, env=env)
         except OSError as exc:
             raise SitlError(f"SITL: cannot start the flight program {self.description!r}: {exc}", "exited") from None
+        # all three are PIPE above, so Popen opened all three
+        assert self.proc.stdin is not None and self.proc.stdout is not None and self.proc.stderr is not None
+        self._to_program: IO[bytes] = self.proc.stdin
+        self._from_program: IO[bytes] = self.proc.stdout
+        self._program_errors: IO[bytes] = self.proc.stderr
         self._lines: queue.Queue = queue.Queue()
         self._stderr: deque[str] = deque(maxlen=stderr_lines)
         self._stdout_thread = threading.Thread(target=self._read_stdout, daemon=True)
@@ -78,18 +83,18 @@ class ProcessTransport:
         self._closed = False
 
     def _read_stdout(self) -> None:
-        for raw in iter(self.proc.stdout.readline, b""):
+        for raw in iter(self._from_program.readline, b""):
             self._lines.put(raw.decode("utf-8", errors="replace").rstrip("\r\n"))
         self._lines.put(_EOF)
 
     def _read_stderr(self) -> None:
-        for raw in iter(self.proc.stderr.readline, b""):
+        for raw in iter(self._program_errors.readline, b""):
             self._stderr.append(raw.decode("utf-8", errors="replace").rstrip("\r\n"))
 
     def send(self, line: str) -> None:
         try:
-            self.proc.stdin.write((line + "\n").encode("ascii"))
-            self.proc.stdin.flush()
+            self._to_program.write((line + "\n").encode("ascii"))
+            self._to_program.flush()
         except (BrokenPipeError, ValueError, OSError):
             raise TransportClosed() from None
 
@@ -100,7 +105,7 @@ class ProcessTransport:
         if not self._closed:
             self._closed = True
             try:
-                self.proc.stdin.close()  # EOF on its stdin: the flight is over
+                self._to_program.close()  # EOF on its stdin: the flight is over
             except OSError:
                 pass
             try:
@@ -112,7 +117,8 @@ class ProcessTransport:
                 except subprocess.TimeoutExpired:
                     self.proc.kill()
                     self.proc.wait()
-            for thread, pipe in ((self._stdout_thread, self.proc.stdout), (self._stderr_thread, self.proc.stderr)):
+            pipes = ((self._stdout_thread, self._from_program), (self._stderr_thread, self._program_errors))
+            for thread, pipe in pipes:
                 thread.join(timeout=0.5)
                 if not thread.is_alive():  # a grandchild may still hold the pipe open
                     pipe.close()

@@ -11,7 +11,7 @@ exactly as SB3's ``DummyVecEnv`` seeds its envs, so the adapter equals the nativ
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -21,6 +21,9 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from rocket_env.envs.core import EP_COST, EP_FAILED, EP_TICK, OBS_DIM, OUT_NAMES, RocketBatch, check_actions
 from rocket_env.envs.task import make_task
+
+if TYPE_CHECKING:  # the renderer is imported only when frames are asked for (keeps env start-up light)
+    from rocket_env.envs.rendering import BatchRenderer
 
 
 class RocketSB3VecEnv(VecEnv):
@@ -50,7 +53,7 @@ class RocketSB3VecEnv(VecEnv):
         act_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._rngs: list[np.random.Generator] | None = None
         self._actions: np.ndarray | None = None
-        self._renderer = None
+        self._renderer: BatchRenderer | None = None  # made by the first get_images()
         super().__init__(self.batch.n, obs_space, act_space)
 
     # -- the VecEnv interface -------------------------------------------------------------------------
@@ -89,13 +92,13 @@ class RocketSB3VecEnv(VecEnv):
             for i in range(self.num_envs):
                 infos[i][name] = float(col[i])
         rows = np.flatnonzero(dones)
-        for i in rows:
-            info = infos[i]
-            info["terminal_observation"] = b.obs[i].copy()
-            info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            info["episode_cost"] = float(b.ep[i, EP_COST])
-            info["episode_steps"] = int(b.ep[i, EP_TICK])
-            info["failure"] = bool(b.ep[i, EP_FAILED] > 0.0)
+        for row in rows:
+            info = infos[row]
+            info["terminal_observation"] = b.obs[row].copy()
+            info["TimeLimit.truncated"] = bool(truncated[row] and not terminated[row])
+            info["episode_cost"] = float(b.ep[row, EP_COST])
+            info["episode_steps"] = int(b.ep[row, EP_TICK])
+            info["failure"] = bool(b.ep[row, EP_FAILED] > 0.0)
         if rows.size:
             b.reset_rows(rows, [self._rngs[i] for i in rows])
         return b.obs.copy(), rewards, dones, infos

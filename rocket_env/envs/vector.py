@@ -7,7 +7,7 @@ envs), so it reproduces a scalar env reset with ``seed + i`` step for step.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
@@ -17,6 +17,9 @@ from gymnasium.vector.utils import batch_space
 
 from rocket_env.envs.core import EP_COST, EP_FAILED, OBS_DIM, OUT_NAMES, RocketBatch, check_actions
 from rocket_env.envs.task import make_task
+
+if TYPE_CHECKING:  # the renderer is imported only when frames are asked for (keeps env start-up light)
+    from rocket_env.envs.rendering import BatchRenderer
 
 _MODES = {m.value: m for m in AutoresetMode}
 
@@ -76,7 +79,7 @@ class RocketVectorEnv(VectorEnv):
         self.render_size = render_size
         self._rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
-        self._renderer = None
+        self._renderer: BatchRenderer | None = None  # made by the first render()
 
     # -- seeding ----------------------------------------------------------------------------------
     def _seed_rows(self, seed, rows: np.ndarray) -> None:
@@ -100,6 +103,7 @@ class RocketVectorEnv(VectorEnv):
                 raise ValueError(f"options['reset_mask'] has shape {mask.shape}; expected ({self.num_envs},)")
         rows = np.flatnonzero(mask)
         self._seed_rows(seed, rows)
+        assert self._rngs is not None  # _seed_rows makes them on the first reset
         self.batch.reset_rows(rows, [self._rngs[i] for i in rows])
         self._autoreset[rows] = False
         return self.batch.obs.copy(), self._info()

@@ -9,6 +9,7 @@ flight code would write, for comparison with the reference vectors.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -73,12 +74,14 @@ class SeedPID:
         self.reset(1)
 
     @classmethod
-    def for_rocket(cls, rocket: Rocket, config: ControllerConfig | None = None, **overrides) -> SeedPID:
+    def for_rocket(cls, rocket: Rocket, config: ControllerConfig | None = None, /, **overrides: Any) -> SeedPID:
         """The PID of ``rocket``'s [controller] section, with the rocket's actuator limits, its
         motor's thrust curve for the torque controller, and the sign flip for canards ahead of
-        the CG (S0-CONV-8)."""
+        the CG (S0-CONV-8). ``config`` (positional only) replaces that section; ``overrides``
+        (keyword arguments of :class:`SeedPID`: gains as numbers or one per rocket, ``setpoint``...)
+        replace single settings."""
         cfg = config or rocket.controller
-        values = dict(
+        values: dict[str, Any] = dict(
             kp=cfg.kp, ki=cfg.ki, kd=cfg.kd, k_all=cfg.k_all, k_damping=cfg.k_damping,
             anti_windup=cfg.anti_windup, derivative_on=cfg.derivative_on, torque_controller=cfg.torque_controller,
             reference_thrust_n=cfg.reference_thrust_n, setpoint=cfg.setpoint,
@@ -131,6 +134,7 @@ class SeedPID:
         u = np.clip(out - self.k_damping * q, -dmax, dmax)  # second saturation (S0-CTRL-5)
         u_servo = u * self.reduction  # S0-CTRL-6
         if self.torque_controller:  # S0-CTRL-7, third saturation
+            assert self.thrust_n is not None  # __init__ refuses torque_controller without thrust_n
             thrust = max(self.thrust_n(t_s), THRUST_FLOOR_N)
             u_servo = np.clip(u_servo * self.reference_thrust_n / thrust, -dmax * self.reduction,
                               dmax * self.reduction)

@@ -459,7 +459,7 @@ class EstimatingController:
         self.estimator.reset(n)
         if hasattr(self.inner, "reset"):
             self.inner.reset(n)
-        self._prev = None
+        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None  # (t_s, vx_m_s, vz_m_s) of the last tick
         self._z = np.zeros(n)
         self._rows = []
 

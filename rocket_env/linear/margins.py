@@ -54,13 +54,16 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import control
 import numpy as np
 import scipy.optimize
 
 from rocket_env.jsonio import to_json
+
+if TYPE_CHECKING:  # typing-only name from the standard library's stubs
+    from _typeshed import DataclassInstance
 
 __all__ = [
     "Crossover",
@@ -318,7 +321,7 @@ class _JsonFields:
     """``as_dict()`` for the result dataclasses: every field, JSON-safe (``rocket_env.jsonio.to_json``
     with +-inf written as the strings "inf"/"-inf", NaN as None, a complex as [re, im])."""
 
-    def as_dict(self) -> dict[str, Any]:
+    def as_dict(self: DataclassInstance) -> dict[str, Any]:
         return to_json({f.name: getattr(self, f.name) for f in fields(self)}, nonfinite="string")
 
 

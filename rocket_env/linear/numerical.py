@@ -471,7 +471,7 @@ def linearize(
         C, D = np.eye(nx), np.zeros((nx, len(sel_u)))
     else:
         C, D = J[n:, :nx], J[n:, nx:]
-    info = LinearizationInfo(
+    summary = LinearizationInfo(
         columns=tuple(columns),
         f0=_readonly(f0),
         y0=None if y0 is None else _readonly(y0),
@@ -480,7 +480,8 @@ def linearize(
         nfev=nfev[0],
     )
     return LinearModel(
-        A=_readonly(A), B=_readonly(B), C=_readonly(C), D=_readonly(D), x0=_readonly(x0), u0=_readonly(u0), info=info
+        A=_readonly(A), B=_readonly(B), C=_readonly(C), D=_readonly(D), x0=_readonly(x0), u0=_readonly(u0),
+        info=summary,
     )
 
 

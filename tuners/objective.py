@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,9 @@ from rocket_env.config import Rocket
 from rocket_env.envs.rollout import Rollout, rollout
 from rocket_env.envs.scenarios import ScenarioSet, scenario_means
 from rocket_env.flight_computer.controllers import SeedPID
+
+if TYPE_CHECKING:  # margins() imports the linear layer on first use only, to keep this import light
+    from rocket_env.linear.rocket_model import RocketLinearModel
 
 PARAMS = ("kp", "ki", "kd", "k_damping")
 CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad", "min_phase_margin_deg",
@@ -84,7 +88,7 @@ class Objective:
                 raise ValueError(f"constraint {key} = {value!r}; allowed: a finite number")
         self.max_rows = int(max_rows)
         self.evaluations = 0
-        self._margin_models = None
+        self._margin_models: list[RocketLinearModel] | None = None  # built on the first margins() call
 
     @property
     def dim(self) -> int:
@@ -140,7 +144,7 @@ class Objective:
         scen = scenario_means(costs, idx, s)
         fail = scenario_means(failed, idx, s)
         cost = self.scenarios.score(scen)
-        shared = self.scenarios.score(scenario_means(raw, idx, s))
+        shared = np.asarray(self.scenarios.score(scenario_means(raw, idx, s)))  # (G,): the means are (G, S)
         penalty = self._margin_penalty(x) + (cost - shared)
         return Evaluation(gains=x, cost=shared + penalty, scenario_cost=scen, failure_rate=fail, penalty=penalty,
                           shared_cost=shared, rollouts=kept)

@@ -121,7 +121,7 @@ def solve_lmi(vertices: list[tuple[np.ndarray, np.ndarray]], qc: np.ndarray, r: 
     n = vertices[0][0].shape[0]
     q = cp.Variable((n, n), symmetric=True)
     y = cp.Variable((1, n))
-    gamma = cp.Variable()
+    gamma_var = cp.Variable()  # the cost bound
     qc_half = np.sqrt(np.maximum(np.diag(qc), 0.0))
     rows = np.flatnonzero(qc_half > 0.0)
     qh = np.diag(qc_half)[rows]  # only the weighted states
@@ -135,12 +135,12 @@ def solve_lmi(vertices: list[tuple[np.ndarray, np.ndarray]], qc: np.ndarray, r: 
         cons.append(cp.bmat([
             [q, acl.T, (qh @ q).T, rh * y.T],
             [acl, q, np.zeros((n, m)), np.zeros((n, 1))],
-            [qh @ q, np.zeros((m, n)), gamma * np.eye(m), np.zeros((m, 1))],
-            [rh * y, np.zeros((1, n)), np.zeros((1, m)), gamma * np.eye(1)],
+            [qh @ q, np.zeros((m, n)), gamma_var * np.eye(m), np.zeros((m, 1))],
+            [rh * y, np.zeros((1, n)), np.zeros((1, m)), gamma_var * np.eye(1)],
         ]) >> 0)
     for x0 in x0s:
         cons.append(cp.bmat([[np.ones((1, 1)), x0[None, :]], [x0[:, None], q]]) >> 0)
-    prob = cp.Problem(cp.Minimize(gamma), cons)
+    prob = cp.Problem(cp.Minimize(gamma_var), cons)
     try:
         prob.solve(solver=_solver())
     except cp.error.SolverError:
@@ -151,7 +151,9 @@ def solve_lmi(vertices: list[tuple[np.ndarray, np.ndarray]], qc: np.ndarray, r: 
     if prob.status not in ("optimal", "optimal_inaccurate") or q.value is None:
         return str(prob.status), None, math.inf
     k = -(y.value @ np.linalg.inv(q.value))[0]  # u = -K x with K = -Y Q^-1
-    return str(prob.status), k, float(gamma.value)
+    cost_bound = gamma_var.value
+    assert cost_bound is not None  # an optimal solve gives every variable a value
+    return str(prob.status), k, float(cost_bound)
 
 
 def design_robust(
@@ -175,9 +177,9 @@ def design_robust(
     down; ``times_s`` are times since launch (s)."""
     w = weights or CostWeights()
     poly = dict(DEFAULT_POLYTOPE if polytope is None else polytope)
-    for k, (lo, hi) in poly.items():
+    for key, (lo, hi) in poly.items():
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-            raise ValueError(f"polytope[{k!r}] = ({lo}, {hi}); allowed: finite low <= high")
+            raise ValueError(f"polytope[{key!r}] = ({lo}, {hi}); allowed: finite low <= high")
     model = nominal_model(rocket)
     rocket = model.rocket
     m = rocket.motor
@@ -222,11 +224,11 @@ def design_robust(
         bds.append(bd[:, 0])
         ls.append(kalman_gain(ad, c, lm.state_names))
         names = lm.state_names
-    m = len(times)
+    n_times = len(times)
     sched = Schedule(
-        times_s=times_abs - rocket.motor.ignition_delay_s, K=np.tile(k, (m, 1)), k_i=np.zeros(m), Ad=np.array(ads),
-        Bd=np.array(bds), C=lm.C, L=np.array(ls), max_angle_rad=rocket.actuator.max_angle_rad, period_s=dt,
-        ignition_delay_s=rocket.motor.ignition_delay_s, state_names=names,
+        times_s=times_abs - rocket.motor.ignition_delay_s, K=np.tile(k, (n_times, 1)), k_i=np.zeros(n_times),
+        Ad=np.array(ads), Bd=np.array(bds), C=lm.C, L=np.array(ls), max_angle_rad=rocket.actuator.max_angle_rad,
+        period_s=dt, ignition_delay_s=rocket.motor.ignition_delay_s, state_names=names,
         meta={"method": "robust guaranteed-cost LMI gain", "certified_rho": rho, "cost_bound": gamma},
     )
     return RobustResult(K=k, feasible=True, status=status, certified_rho=rho, certified_decay_per_s=decay,
@@ -260,7 +262,7 @@ def interior_check(rocket: Rocket | RocketModel, k: np.ndarray, times_s: np.ndar
     for _ in range(n):
         t = float(rng.uniform(times_s.min(), times_s.max()))
         kw = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in polytope.items()}
-        lm = linear_model(model, t, servo_delay=servo_delay, **kw)
+        lm = linear_model(model, t, servo_delay=servo_delay, point=None, **kw)  # the nominal point at t
         ad, bd, _, _ = lm.discrete()
         radii.append(float(np.max(np.abs(np.linalg.eigvals(ad - bd @ k[None, :])))))
     worst = max(radii) if radii else math.nan

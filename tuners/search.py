@@ -20,7 +20,7 @@ import math
 import sys
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -116,7 +116,7 @@ class Progress:
         self.total, self.label, self.enabled = total, label, enabled and total > 0
         self.t0 = time.perf_counter()
 
-    def update(self, done: int, best: float, x: Sequence[float] | None = None, names: Sequence[str] = ()) -> None:
+    def update(self, done: int, best: float, x: Iterable[float] | None = None, names: Sequence[str] = ()) -> None:
         if not self.enabled:
             return
         frac = min(done / self.total, 1.0)
@@ -158,6 +158,7 @@ class _Runner:
         elapsed = time.perf_counter() - self.t0
         for x in xs:
             rec = self.ckpt.get(x)
+            assert rec is not None  # every candidate was either found in the checkpoint or flown and added above
             self.hist.x.append([float(v) for v in x])
             self.hist.cost.append(float(rec["cost"]))
             self.hist.wall_s.append(float(rec.get("wall_s", elapsed)))

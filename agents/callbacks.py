@@ -134,6 +134,7 @@ class SaveBestPolicyCallback(BaseCallback):
         self.policy_meta = policy_meta
 
     def _on_step(self) -> bool:
+        assert isinstance(self.parent, CostEvalCallback)  # SB3 sets parent to the eval callback that calls us
         write_policy_dir(self.run_dir / BEST, self.model, self.model.get_vec_normalize_env(),
                          dict(self.policy_meta(self.model), eval=self.parent.best_eval))
         return True

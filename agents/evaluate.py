@@ -118,6 +118,7 @@ def old_format_conversion(path: Path, env: str, env_kwargs: Mapping[str, Any] | 
                                         for k, seeds in enumerate(seed_lists))
     top = ""
     if same_seeds:
+        assert s0 is not None  # same_seeds holds only with a first seed
         top = f"`validation_seed0 = {s0}`"
         if abs(s0) < SEED_STRIDE * len(new):  # keep the (unused) tuning seeds clear of the validation ones
             top += f", `tune_seed0 = {s0 + SEED_STRIDE * len(new)}`"

@@ -49,6 +49,7 @@ class PolicyController:
         for these small nets, many times so on a busy machine (None: leave torch's setting)."""
         import torch
         from stable_baselines3 import PPO, SAC
+        from stable_baselines3.common.base_class import BaseAlgorithm
 
         if torch_threads is not None:
             torch.set_num_threads(int(torch_threads))
@@ -60,7 +61,7 @@ class PolicyController:
         d = latest_policy_dir(p) if (p / "config.json").is_file() or not (p / POLICY_META).is_file() else p
         meta = read_policy_meta(d)
         algo = meta.get("algo")
-        classes = {"ppo": PPO, "sac": SAC}
+        classes: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
         if algo not in classes:
             raise ConfigError(f"{d / POLICY_META}: algo = {algo!r}; allowed: {', '.join(classes)}")
         if not (d / MODEL).is_file():
@@ -84,11 +85,12 @@ class PolicyController:
         """Commands (rad, shape (N,)) for a batch :class:`~rocket_env.sim.SensedState` flown through the
         env core (a ``TrueState`` from ``simulate`` has no observation vector: an error); rows that
         are not ``active`` get 0."""
-        if getattr(obs, "features", None) is None:
+        features = getattr(obs, "features", None)  # a TrueState has none
+        if features is None:
             raise ValueError("PolicyController needs the env's observation vector (SensedState.features), which "
                              "only the env core provides: fly it with rocket_env.envs.rollout.rollout(task, policy, "
                              "seeds) or through a RocketEnv, not with plain rocket_env.sim.simulate")
-        a = self.actions(obs.features)
+        a = self.actions(features)
         cmd = a.astype(np.float64) * self.max_angle_rad
         active = getattr(obs, "active", None)
         if active is not None:

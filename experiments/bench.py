@@ -81,8 +81,8 @@ def run_bench(
     scen = load_scenarios(scen_path, rocket=rocket_name)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    tasks, seeds, index = scen.rows("validation")
-    index = np.asarray(index)
+    tasks, seeds, scenario_of_row = scen.rows("validation")
+    index = np.asarray(scenario_of_row)
 
     def fly(ctrl):
         return rollout(tasks[0], ctrl, seeds, tasks=tasks)

@@ -27,6 +27,7 @@ def plot_responses(rollouts: dict[str, Any], scen, path: Path) -> Path:
             steps = int(ro.steps[first])
             ax.plot(ro.t_s[: steps + 1], np.degrees(ro.theta_rad[first, : steps + 1]), lw=1.2, label=name)
             ref = ro
+        assert ref is not None  # bench always passes at least one controller's rollout
         steps = int(ref.steps[first])
         ax.plot(ref.t_s[: steps + 1], np.degrees(ref.setpoint_rad[first, : steps + 1]), "k:", lw=1.0, label="setpoint")
         ax.set_title(sc.name, fontsize=9)

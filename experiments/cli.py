@@ -11,6 +11,7 @@ import csv
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -63,7 +64,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
     model = build_model(rocket)
     controller = SeedPID.for_rocket(rocket) if rocket.actuator.kind != "none" else None
     flight = simulate(model, controller, n=1, rng=np.random.default_rng(args.seed))
-    summary = flight.summary(0)
+    # Flight.summary mixes value types by key (figures are floats, events_s a dict, stop_reason a str)
+    summary: dict[str, Any] = flight.summary(0)
     setpoint = parse_setpoint(rocket.controller.setpoint)
     margin = static_margin_calibers(model)
     series: dict[str, np.ndarray] = {}

@@ -190,7 +190,9 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from rocket_env.sitl.export import export_flight_code, load_gains
 
-    gains, rocket_ref, overrides = (None, None, [])
+    gains: dict[str, Any] | None = None
+    rocket_ref: str | None = None
+    overrides: list[str] = []
     source = "the rocket file's [controller]"
     if args.gains:
         gains, rocket_ref, overrides = load_gains(args.gains)

@@ -81,9 +81,9 @@ def plot_bode(L: Any, path: str | Path, *, omega: Sequence[float] | np.ndarray |
     for c in m.crossovers:
         for ax in (ax1, ax2):
             ax.axvline(c.freq_hz, color="g", ls="--", lw=0.8)
-    for c in m.gain_candidates:
-        if 0 < c.freq_hz < math.inf:
-            ax1.plot([c.freq_hz], [-c.gain_db], "rv")
+    for g in m.gain_candidates:
+        if 0 < g.freq_hz < math.inf:
+            ax1.plot([g.freq_hz], [-g.gain_db], "rv")
     if m.dt:
         for ax in (ax1, ax2):
             ax.axvline(0.5 / m.dt, color="r", lw=0.8)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,7 @@ def tuner_benchmark(points: int = 10, budget: int = 100, seeds: tuple[int, ...] 
                        folder=grid_cache)
     grid_wall = time.perf_counter() - t0
     gx, gc = grid.best()
-    runs = []
+    runs: list[dict[str, Any]] = []
     for seed in seeds:
         t0 = time.perf_counter()
         h = bayes_search(evaluate, bounds, budget, names, seed=seed, progress=progress)

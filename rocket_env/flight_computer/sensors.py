@@ -273,7 +273,7 @@ def specific_force_from_acceleration(theta_rad, ax_global_m_s2, az_global_m_s2, 
     return (c * fx - s * fz) / G0, (s * fx + c * fz) / G0
 
 
-def _due(t_s: float, period_s: float, last_slot: np.ndarray) -> tuple[bool, int]:
+def _due(t_s: float, period_s: float, last_slot: int) -> tuple[bool, int]:
     """Sample-and-hold: (refresh now?, slot index) for a sensor of period ``period_s``."""
     if period_s <= 0.0:
         return True, int(last_slot + 1)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -115,7 +116,7 @@ class RocketLinearModel:
 
 
 # What the nominal flight leaves out: wind, gusts and motor misalignment; and it flies on past a tumble.
-_NOMINAL_CHANGES = {"environment": {"wind_speed_m_s": 0.0, "gust_sd_m_s": 0.0},
+_NOMINAL_CHANGES: dict[str, dict[str, Any]] = {"environment": {"wind_speed_m_s": 0.0, "gust_sd_m_s": 0.0},
                     "actuator": {"misalignment_rad": 0.0}, "simulation": {"stop_on_tumble": False}}
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from rocket_env.config import Rocket
 from rocket_env.physics.model import RocketModel, build_model
 from rocket_env.physics.params import P_GUST_PERIOD, P_NRED, P_WIND
-from rocket_env.sim.controller import Controller, TrueState
+from rocket_env.sim.controller import TrueState, TrueStateController
 from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, advance_parallel, advance_serial
 from rocket_env.sim.state import (
     EVENT_NAMES,
@@ -111,7 +111,7 @@ def draw_gusts(rng: np.random.Generator, n: int, duration_s: float, period_s: fl
 
 def simulate(
     rocket_or_model: Rocket | RocketModel,
-    controller: Controller | Callable[[TrueState], np.ndarray] | None = None,
+    controller: TrueStateController | Callable[[TrueState], np.ndarray] | None = None,
     n: int = 1,
     rng: np.random.Generator | None = None,
     params: dict[str, np.ndarray | float] | None = None,

@@ -134,7 +134,11 @@ class SitlController:
         st[S_X], st[S_VX], st[S_VZ], st[S_TH], st[S_Q] = x, obs.vx_m_s[0], obs.vz_m_s[0], th, obs.q_rad_s[0]
         st[S_SPOS] = float(obs.actuator_rad[0]) * self.nred if self.p[P_MODE] != MODE_NONE else 0.0
         st[S_ONPAD], st[S_ONRAIL] = float(self.on_pad), float(self.on_rail)
-        nz = self.noise_rng.standard_normal(5) if self.noise.has_noise else np.zeros(5)
+        if self.noise.has_noise:
+            assert self.noise_rng is not None  # __init__ requires a Generator when the noise is on
+            nz = self.noise_rng.standard_normal(5)
+        else:
+            nz = np.zeros(5)
         h = np.empty(4)
         m = self.model
         sense(st, self.p, self.gust, float(obs.t_s), nz[:4], self.sd, 0.0, m.components, m.fins, m.pitch_damping,
@@ -153,6 +157,7 @@ class SitlController:
                 self.t0_wall = now - t
             deadline = self.t0_wall + t
             self.max_lag_s = max(self.max_lag_s, now - deadline)
+            assert isinstance(self.link, LineProgram)  # __init__ allows realtime for line programs only
             servo_rad, chute = self.link.serve_until(deadline, tick, t, self.latest)
             sample, wind = self.sample(obs)
             self.latest = sample
@@ -283,6 +288,7 @@ def run_sitl(
     link = _as_link(program, timeout_s, startup_timeout_s)
     record = SitlRecord()
     ctl: SitlController | None = None
+    flight: Flight | None = None
     flown: Rocket = base
     period = base.simulation.controller_dt_s
     try:
@@ -295,12 +301,13 @@ def run_sitl(
             duration = flown.simulation.duration_s if duration_s is None else float(duration_s)
             p = model.batch_params(1, **(params or {}))
             sd = flown.environment.gust_sd_m_s
-            if sd > 0.0 and rng is None:
-                raise ValueError("SITL: gusts are on (gust SD > 0), so pass rng=np.random.default_rng(seed)")
             replay_rng = copy.deepcopy(rng)
-            # the gusts simulate() will draw, drawn from a copy of the same Generator state
-            gusts = (draw_gusts(copy.deepcopy(rng), 1, duration, float(p[0, P_GUST_PERIOD]), sd)[0] if sd > 0.0
-                     else np.zeros(1))
+            gusts = np.zeros(1)
+            if sd > 0.0:
+                if rng is None:
+                    raise ValueError("SITL: gusts are on (gust SD > 0), so pass rng=np.random.default_rng(seed)")
+                # the gusts simulate() will draw, drawn from a copy of the same Generator state
+                gusts = draw_gusts(copy.deepcopy(rng), 1, duration, float(p[0, P_GUST_PERIOD]), sd)[0]
             ctl = SitlController(link, model, p[0], gusts, noise, noise_rng, mode)
             stop = "duration"
             try:

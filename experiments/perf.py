@@ -20,7 +20,7 @@ def _kernel_rate(n: int, parallel: bool, n_sub: int, reps: int, t_start_s: float
     from rocket_env.config import load_rocket
     from rocket_env.physics.model import build_model
     from rocket_env.physics.params import P_WIND
-    from rocket_env.sim.kernel import advance_parallel, advance_serial
+    from rocket_env.sim.kernel import SimRows, StepOptions, advance_parallel, advance_serial
     from rocket_env.sim.state import N_EVENTS, N_LOG, initial_states
 
     model = build_model(load_rocket(None))
@@ -29,16 +29,13 @@ def _kernel_rate(n: int, parallel: bool, n_sub: int, reps: int, t_start_s: float
     kernel = advance_parallel if parallel else advance_serial
     dt = model.rocket.simulation.physics_dt_s
     step0 = int(round(t_start_s / dt))
-    args = (model.components, model.fins, model.pitch_damping, model.motor_t, model.motor_f, model.motor_impulse,
-            model.cd_mach)
+    opts = StepOptions(dt_s=float(dt), integrator=0, stop_on_tumble=False, stop_at_apogee=False)
     best = float("inf")
     for _ in range(reps + 1):  # the first pass warms the caches
-        st = initial_states(p)
-        ev = np.full((n, N_EVENTS), -1.0)
-        log = np.zeros((n, N_LOG))
+        rows = SimRows(states=initial_states(p), params=p, gusts=gusts, cmds=np.zeros(n), winds=p[:, P_WIND].copy(),
+                       events=np.full((n, N_EVENTS), -1.0), log=np.zeros((n, N_LOG)))
         t0 = time.perf_counter()
-        kernel(st, p, gusts, np.zeros(n), step0, n_sub, dt, 0, p[:, P_WIND].copy(), *args, ev, log, False, False,
-               False)
+        kernel(tuple(rows), step0, n_sub, False, tuple(opts), tuple(model.tables))  # as simulate() passes them
         best = min(best, time.perf_counter() - t0)
     return n * n_sub / best
 

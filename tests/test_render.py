@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from rocket_env import render
 from rocket_env.config import load_rocket
+from rocket_env.envs import drawing as render
 from rocket_env.envs.drawing import (
     ROCKET_FRACTION,
     FrameState,
@@ -379,7 +379,7 @@ def test_human_viewer_rejects_bad_fps(fps):
 
 
 def test_import_does_not_pull_in_pyplot():
-    code = "import sys, rocket_env.render; sys.exit('matplotlib.pyplot' in sys.modules)"
+    code = "import sys, rocket_env.envs.drawing; sys.exit('matplotlib.pyplot' in sys.modules)"
     import subprocess
 
     assert subprocess.run([sys.executable, "-c", code], env={**os.environ, "MPLBACKEND": "Agg"}).returncode == 0

@@ -60,8 +60,7 @@ def test_in_flight_the_truth_is_the_env_cores_sense_and_thrust_reads_positive(mo
     m = model
     h = np.empty(4)
     for i in range(2):
-        sense(st[i], p[i], gusts[i], 1.0, np.zeros(4), np.zeros(4), 0.0, m.components, m.fins, m.pitch_damping,
-               m.motor_t, m.motor_f, m.motor_impulse, m.cd_mach, h)
+        sense(st[i], p[i], gusts[i], 1.0, np.zeros(4), np.zeros(4), 0.0, m.tables, h)
         assert r["gyro_rad_s"][i] == h[1] == st[i, S_Q]
         assert r["accel_x_g"][i] == pytest.approx(h[2], abs=1e-12)
         assert r["accel_z_g"][i] == pytest.approx(h[3], abs=1e-12)

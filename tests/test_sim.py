@@ -99,7 +99,8 @@ def test_nose_slope_is_2_per_rad_and_cylinder_adds_only_body_lift():
 
     def cn(components, alpha):
         u, w = 30.0 * math.cos(alpha), 30.0 * math.sin(alpha)
-        return aerodynamics(u, w, 0.0, 0.0, 0.55, 0.1, 1.2, 1.8e-5, p, components, no_fins, model.cd_mach)[0]
+        tables = model.tables._replace(components=components, fins=no_fins)
+        return aerodynamics(u, w, 0.0, 0.0, 0.55, 0.1, 1.2, 1.8e-5, p, tables).cn
 
     a = 1e-4
     assert -cn(nose_only, a) / a == pytest.approx(2.0, rel=1e-3)

@@ -11,6 +11,7 @@ three are the same numbers.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -19,9 +20,17 @@ from rocket_env.envs.cost import N_COST, failure_cost, stage_cost
 from rocket_env.envs.task import Task, draw_episode, gust_samples
 from rocket_env.flight_computer.estimators import N_EST_STATE, estimator_init, estimator_rate, estimator_step
 from rocket_env.physics.constants import G0
-from rocket_env.physics.dynamics import forces, motor_state
+from rocket_env.physics.dynamics import motor_state
 from rocket_env.physics.params import P_DMAX, P_G, P_IGN_DELAY, P_RAIL_ANGLE, P_WIND
-from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, actuator_angle, advance_rocket, wind_at
+from rocket_env.physics.tables import AeroTables
+from rocket_env.sim.kernel import (
+    PARALLEL_MIN_BATCH,
+    StepOptions,
+    actuator_angle,
+    advance_rocket,
+    state_forces,
+    wind_at,
+)
 from rocket_env.sim.state import (
     E_APOGEE,
     E_CRASH,
@@ -31,14 +40,11 @@ from rocket_env.sim.state import (
     N_EVENTS,
     N_STATE,
     S_ACTIVE,
-    S_ONPAD,
-    S_ONRAIL,
     S_Q,
     S_TH,
     S_VX,
     S_VZ,
     S_X,
-    S_Z,
     initial_states,
 )
 
@@ -76,9 +82,45 @@ OUT_NAMES = ("cost_attitude", "cost_rate", "cost_actuator", "cost_actuator_rate"
                                                                      N_COST + 4, N_COST + 5, N_COST + 6, N_COST + 7)
 N_OUT = len(OUT_NAMES)
 
-# --- scalar settings passed to the kernel -----------------------------------------------------------
-(CF_DT, CF_NSUB, CF_CDT, CF_INTEG, CF_APOGEE, CF_EST) = range(6)
-N_CF = 6
+
+
+# --- the bundles the compiled step takes -----------------------------------------------------------
+class EnvOptions(NamedTuple):
+    """How the env core steps an episode: fixed for the batch."""
+
+    dt_s: float  # physics step
+    substeps: int  # physics steps per flight-computer period
+    controller_dt_s: float  # flight-computer period
+    integrator: int  # INTEGRATORS: 0 RK4, 1 the seed's scheme
+    stop_at_apogee: bool  # the episode ends at apogee
+    estimator: int  # attitude estimator kind (0: the true attitude + noise)
+
+
+class EnvRows(NamedTuple):
+    """The per-row arrays of a :class:`RocketBatch` (N rows each); the kernels update them in place."""
+
+    states: np.ndarray  # (N, N_STATE) simulator state rows
+    params: np.ndarray  # (N, N_PARAMS) this episode's parameter rows
+    gusts: np.ndarray  # (N, K) gust sequences (m/s)
+    events: np.ndarray  # (N, N_EVENTS) event times (s), -1 until they happen
+    ep: np.ndarray  # (N, N_EP) episode bookkeeping (EP_*)
+    noise: np.ndarray  # (N, T, 4) standard-normal sensor draws per tick
+    hist: np.ndarray  # (N, latency + 1, 4) ring of sensor samples (the latency)
+    est: np.ndarray  # (N, N_EST_STATE) attitude-estimator states
+    obs: np.ndarray  # (N, OBS_DIM) float64 observations
+    out: np.ndarray  # (N, N_OUT) cost components and the true state
+
+
+class EnvConstants(NamedTuple):
+    """What the step reads and never writes, shared by every row."""
+
+    p_nom: np.ndarray  # (N_PARAMS,) the nominal parameter row (what the flight computer knows)
+    noise_sd: np.ndarray  # (4,) sensor noise SDs: attitude rad, gyro rad/s, accel x g, accel z g
+    est_params: np.ndarray  # the attitude estimator's parameters
+    cost_weights: np.ndarray  # the cost weights (rocket_env.envs.cost)
+    max_thrust_n: float  # peak of the nominal thrust curve
+    obs_low: np.ndarray  # (OBS_DIM,) observation clip bounds
+    obs_high: np.ndarray
 
 
 @njit(cache=True)
@@ -92,33 +134,34 @@ def setpoint_at(kind: float, value: float, t0: float, t: float) -> tuple[float, 
 
 
 @njit(cache=True)
-def sense(st, p, gust, t, nz, sd, bias, comps, fins, mq, mt, mf, mi, cdm, h):
+def sense(st, p, gust, t, nz, sd, bias, tables, h):
     """The flight computer's sample at time t into h: (attitude rad, gyro rad/s, accel x g, accel z g).
 
     Accelerometer: specific force (a - g_B)/g0 on the body axes (S0-SITL-1); both saturate at
-    their full scale. The attitude is the true angle plus white noise until the estimators of
-    issue 8 replace it."""
-    act = actuator_angle(st, p)
-    w_total = wind_at(t, p, gust, p[P_WIND])
-    r = forces(t, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, w_total, st[S_ONPAD] > 0.0,
-               st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
+    their full scale. The attitude is the true angle plus white noise (the estimators, when a
+    task sets one, work from the gyro and accelerometer instead)."""
+    r = state_forces(t, st, p, wind_at(t, p, gust, p[P_WIND]), tables)
     g = p[P_G]
     c = math.cos(st[S_TH])
     s = math.sin(st[S_TH])
     h[0] = st[S_TH] + sd[0] * nz[0]
     h[1] = min(max(st[S_Q] + bias + sd[1] * nz[1], -GYRO_FULL_SCALE_RAD_S), GYRO_FULL_SCALE_RAD_S)
-    h[2] = min(max((r[3] + g * c) / G0 + sd[2] * nz[2], -ACCEL_FULL_SCALE_G), ACCEL_FULL_SCALE_G)
-    h[3] = min(max((r[4] + g * s) / G0 + sd[3] * nz[3], -ACCEL_FULL_SCALE_G), ACCEL_FULL_SCALE_G)
+    h[2] = min(max((r.a_xb_m_s2 + g * c) / G0 + sd[2] * nz[2], -ACCEL_FULL_SCALE_G), ACCEL_FULL_SCALE_G)
+    h[3] = min(max((r.a_zb_m_s2 + g * s) / G0 + sd[3] * nz[3], -ACCEL_FULL_SCALE_G), ACCEL_FULL_SCALE_G)
 
 
 @njit(cache=True)
-def _observe(st, p, p_nom, gust, ep, noise, sd, hist, est, est_p, tick, first, cf, comps, fins, mq, mt, mf, mi, cdm,
-             max_thrust, lo, hi, obs, h):
-    """Sensor sample of tick ``tick``, latency ring, the attitude estimator (when one is set: it
-    sees only the delayed gyro and accelerometer samples), error integral and the observation row."""
-    t = tick * cf[CF_NSUB] * cf[CF_DT]
+def _observe(rows: EnvRows, i: int, tick: int, first: bool, opts: EnvOptions, consts: EnvConstants,
+             tables: AeroTables, h: np.ndarray) -> None:
+    """Sensor sample of row ``i`` at tick ``tick``, latency ring, the attitude estimator (when one
+    is set: it sees only the delayed gyro and accelerometer samples), error integral and the
+    observation row. ``h`` (4,) is scratch."""
+    st, ep, noise, hist, est, obs = rows.states[i], rows.ep[i], rows.noise[i], rows.hist[i], rows.est[i], rows.obs[i]
+    p_nom, est_p, lo, hi = consts.p_nom, consts.est_params, consts.obs_low, consts.obs_high
+    cdt = opts.controller_dt_s
+    t = tick * opts.substeps * opts.dt_s
     k = min(tick, noise.shape[0] - 1)
-    sense(st, p, gust, t, noise[k], sd, ep[EP_BIAS], comps, fins, mq, mt, mf, mi, cdm, h)
+    sense(st, rows.params[i], rows.gusts[i], t, noise[k], consts.noise_sd, ep[EP_BIAS], tables, h)
     n_ring = hist.shape[0]
     if first:
         for j in range(n_ring):
@@ -128,7 +171,7 @@ def _observe(st, p, p_nom, gust, ep, noise, sd, hist, est, est_p, tick, first, c
         for c in range(4):
             hist[tick % n_ring, c] = h[c]
     m = hist[(tick + 1) % n_ring]  # the sample of tick - latency (the reset sample before that)
-    kind = int(cf[CF_EST])
+    kind = opts.estimator
     if kind == 0:  # the true attitude (+ noise) and the raw gyro
         theta_fc, rate_fc = m[0], m[1]
     else:
@@ -136,17 +179,17 @@ def _observe(st, p, p_nom, gust, ep, noise, sd, hist, est, est_p, tick, first, c
             estimator_init(kind, est, est_p, p_nom[P_RAIL_ANGLE], m[1], m[2], m[3])
             theta_fc = est[0]
         else:
-            theta_fc = estimator_step(kind, est, est_p, m[1], m[2], m[3], cf[CF_CDT])
+            theta_fc = estimator_step(kind, est, est_p, m[1], m[2], m[3], cdt)
         rate_fc = estimator_rate(kind, est, m[1])
     sp, sp_rate = setpoint_at(ep[EP_SPK], ep[EP_SPV], ep[EP_SPT], t)
     e = sp - theta_fc
     if first:
         ep[EP_INT] = 0.0
     else:
-        ep[EP_INT] = min(max(ep[EP_INT] + 0.5 * (ep[EP_EPREV] + e) * cf[CF_CDT], -ERROR_INTEGRAL_LIMIT),
+        ep[EP_INT] = min(max(ep[EP_INT] + 0.5 * (ep[EP_EPREV] + e) * cdt, -ERROR_INTEGRAL_LIMIT),
                          ERROR_INTEGRAL_LIMIT)
     ep[EP_EPREV] = e
-    thrust_nom, _ = motor_state(t, p_nom, mt, mf, mi)
+    thrust_nom, _ = motor_state(t, p_nom, tables)
     obs[O_ERR] = e
     obs[O_GYRO] = rate_fc
     obs[O_SP] = sp
@@ -154,7 +197,7 @@ def _observe(st, p, p_nom, gust, ep, noise, sd, hist, est, est_p, tick, first, c
     obs[O_INT] = ep[EP_INT]
     obs[O_LAST] = ep[EP_LAST]
     obs[O_TIME] = t - p_nom[P_IGN_DELAY]
-    obs[O_THRUST] = thrust_nom / max_thrust
+    obs[O_THRUST] = thrust_nom / consts.max_thrust_n
     obs[O_AX] = m[2]
     obs[O_AZ] = m[3]
     for j in range(obs.shape[0]):
@@ -162,43 +205,46 @@ def _observe(st, p, p_nom, gust, ep, noise, sd, hist, est, est_p, tick, first, c
 
 
 @njit(cache=True)
-def _step_row(st, p, p_nom, gust, ev, ep, noise, sd, hist, est, est_p, a, obs, out, cf, w, comps, fins, mq, mt, mf, mi,
-              cdm, max_thrust, lo, hi, y, prev, h):
-    """One flight-computer period of one rocket (see the module docstring)."""
+def _step_row(rows: EnvRows, i: int, a: float, opts: EnvOptions, consts: EnvConstants, tables: AeroTables,
+              y: np.ndarray, prev: np.ndarray, h: np.ndarray) -> None:
+    """One flight-computer period of row ``i`` under action ``a`` (see the module docstring); the
+    body of both step kernels. ``y`` (6,), ``prev`` (3,) and ``h`` (4,) are scratch."""
+    st, p, gust, ev, ep, out = rows.states[i], rows.params[i], rows.gusts[i], rows.events[i], rows.ep[i], rows.out[i]
+    w = consts.cost_weights
+    cdt = opts.controller_dt_s
     if ep[EP_DONE] > 0.0:
         return
     a = min(max(a, -1.0), 1.0)
     a_prev = ep[EP_LAST]
     tick = int(ep[EP_TICK])
-    n_sub = int(cf[CF_NSUB])
+    n_sub = opts.substeps
     if st[S_ACTIVE] > 0.0:
-        advance_rocket(st, p, gust, a * p[P_DMAX], tick * n_sub, n_sub, cf[CF_DT], int(cf[CF_INTEG]), p[P_WIND],
-                        comps, fins, mq, mt, mf, mi, cdm, ev, y, prev, True, cf[CF_APOGEE] > 0.0)
+        step_opts = StepOptions(opts.dt_s, opts.integrator, True, opts.stop_at_apogee)
+        advance_rocket(st, p, gust, ev, a * p[P_DMAX], p[P_WIND], tick * n_sub, n_sub, step_opts, tables, y, prev)
     tick += 1
     ep[EP_TICK] = tick
     ep[EP_LAST] = a
-    t = tick * n_sub * cf[CF_DT]
+    t = tick * n_sub * opts.dt_s
     sp, _ = setpoint_at(ep[EP_SPK], ep[EP_SPV], ep[EP_SPT], t)
-    total = stage_cost(sp - st[S_TH], st[S_Q], a, a_prev, cf[CF_CDT], w, out)
+    total = stage_cost(sp - st[S_TH], st[S_Q], a, a_prev, cdt, w, out)
     failed = ev[E_TUMBLE] >= 0.0 or ev[E_CRASH] >= 0.0 or ev[E_NONFINITE] >= 0.0
     limit = ep[EP_LIMIT]
     out[N_COST - 1] = 0.0
     if failed:
-        out[N_COST - 1] = failure_cost((limit - tick) * cf[CF_CDT], limit * cf[CF_CDT], w)
+        out[N_COST - 1] = failure_cost((limit - tick) * cdt, limit * cdt, w)
         total += out[N_COST - 1]
     out[OUT_COST] = total
     ep[EP_COST] += total
     for j in range(N_COST):
         ep[EP_SUM0 + j] += out[j]
-    terminated = failed or (cf[CF_APOGEE] > 0.0 and ev[E_APOGEE] >= 0.0)
+    terminated = failed or (opts.stop_at_apogee and ev[E_APOGEE] >= 0.0)
     truncated = (not terminated) and tick >= limit
     ep[EP_FAILED] = 1.0 if failed else 0.0
     ep[EP_TERM] = 1.0 if terminated else 0.0
     ep[EP_TRUNC] = 1.0 if truncated else 0.0
     if terminated or truncated:
         ep[EP_DONE] = 1.0
-    _observe(st, p, p_nom, gust, ep, noise, sd, hist, est, est_p, tick, False, cf, comps, fins, mq, mt, mf, mi, cdm,
-             max_thrust, lo, hi, obs, h)
+    _observe(rows, i, tick, False, opts, consts, tables, h)
     _true_state(st, p, gust, t, sp, out)
 
 
@@ -214,41 +260,46 @@ def _true_state(st, p, gust, t, sp, out):
 
 
 @njit(cache=True)
-def step_serial(states, params, p_nom, gusts, events, ep, noise, sd, hist, est, est_p, actions, obs, out, cf, w, comps,
-                fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi):
-    """Step every row on one thread."""
+def step_serial(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, consts: EnvConstants,
+                tables: AeroTables) -> None:
+    """Step every row by one flight-computer period under ``actions`` (N,), on one thread.
+
+    Each bundle may also be given as the plain tuple of its fields, as :class:`RocketBatch` passes
+    them: numba types a plain tuple argument faster than a NamedTuple, on every step."""
+    rows, opts, consts, tables = EnvRows(*rows), EnvOptions(*opts), EnvConstants(*consts), AeroTables(*tables)
     y = np.empty(6)
     prev = np.empty(3)
     h = np.empty(4)
-    for i in range(states.shape[0]):
-        _step_row(states[i], params[i], p_nom, gusts[i], events[i], ep[i], noise[i], sd, hist[i], est[i], est_p,
-                  actions[i], obs[i], out[i], cf, w, comps, fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi, y, prev, h)
+    for i in range(rows.states.shape[0]):
+        _step_row(rows, i, actions[i], opts, consts, tables, y, prev, h)
 
 
 @njit(cache=True, parallel=True)
-def step_parallel(states, params, p_nom, gusts, events, ep, noise, sd, hist, est, est_p, actions, obs, out, cf, w,
-                  comps, fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi):
+def step_parallel(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, consts: EnvConstants,
+                  tables: AeroTables) -> None:
     """As :func:`step_serial`, rows shared over all cores."""
-    for i in prange(states.shape[0]):
+    rows, opts, consts, tables = EnvRows(*rows), EnvOptions(*opts), EnvConstants(*consts), AeroTables(*tables)
+    for i in prange(rows.states.shape[0]):
         y = np.empty(6)
         prev = np.empty(3)
         h = np.empty(4)
-        _step_row(states[i], params[i], p_nom, gusts[i], events[i], ep[i], noise[i], sd, hist[i], est[i], est_p,
-                  actions[i], obs[i], out[i], cf, w, comps, fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi, y, prev, h)
+        _step_row(rows, i, actions[i], opts, consts, tables, y, prev, h)
 
 
 @njit(cache=True)
-def reset_rows_kernel(rows, states, params, p_nom, gusts, ep, noise, sd, hist, est, est_p, obs, out, cf, comps, fins,
-                      mq, mt, mf, mi, cdm, max_thrust, lo, hi):
-    """Initial sensor sample and observation of the rows just reset."""
+def reset_rows_kernel(reset: np.ndarray, rows: EnvRows, opts: EnvOptions, consts: EnvConstants,
+                      tables: AeroTables) -> None:
+    """Initial sensor sample and observation of the rows ``reset`` (indices) just reset (bundles as
+    for :func:`step_serial`)."""
+    rows, opts, consts, tables = EnvRows(*rows), EnvOptions(*opts), EnvConstants(*consts), AeroTables(*tables)
     h = np.empty(4)
-    for i in rows:
-        _observe(states[i], params[i], p_nom, gusts[i], ep[i], noise[i], sd, hist[i], est[i], est_p, 0, True, cf, comps,
-                 fins, mq, mt, mf, mi, cdm, max_thrust, lo, hi, obs[i], h)
-        sp, _ = setpoint_at(ep[i, EP_SPK], ep[i, EP_SPV], ep[i, EP_SPT], 0.0)
+    for i in reset:
+        _observe(rows, i, 0, True, opts, consts, tables, h)
+        ep = rows.ep[i]
+        sp, _ = setpoint_at(ep[EP_SPK], ep[EP_SPV], ep[EP_SPT], 0.0)
         for j in range(N_COST + 1):
-            out[i, j] = 0.0
-        _true_state(states[i], params[i], gusts[i], 0.0, sp, out[i])
+            rows.out[i, j] = 0.0
+        _true_state(rows.states[i], rows.params[i], rows.gusts[i], 0.0, sp, rows.out[i])
 
 
 def observation_bounds(task: Task) -> tuple[np.ndarray, np.ndarray]:
@@ -284,12 +335,11 @@ class RocketBatch:
         self.max_thrust_n = float(np.max(model.motor_f)) * task.rocket.motor.thrust_scale
         if not self.max_thrust_n > 0.0:
             raise ValueError(f"motor {task.rocket.motor.motor.name!r} has no positive thrust")
-        self.cf = np.zeros(N_CF)
-        self.cf[CF_DT] = sim.physics_dt_s
-        self.cf[CF_NSUB] = sim.substeps
-        self.cf[CF_CDT] = sim.controller_dt_s
-        self.cf[CF_INTEG] = INTEGRATORS[sim.integrator]
-        self.cf[CF_APOGEE] = 1.0 if task.episode_end == "apogee" else 0.0
+        self.opts = EnvOptions(
+            dt_s=float(sim.physics_dt_s), substeps=int(sim.substeps), controller_dt_s=float(sim.controller_dt_s),
+            integrator=INTEGRATORS[sim.integrator], stop_at_apogee=task.episode_end == "apogee",
+            estimator=int(task.estimator),
+        )
         self.w = task.cost_weights.as_array()
         self.sd = task.noise_sd
         self.low, self.high = observation_bounds(task)
@@ -302,7 +352,6 @@ class RocketBatch:
         self.ep[:, EP_DONE] = 1.0  # nothing to step before the first reset
         self.noise = np.zeros((n, n_noise, 4))
         self.hist = np.zeros((n, task.sensor_latency_steps + 1, 4))
-        self.cf[CF_EST] = task.estimator
         self.est = np.zeros((n, N_EST_STATE))
         self.est_p = np.ascontiguousarray(task.estimator_params, dtype=np.float64)
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
@@ -310,8 +359,21 @@ class RocketBatch:
         self.out = np.zeros((n, N_OUT))
         parallel = self.n >= PARALLEL_MIN_BATCH if parallel is None else parallel
         self._kernel = step_parallel if parallel else step_serial
-        m = model
-        self._tables = (m.components, m.fins, m.pitch_damping, m.motor_t, m.motor_f, m.motor_impulse, m.cd_mach)
+        self.consts = EnvConstants(
+            p_nom=self.p_nom, noise_sd=self.sd, est_params=self.est_p, cost_weights=self.w,
+            max_thrust_n=self.max_thrust_n, obs_low=self.low, obs_high=self.high,
+        )
+        self._bundle()
+
+    def _bundle(self) -> None:
+        """The kernels' bundles as plain tuples (faster to pass, see :func:`step_serial`); rebuilt by
+        :meth:`_fit` when a per-row array is replaced."""
+        rows = EnvRows(
+            states=self.states, params=self.params, gusts=self.gusts, events=self.events, ep=self.ep,
+            noise=self.noise, hist=self.hist, est=self.est, obs=self.obs64, out=self.out,
+        )
+        self._rows, self._opts, self._consts = tuple(rows), tuple(self.opts), tuple(self.consts)
+        self._tables = tuple(self.model.tables)
 
     # -- rows -------------------------------------------------------------------------------------
     def reset_rows(self, rows: np.ndarray | list[int], rngs: list[np.random.Generator],
@@ -338,9 +400,7 @@ class RocketBatch:
             ep[EP_LIMIT] = task.episode_ticks
             ep[EP_SPK], ep[EP_SPV], ep[EP_SPT] = d.setpoint
             ep[EP_BIAS] = d.gyro_bias_rad_s
-        reset_rows_kernel(rows, self.states, self.params, self.p_nom, self.gusts, self.ep, self.noise, self.sd,
-                          self.hist, self.est, self.est_p, self.obs64, self.out, self.cf, *self._tables,
-                          self.max_thrust_n, self.low, self.high)
+        reset_rows_kernel(rows, self._rows, self._opts, self._consts, self._tables)
         self.obs[rows] = self.obs64[rows]
 
     def _fit(self, name: str, length: int) -> None:
@@ -349,6 +409,7 @@ class RocketBatch:
         if arr.shape[1] < length:
             pad = [(0, 0), (0, length - arr.shape[1])] + [(0, 0)] * (arr.ndim - 2)
             setattr(self, name, np.pad(arr, pad, mode="edge"))
+            self._bundle()
 
     def step(self, actions: np.ndarray) -> None:
         """Advance every row that is not done by one flight-computer period under ``actions`` (N,)
@@ -358,9 +419,7 @@ class RocketBatch:
 
     def step_rows(self, actions: np.ndarray) -> None:
         """:meth:`step` without refreshing the float32 ``obs`` (``obs64`` holds the result)."""
-        self._kernel(self.states, self.params, self.p_nom, self.gusts, self.events, self.ep, self.noise, self.sd,
-                     self.hist, self.est, self.est_p, actions, self.obs64, self.out, self.cf, self.w, *self._tables,
-                     self.max_thrust_n, self.low, self.high)
+        self._kernel(self._rows, actions, self._opts, self._consts, self._tables)
 
     # -- views ------------------------------------------------------------------------------------
     @property

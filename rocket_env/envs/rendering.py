@@ -14,25 +14,21 @@ from typing import Any
 
 import numpy as np
 
-from rocket_env.envs.core import CF_DT, CF_NSUB, EP_TICK, OBS_NAMES, OUT_SP, RocketBatch
+from rocket_env.envs.core import EP_TICK, OBS_NAMES, OUT_SP, RocketBatch
 from rocket_env.envs.drawing import FrameState, HumanViewer, draw_frame, rocket_outline, write_video
-from rocket_env.physics.dynamics import forces
 from rocket_env.physics.params import MODE_FIN, P_AREF, P_MISALIGN, P_MODE, P_WIND, P_XT
-from rocket_env.sim.kernel import actuator_angle, wind_at
-from rocket_env.sim.state import S_ONPAD, S_ONRAIL, S_Q, S_TH, S_VX, S_VZ, S_X, S_Z
+from rocket_env.sim.kernel import actuator_angle, state_forces, wind_at
+from rocket_env.sim.state import S_TH, S_VX, S_VZ, S_X
 
 
 def frame_state(batch: RocketBatch, i: int) -> FrameState:
     """What the renderer draws for row ``i`` of the batch, at the row's current time."""
     st, p = batch.states[i], batch.params[i]
-    t = batch.ep[i, EP_TICK] * batch.cf[CF_NSUB] * batch.cf[CF_DT]
+    t = batch.ep[i, EP_TICK] * batch.opts.substeps * batch.opts.dt_s
     act = float(actuator_angle(st, p))
     wind = float(wind_at(t, p, batch.gusts[i], p[P_WIND]))
-    m = batch.model
-    r = forces(t, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, wind, st[S_ONPAD] > 0.0,
-               st[S_ONRAIL] > 0.0, p, m.components, m.fins, m.pitch_damping, m.motor_t, m.motor_f, m.motor_impulse,
-               m.cd_mach)
-    cn, x_cp, alpha, thrust, x_cg, qdyn = r[5], r[8], r[9], r[10], r[13], r[15]
+    r = state_forces(t, st, p, wind, batch.model.tables)
+    cn, x_cp, alpha, thrust, x_cg, qdyn = r.cn, r.x_cp_m, r.alpha_rad, r.thrust_n, r.x_cg_m, r.q_dyn_pa
     delta_thrust = p[P_MISALIGN] + (0.0 if p[P_MODE] == MODE_FIN else act)
     f_aero = qdyn * p[P_AREF] * cn
     f_tvc = thrust * math.sin(delta_thrust)

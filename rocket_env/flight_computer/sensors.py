@@ -43,11 +43,10 @@ import numpy as np
 from numba import njit
 
 from rocket_env.physics.constants import G0
-from rocket_env.physics.dynamics import forces
 from rocket_env.physics.model import RocketModel
 from rocket_env.physics.params import P_G, P_WIND
-from rocket_env.sim.kernel import actuator_angle, wind_at
-from rocket_env.sim.state import S_ONPAD, S_ONRAIL, S_Q, S_TH, S_VX, S_VZ, S_X, S_Z
+from rocket_env.sim.kernel import state_forces, wind_at
+from rocket_env.sim.state import S_Q, S_TH, S_VX, S_VZ, S_X, S_Z
 
 _DEG = math.pi / 180.0
 
@@ -151,22 +150,19 @@ def sensor_spec(name: str | SensorSpec) -> SensorSpec:
 
 # --- truth ---------------------------------------------------------------------------------------
 @njit(cache=True)
-def true_specific_force(t_s, states, params, gusts, comps, fins, mq, mt, mf, mi, cdm, out):
+def true_specific_force(t_s, states, params, gusts, tables, out):
     """True specific force (a - g) / g0 on body (x, z) of each row into ``out`` (N, 2), in g.
 
-    The same computation as the env core's ``sense``: body accelerations r[3], r[4] of
-    :func:`forces` (gravity included, zero on the pad while thrust < weight) plus the gravity
-    components g cos(theta), g sin(theta)."""
+    The same computation as the env core's ``sense``: the body accelerations of
+    :func:`rocket_env.sim.kernel.state_forces` (gravity included, zero on the pad while thrust <
+    weight) plus the gravity components g cos(theta), g sin(theta)."""
     for i in range(states.shape[0]):
         st = states[i]
         p = params[i]
-        act = actuator_angle(st, p)
-        w_total = wind_at(t_s, p, gusts[i], p[P_WIND])
-        r = forces(t_s, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, w_total, st[S_ONPAD] > 0.0,
-                   st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
+        r = state_forces(t_s, st, p, wind_at(t_s, p, gusts[i], p[P_WIND]), tables)
         g = p[P_G]
-        out[i, 0] = (r[3] + g * math.cos(st[S_TH])) / G0
-        out[i, 1] = (r[4] + g * math.sin(st[S_TH])) / G0
+        out[i, 0] = (r.a_xb_m_s2 + g * math.cos(st[S_TH])) / G0
+        out[i, 1] = (r.a_zb_m_s2 + g * math.sin(st[S_TH])) / G0
 
 
 def specific_force_from_acceleration(theta_rad, ax_global_m_s2, az_global_m_s2, gravity_m_s2: float = G0):
@@ -249,9 +245,7 @@ class Sensors:
             raise ValueError(f"Sensors.sample: states {states.shape}, params {params.shape}, gusts {gusts.shape}; "
                              f"expected {self.n} rows each (reset(n, rng) first)")
         f = np.empty((self.n, 2))
-        m = model
-        true_specific_force(float(t_s), states, params, gusts, m.components, m.fins, m.pitch_damping, m.motor_t,
-                            m.motor_f, m.motor_impulse, m.cd_mach, f)
+        true_specific_force(float(t_s), states, params, gusts, model.tables, f)
         return self.measure(t_s, states[:, S_Q], f[:, 0], f[:, 1], states[:, S_X], states[:, S_Z],
                             states[:, S_VX], states[:, S_VZ])
 

@@ -141,17 +141,16 @@ def operating_point(rocket: Rocket, t_s: float, model: RocketModel | None = None
 
 
 def _pitch_rhs(model: RocketModel, p: np.ndarray, op: OperatingPoint, u_m_s: float):
-    tables = (model.components, model.fins, model.pitch_damping, model.motor_t, model.motor_f, model.motor_impulse,
-              model.cd_mach)
+    tables = model.tables
 
     def f(x: np.ndarray, delta: float) -> np.ndarray:
         theta, q, w = x[0], x[1], x[2]
         c, s = math.cos(theta), math.sin(theta)
         vx = c * u_m_s + s * w  # body (u, w) to global (X up, Z downrange), calm air
         vz = -s * u_m_s + c * w
-        r = forces(op.t_s, op.altitude_m, 0.0, vx, vz, theta, q, delta, 0.0, False, False, p, *tables)
+        r = forces(op.t_s, op.altitude_m, 0.0, vx, vz, theta, q, delta, 0.0, False, False, p, tables)
         # body-frame velocity derivative: w' = a_zb + Q u (the frame rotates with the rocket)
-        return np.array([q, r[2], r[4] + q * u_m_s])
+        return np.array([q, r.q_dot_rad_s2, r.a_zb_m_s2 + q * u_m_s])
 
     return f
 
@@ -229,7 +228,7 @@ def tilt_response(rocket: Rocket, t_s: float, dtheta_rad: float = 0.005, horizon
     differences in theta and Q, with the linear model's prediction Ad^k dx0 beside them."""
     from rocket_env.flight_computer.controllers import SeedPID
     from rocket_env.sim import simulate
-    from rocket_env.sim.kernel import advance_serial
+    from rocket_env.sim.kernel import SimRows, StepOptions, advance_serial
     from rocket_env.sim.state import INTEGRATORS, N_EVENTS, N_LOG, S_TH
 
     nom = nominal_rocket(rocket)
@@ -246,11 +245,13 @@ def tilt_response(rocket: Rocket, t_s: float, dtheta_rad: float = 0.005, horizon
     log = np.zeros((2, N_LOG))
     n_ticks = int(round(horizon_s / dt_c))
     out = np.zeros((n_ticks + 1, 2))
-    for k in range(1, n_ticks + 1):
-        advance_serial(states, params, gusts, np.zeros(2), (k0 + k - 1) * sim.substeps, sim.substeps,
-                       sim.physics_dt_s, INTEGRATORS[sim.integrator], np.zeros(2), model.components, model.fins,
-                       model.pitch_damping, model.motor_t, model.motor_f, model.motor_impulse, model.cd_mach, events,
-                       log, False, False, False)
+    # zero command and calm air, no stopping rules: both rockets fly the whole horizon
+    rows = SimRows(states=states, params=params, gusts=gusts, cmds=np.zeros(2), winds=np.zeros(2), events=events,
+                   log=log)
+    opts = StepOptions(dt_s=float(sim.physics_dt_s), integrator=INTEGRATORS[sim.integrator], stop_on_tumble=False,
+                       stop_at_apogee=False)
+    for k in range(1, n_ticks + 1):  # the bundles as plain tuples, as simulate() passes them
+        advance_serial(tuple(rows), (k0 + k - 1) * sim.substeps, sim.substeps, False, tuple(opts), tuple(model.tables))
         out[k] = states[1, S_TH:S_TH + 2] - states[0, S_TH:S_TH + 2]
     out[0] = (dtheta_rad, 0.0)
     lm = linear_model(rocket, k0 * dt_c, model=model)

@@ -9,6 +9,7 @@ G, which is the seed's transform scheme without Coriolis terms (S0-INT-3 [REC]).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -50,12 +51,45 @@ from rocket_env.physics.params import (
     P_THRUST_SCALE,
     P_XT,
 )
+from rocket_env.physics.tables import AeroTables
+
+
+class AeroCoefficients(NamedTuple):
+    """What :func:`aerodynamics` returns: the total coefficients of one rocket at one instant."""
+
+    cn: float  # normal-force coefficient C_N (body z, on A_ref)
+    ca: float  # axial-force coefficient C_A (toward the tail)
+    cm: float  # pitching-moment coefficient C_M about the CG (on A_ref d)
+    cn_x_m: float  # sum of C_N,i x_i (m): its ratio to cn is the centre of pressure
+    alpha_rad: float  # angle of attack at the CG
+
+
+class ForceResult(NamedTuple):
+    """What :func:`forces` returns: accelerations and diagnostics of one rocket at one instant."""
+
+    a_x_m_s2: float  # acceleration along global X (up)
+    a_z_m_s2: float  # acceleration along global Z (downrange)
+    q_dot_rad_s2: float  # pitch acceleration
+    a_xb_m_s2: float  # acceleration along body x (toward the nose), gravity included
+    a_zb_m_s2: float  # acceleration along body z, gravity included
+    cn: float  # normal-force coefficient C_N
+    ca: float  # axial-force coefficient C_A
+    cm: float  # pitching-moment coefficient about the CG
+    x_cp_m: float  # centre of pressure (m from the nose tip; the static CP when C_N is ~0)
+    alpha_rad: float  # angle of attack at the CG
+    thrust_n: float
+    mass_kg: float
+    iy_kg_m2: float  # pitch moment of inertia about the CG
+    x_cg_m: float  # CG station (m from the nose tip)
+    mach: float
+    q_dyn_pa: float  # dynamic pressure 1/2 rho V^2
 
 
 @njit(cache=True)
-def motor_state(t_s: float, p: np.ndarray, mt: np.ndarray, mf: np.ndarray, mi: np.ndarray) -> tuple[float, float]:
+def motor_state(t_s: float, p: np.ndarray, tables: AeroTables) -> tuple[float, float]:
     """(thrust N, burnt fraction) at sim time ``t_s``: linear interpolation in time since ignition,
     zero before ignition and after burnout (S0-RUN-2), propellant burnt in proportion to impulse."""
+    mt, mf, mi = tables.motor_t, tables.motor_f, tables.motor_impulse
     tm = t_s - p[P_IGN_DELAY]
     n = mt.shape[0]
     if tm < 0.0:
@@ -87,15 +121,24 @@ def _piece(u: float, w: float, q: float, x_c: float, x_cg: float, v2: float, pla
 
 @njit(cache=True)
 def aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, mach: float, rho: float, mu: float,
-                 p: np.ndarray, comps: np.ndarray, fins: np.ndarray, cdm: np.ndarray
-                 ) -> tuple[float, float, float, float, float]:
-    """Total (C_N, C_A, C_M about the CG, sum of C_N,i x_i, alpha) for body-frame airspeed (u, w).
+                 p: np.ndarray, tables: AeroTables) -> AeroCoefficients:
+    """Total coefficients (C_N, C_A, C_M about the CG, sum of C_N,i x_i, alpha) for body-frame
+    airspeed (u, w) m/s, pitch rate ``q`` rad/s, control-fin angle ``delta_fin`` rad, CG ``x_cg``
+    m, air density ``rho`` kg/m^3 and viscosity ``mu`` Pa s.
 
     Procedure steps 5-16 of seed 000 §2.2: per-component local AoA including pitch rate, the
     component holding the CG split in two, Barrowman + Galejs, fins by Diederich with
     interference, the control fin's rotation into C_N and C_A, V^2 scaling, C_M = sum C_N,i
     (x_i - x_cg)/d with no CP division (S0-FIN-12 [REC]), body C_A from C_D0 (S0-DRAG).
     """
+    return _aerodynamics(u, w, q, delta_fin, x_cg, mach, rho, mu, p, tables.components, tables.fins, tables.cd_mach)
+
+
+@njit(cache=True)
+def _aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, mach: float, rho: float, mu: float,
+                  p: np.ndarray, comps: np.ndarray, fins: np.ndarray, cdm: np.ndarray) -> AeroCoefficients:
+    """:func:`aerodynamics` on the three tables it reads. :func:`forces` calls this one directly:
+    four times per RK4 step, and the compiled call passing three arrays costs less than the bundle."""
     v2 = u * u + w * w
     cn = 0.0
     cn_x = 0.0
@@ -142,20 +185,31 @@ def aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, ma
         cd0 = interp_table(mach, cdm[:, 0], cdm[:, 1])
     ca += cd0 * interp_table(abs(alpha), AXIAL_FACTOR_ALPHA_RAD, AXIAL_FACTOR)
     cm = (cn_x - cn * x_cg) / p[P_D]
-    return cn, ca, cm, cn_x, alpha
+    return AeroCoefficients(cn, ca, cm, cn_x, alpha)
 
 
 @njit(cache=True)
 def forces(t_s: float, x: float, z: float, vx: float, vz: float, theta: float, q: float, actuator: float,
-           wind: float, on_pad: bool, on_rail: bool, p: np.ndarray, comps: np.ndarray, fins: np.ndarray,
-           mq: np.ndarray, mt: np.ndarray, mf: np.ndarray, mi: np.ndarray, cdm: np.ndarray):
+           wind: float, on_pad: bool, on_rail: bool, p: np.ndarray, tables: AeroTables) -> ForceResult:
     """Accelerations and diagnostics of one rocket (eq 2.3, S0-EOM-2..6, S0-RUN-1).
 
-    ``actuator`` is the TVC mount angle or the control-fin angle (rad, after the reduction);
-    ``wind`` the horizontal wind toward +Z (m/s). Returns (a_X, a_Z, Qdot, a_xb, a_zb, C_N, C_A,
-    C_M, x_cp, alpha, thrust, mass, Iy, x_cg, Mach, q_dyn).
+    Parameters
+    ----------
+    t_s : sim time (s).
+    x, z, vx, vz, theta, q : the rigid-body state (m, m/s, rad, rad/s; see the module docstring).
+    actuator : the TVC mount angle or the control-fin angle (rad, after the reduction).
+    wind : the horizontal wind toward +Z (m/s).
+    on_pad, on_rail : held on the pad / guided by the rail.
+    p : the rocket's parameter row (``P_*``).
+    tables : the design's shared tables.
+
+    Returns
+    -------
+    ForceResult
+        Global and body accelerations, pitch acceleration and the diagnostics, by name.
     """
-    thrust, burnt = motor_state(t_s, p, mt, mf, mi)
+    mq = tables.pitch_damping  # looked up here, not in the branch below: the compiled code runs faster
+    thrust, burnt = motor_state(t_s, p, tables)
     mass = p[P_M0] + (p[P_M1] - p[P_M0]) * burnt  # S0-SCOPE-4 [REC]: linear in burnt propellant
     iy = p[P_I0] + (p[P_I1] - p[P_I0]) * burnt
     x_cg = p[P_CG0] + (p[P_CG1] - p[P_CG0]) * burnt
@@ -175,7 +229,8 @@ def forces(t_s: float, x: float, z: float, vx: float, vz: float, theta: float, q
     else:
         delta_thrust = actuator + p[P_MISALIGN]
         delta_fin = 0.0
-    cn, ca, cm, cn_x, alpha = aerodynamics(u, w, q, delta_fin, x_cg, mach, rho, mu, p, comps, fins, cdm)
+    cn, ca, cm, cn_x, alpha = _aerodynamics(u, w, q, delta_fin, x_cg, mach, rho, mu, p, tables.components,
+                                            tables.fins, tables.cd_mach)
     x_cp = cn_x / cn if abs(cn) > 1e-9 else p[P_STATIC_CP]
     qdyn = 0.5 * rho * v2
     qs = qdyn * p[P_AREF]
@@ -198,47 +253,45 @@ def forces(t_s: float, x: float, z: float, vx: float, vz: float, theta: float, q
         if axb < 0.0 and vx * c - vz * s <= 0.0:
             axb = 0.0
     # R_B^G = [[c, s], [-s, c]] maps body accelerations to global (eq 2.2)
-    return (c * axb + s * azb, -s * axb + c * azb, qdot, axb, azb, cn, ca, cm, x_cp, alpha, thrust, mass,
-            iy, x_cg, mach, qdyn)
+    return ForceResult(c * axb + s * azb, -s * axb + c * azb, qdot, axb, azb, cn, ca, cm, x_cp, alpha, thrust, mass,
+                       iy, x_cg, mach, qdyn)
 
 
 @njit(cache=True)
 def rk4_step(t_s: float, dt: float, y: np.ndarray, actuator: float, wind: float, on_pad: bool, on_rail: bool,
-             p: np.ndarray, comps: np.ndarray, fins: np.ndarray, mq: np.ndarray, mt: np.ndarray, mf: np.ndarray,
-             mi: np.ndarray, cdm: np.ndarray) -> None:
-    """Classical RK4 over one physics step with actuator angle and wind held (issue 2 §4), in place
-    on ``y = [X, Z, VX, VZ, theta, Q]``."""
+             p: np.ndarray, tables: AeroTables) -> None:
+    """Classical RK4 over one physics step of ``dt`` s with actuator angle (rad) and wind (m/s)
+    held, in place on ``y = [X, Z, VX, VZ, theta, Q]``."""
     x, z, vx, vz, th, q = y[0], y[1], y[2], y[3], y[4], y[5]
     h = 0.5 * dt
-    k1 = forces(t_s, x, z, vx, vz, th, q, actuator, wind, on_pad, on_rail, p, comps, fins, mq, mt, mf, mi, cdm)
-    k2 = forces(t_s + h, x + h * vx, z + h * vz, vx + h * k1[0], vz + h * k1[1], th + h * q, q + h * k1[2],
-                actuator, wind, on_pad, on_rail, p, comps, fins, mq, mt, mf, mi, cdm)
-    vx2, vz2, q2 = vx + h * k1[0], vz + h * k1[1], q + h * k1[2]
-    k3 = forces(t_s + h, x + h * vx2, z + h * vz2, vx + h * k2[0], vz + h * k2[1], th + h * q2, q + h * k2[2],
-                actuator, wind, on_pad, on_rail, p, comps, fins, mq, mt, mf, mi, cdm)
-    vx3, vz3, q3 = vx + h * k2[0], vz + h * k2[1], q + h * k2[2]
-    k4 = forces(t_s + dt, x + dt * vx3, z + dt * vz3, vx + dt * k3[0], vz + dt * k3[1], th + dt * q3,
-                q + dt * k3[2], actuator, wind, on_pad, on_rail, p, comps, fins, mq, mt, mf, mi, cdm)
-    vx4, vz4, q4 = vx + dt * k3[0], vz + dt * k3[1], q + dt * k3[2]
+    k1 = forces(t_s, x, z, vx, vz, th, q, actuator, wind, on_pad, on_rail, p, tables)
+    vx2, vz2, q2 = vx + h * k1.a_x_m_s2, vz + h * k1.a_z_m_s2, q + h * k1.q_dot_rad_s2
+    k2 = forces(t_s + h, x + h * vx, z + h * vz, vx2, vz2, th + h * q, q2, actuator, wind, on_pad, on_rail, p,
+                tables)
+    vx3, vz3, q3 = vx + h * k2.a_x_m_s2, vz + h * k2.a_z_m_s2, q + h * k2.q_dot_rad_s2
+    k3 = forces(t_s + h, x + h * vx2, z + h * vz2, vx3, vz3, th + h * q2, q3, actuator, wind, on_pad, on_rail, p,
+                tables)
+    vx4, vz4, q4 = vx + dt * k3.a_x_m_s2, vz + dt * k3.a_z_m_s2, q + dt * k3.q_dot_rad_s2
+    k4 = forces(t_s + dt, x + dt * vx3, z + dt * vz3, vx4, vz4, th + dt * q3, q4, actuator, wind, on_pad, on_rail, p,
+                tables)
     w6 = dt / 6.0
     y[0] = x + w6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
     y[1] = z + w6 * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4)
-    y[2] = vx + w6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-    y[3] = vz + w6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    y[2] = vx + w6 * (k1.a_x_m_s2 + 2.0 * k2.a_x_m_s2 + 2.0 * k3.a_x_m_s2 + k4.a_x_m_s2)
+    y[3] = vz + w6 * (k1.a_z_m_s2 + 2.0 * k2.a_z_m_s2 + 2.0 * k3.a_z_m_s2 + k4.a_z_m_s2)
     y[4] = th + w6 * (q + 2.0 * q2 + 2.0 * q3 + q4)
-    y[5] = q + w6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    y[5] = q + w6 * (k1.q_dot_rad_s2 + 2.0 * k2.q_dot_rad_s2 + 2.0 * k3.q_dot_rad_s2 + k4.q_dot_rad_s2)
 
 
 @njit(cache=True)
 def seed_step(t_s: float, dt: float, y: np.ndarray, prev: np.ndarray, actuator: float, wind: float, on_pad: bool,
-              on_rail: bool, p: np.ndarray, comps: np.ndarray, fins: np.ndarray, mq: np.ndarray, mt: np.ndarray,
-              mf: np.ndarray, mi: np.ndarray, cdm: np.ndarray) -> None:
+              on_rail: bool, p: np.ndarray, tables: AeroTables) -> None:
     """The seed's own scheme (S0-INT-2 steps 3-6): trapezoids over this and the previous step's
     accelerations, the velocity rotated into the new body frame and back. ``prev`` holds the
     previous (a_xb, a_zb, Qdot) and is updated in place."""
     x, z, vx, vz, th, q = y[0], y[1], y[2], y[3], y[4], y[5]
-    k = forces(t_s, x, z, vx, vz, th, q, actuator, wind, on_pad, on_rail, p, comps, fins, mq, mt, mf, mi, cdm)
-    axb, azb, qdot = k[3], k[4], k[2]
+    k = forces(t_s, x, z, vx, vz, th, q, actuator, wind, on_pad, on_rail, p, tables)
+    axb, azb, qdot = k.a_xb_m_s2, k.a_zb_m_s2, k.q_dot_rad_s2
     q_new = q + 0.5 * dt * (prev[2] + qdot)
     th_new = th + 0.5 * dt * (q + q_new)
     c = math.cos(th_new)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -67,6 +68,7 @@ from rocket_env.physics.params import (
     PARAM_INDEX,
     PARAM_NAMES,
 )
+from rocket_env.physics.tables import AeroTables
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,14 @@ class RocketModel:
     motor_f: np.ndarray  # (n,) N
     motor_impulse: np.ndarray  # (n,) N s delivered up to motor_t
     cd_mach: np.ndarray  # (n, 2) Mach -> C_D0 (one dummy row when unused)
+
+    @cached_property
+    def tables(self) -> AeroTables:
+        """The shared tables as the one bundle the compiled physics takes (built once per model)."""
+        return AeroTables(
+            components=self.components, fins=self.fins, pitch_damping=self.pitch_damping, motor_t=self.motor_t,
+            motor_f=self.motor_f, motor_impulse=self.motor_impulse, cd_mach=self.cd_mach,
+        )
 
     @property
     def n_params(self) -> int:
@@ -189,10 +199,8 @@ def static_cp(model: RocketModel, mach: float = 0.1, alpha_rad: float = 1e-4) ->
     cg = p[P_CG0]
     speed = 30.0
     u, w = speed * math.cos(alpha_rad), speed * math.sin(alpha_rad)
-    res = aerodynamics(u, w, 0.0, 0.0, cg, mach, 1.2, 1.8e-5, p, model.components, model.fins,
-                       model.cd_mach)
-    cn, cn_x = res[0], res[3]
-    return cn_x / cn if abs(cn) > 1e-12 else 0.5 * p[P_L]
+    res = aerodynamics(u, w, 0.0, 0.0, cg, mach, 1.2, 1.8e-5, p, model.tables)
+    return res.cn_x_m / res.cn if abs(res.cn) > 1e-12 else 0.5 * p[P_L]
 
 
 def static_margin_calibers(model: RocketModel, cg_m: float | None = None) -> float:

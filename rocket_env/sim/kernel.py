@@ -5,18 +5,24 @@ its own period, quantise, Tustin), the gust held, then one RK4 (or seed-scheme) 
 body, then the events. Rockets are independent rows; the parallel kernel shares them over all
 cores. A rocket whose state becomes non-finite keeps its last finite state and stops, with the
 ``nonfinite`` event.
+
+The batch kernels take three bundles: :class:`SimRows` (the per-rocket arrays, one row per
+rocket), :class:`StepOptions` (the physics step and the stopping rules) and the design's
+:class:`~rocket_env.physics.tables.AeroTables`, each as the NamedTuple or as the plain tuple of
+its fields.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 from rocket_env.physics.atmosphere import isa
 from rocket_env.physics.constants import CRASH_ALTITUDE_M, MACH_LIMIT, PAD_RELEASE_ALTITUDE_M
-from rocket_env.physics.dynamics import forces, motor_state, rk4_step, seed_step
+from rocket_env.physics.dynamics import ForceResult, forces, rk4_step, seed_step
 from rocket_env.physics.params import (
     MODE_NONE,
     P_BURN_TIME,
@@ -33,6 +39,7 @@ from rocket_env.physics.params import (
     P_TUMBLE,
 )
 from rocket_env.physics.servo import quantise, servo_latch_due, servo_step
+from rocket_env.physics.tables import AeroTables
 from rocket_env.sim.state import (
     E_APOGEE,
     E_BURNOUT,
@@ -67,6 +74,27 @@ from rocket_env.sim.state import (
 MIN_ISA_SOUND_SPEED_M_S = 295.0  # the ISA minimum, 11-20 km (295.07 m/s)
 
 
+class StepOptions(NamedTuple):
+    """How the kernels step a flight: fixed for the whole flight (or episode)."""
+
+    dt_s: float  # physics step
+    integrator: int  # INTEGRATORS: 0 RK4, 1 the seed's scheme
+    stop_on_tumble: bool  # a rocket stops at the tumble event
+    stop_at_apogee: bool  # a rocket stops at apogee
+
+
+class SimRows(NamedTuple):
+    """The per-rocket arrays of a batch of N rockets, one row each; the kernels update them in place."""
+
+    states: np.ndarray  # (N, N_STATE) state rows (S_*)
+    params: np.ndarray  # (N, N_PARAMS) parameter rows (P_*)
+    gusts: np.ndarray  # (N, K) gust sequences (m/s), one sample per gust period
+    cmds: np.ndarray  # (N,) actuator commands (rad, before the reduction), held over the period
+    winds: np.ndarray  # (N,) mean wind (m/s toward +Z)
+    events: np.ndarray  # (N, N_EVENTS) event times (s), -1 until they happen
+    log: np.ndarray  # (N, N_LOG) the logged row at the end of the period (written when logging)
+
+
 @njit(cache=True)
 def wind_at(t: float, p: np.ndarray, gust: np.ndarray, wind: float) -> float:
     """Mean wind + the gust held over its period at time ``t`` (m/s toward +Z, S0-WIND-1)."""
@@ -83,12 +111,37 @@ def actuator_angle(st: np.ndarray, p: np.ndarray) -> float:
     return min(max(st[S_SPOS] / p[P_NRED], -p[P_DMAX]), p[P_DMAX])
 
 
+@njit(cache=True, inline="always")  # inlined: one compiled layer less in the kernels that call it
+def state_forces(t_s: float, st: np.ndarray, p: np.ndarray, wind_m_s: float, tables: AeroTables) -> ForceResult:
+    """The force model on one simulator state row: :func:`~rocket_env.physics.dynamics.forces` at
+    the row's position, velocity, attitude, actuator angle and pad / rail flags.
+
+    Parameters
+    ----------
+    t_s : sim time (s).
+    st : the state row (``S_*``).
+    p : the rocket's parameter row (``P_*``).
+    wind_m_s : the total horizontal wind at ``t_s`` (m/s toward +Z), gust included (:func:`wind_at`).
+    tables : the design's shared tables.
+
+    Returns
+    -------
+    ForceResult
+        Accelerations and diagnostics, by name.
+    """
+    return forces(t_s, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], actuator_angle(st, p), wind_m_s,
+                  st[S_ONPAD] > 0.0, st[S_ONRAIL] > 0.0, p, tables)
+
+
 @njit(cache=True)
-def advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, step0: int, n_sub: int, dt: float,
-                    integrator: int, wind: float, comps: np.ndarray, fins: np.ndarray, mq: np.ndarray,
-                    mt: np.ndarray, mf: np.ndarray, mi: np.ndarray, cdm: np.ndarray, ev: np.ndarray,
-                    y: np.ndarray, prev: np.ndarray, stop_on_tumble: bool, stop_at_apogee: bool) -> None:
-    """Advance one rocket by ``n_sub`` physics steps (S0-INT-2 order: servo, forces, integrate)."""
+def advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, ev: np.ndarray, cmd: float, wind: float,
+                   step0: int, n_sub: int, opts: StepOptions, tables: AeroTables, y: np.ndarray,
+                   prev: np.ndarray) -> None:
+    """Advance one rocket by ``n_sub`` physics steps from step ``step0`` (S0-INT-2 order: servo,
+    forces, integrate), under command ``cmd`` (rad) and mean wind ``wind`` (m/s); ``st`` and
+    ``ev`` are updated in place, ``y`` (6,) and ``prev`` (3,) are scratch."""
+    dt = opts.dt_s
+    integrator = opts.integrator
     nred = p[P_NRED]
     has_servo = p[P_MODE] != MODE_NONE
     servo_limit = p[P_DMAX] * nred
@@ -111,10 +164,10 @@ def advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, 
         on_pad = st[S_ONPAD] > 0.0
         on_rail = st[S_ONRAIL] > 0.0
         if integrator == 0:
-            rk4_step(t, dt, y, actuator, w_total, on_pad, on_rail, p, comps, fins, mq, mt, mf, mi, cdm)
+            rk4_step(t, dt, y, actuator, w_total, on_pad, on_rail, p, tables)
         else:
             prev[0], prev[1], prev[2] = st[S_PAXB], st[S_PAZB], st[S_PQD]
-            seed_step(t, dt, y, prev, actuator, w_total, on_pad, on_rail, p, comps, fins, mq, mt, mf, mi, cdm)
+            seed_step(t, dt, y, prev, actuator, w_total, on_pad, on_rail, p, tables)
         t_new = t + dt
         finite = True
         for j in range(6):
@@ -153,12 +206,12 @@ def advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, 
                     ev[E_MACH] = t_new
             if ev[E_APOGEE] < 0.0 and vx_old > 0.0 and st[S_VX] <= 0.0:
                 ev[E_APOGEE] = t_new
-                if stop_at_apogee:
+                if opts.stop_at_apogee:
                     st[S_ACTIVE] = 0.0
                     return
             if ev[E_TUMBLE] < 0.0 and ev[E_APOGEE] < 0.0 and abs(st[S_TH]) > p[P_TUMBLE]:
                 ev[E_TUMBLE] = t_new
-                if stop_on_tumble:
+                if opts.stop_on_tumble:
                     st[S_ACTIVE] = 0.0
                     return
             if st[S_X] < CRASH_ALTITUDE_M:
@@ -168,20 +221,16 @@ def advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, 
 
 
 @njit(cache=True)
-def log_row(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, t: float, wind: float,
-             comps: np.ndarray, fins: np.ndarray, mq: np.ndarray, mt: np.ndarray, mf: np.ndarray, mi: np.ndarray,
-             cdm: np.ndarray, out: np.ndarray) -> None:
-    """One logged row (LOG_CHANNELS) from the state at time ``t``."""
+def log_row(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, t: float, wind: float, tables: AeroTables,
+            out: np.ndarray) -> None:
+    """One logged row (LOG_CHANNELS) from the state at time ``t`` into ``out``."""
     w_total = wind_at(t, p, gust, wind)
-    actuator = actuator_angle(st, p)
-    r = forces(t, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], actuator, w_total,
-               st[S_ONPAD] > 0.0, st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
-    thrust, _ = motor_state(t, p, mt, mf, mi)
+    r = state_forces(t, st, p, w_total, tables)
     out[0] = t
     out[1] = st[S_TH]
     out[2] = st[S_Q]
-    out[3] = r[9]
-    out[4] = actuator
+    out[3] = r.alpha_rad
+    out[4] = actuator_angle(st, p)
     out[5] = cmd
     out[6] = st[S_SPOS]
     out[7] = st[S_X]
@@ -189,50 +238,68 @@ def log_row(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, t: floa
     out[9] = st[S_VX]
     out[10] = st[S_VZ]
     out[11] = math.hypot(st[S_VX], st[S_VZ] - w_total)
-    out[12] = r[14]
-    out[13] = thrust
-    out[14] = r[5]
-    out[15] = r[6]
-    out[16] = r[7]
-    out[17] = r[8]
-    out[18] = r[11]
-    out[19] = r[12]
-    out[20] = r[13]
+    out[12] = r.mach
+    out[13] = r.thrust_n
+    out[14] = r.cn
+    out[15] = r.ca
+    out[16] = r.cm
+    out[17] = r.x_cp_m
+    out[18] = r.mass_kg
+    out[19] = r.iy_kg_m2
+    out[20] = r.x_cg_m
     out[21] = w_total
-    out[22] = r[15]
+    out[22] = r.q_dyn_pa
+
+
+@njit(cache=True, inline="always")  # inlined into both loops, so compiled once per kernel as before
+def _advance_row(rows: SimRows, i: int, step0: int, n_sub: int, do_log: bool, opts: StepOptions,
+                 tables: AeroTables, y: np.ndarray, prev: np.ndarray) -> None:
+    """Row ``i`` of the batch: advance it when active, then log it when asked (the body of both
+    batch kernels)."""
+    st, p, gust = rows.states[i], rows.params[i], rows.gusts[i]
+    if st[S_ACTIVE] > 0.0:
+        advance_rocket(st, p, gust, rows.events[i], rows.cmds[i], rows.winds[i], step0, n_sub, opts, tables, y,
+                       prev)
+    if do_log:
+        log_row(st, p, gust, rows.cmds[i], (step0 + n_sub) * opts.dt_s, rows.winds[i], tables, rows.log[i])
 
 
 @njit(cache=True)
-def advance_serial(states, params, gusts, cmds, step0, n_sub, dt, integrator, winds, comps, fins, mq, mt, mf, mi,
-                   cdm, events, log_out, do_log, stop_on_tumble, stop_at_apogee):
-    """Advance every active rocket of the batch by ``n_sub`` steps on one thread."""
+def advance_serial(rows: SimRows, step0: int, n_sub: int, do_log: bool, opts: StepOptions,
+                   tables: AeroTables) -> None:
+    """Advance every active rocket of the batch by ``n_sub`` physics steps from step ``step0`` on
+    one thread, and write each row's log to ``rows.log`` when ``do_log``.
+
+    Parameters
+    ----------
+    rows : the batch's per-rocket arrays, updated in place.
+    step0 : index of the first physics step (its time is ``step0 * opts.dt_s``).
+    n_sub : physics steps to take (0 only logs).
+    do_log : write the logged row of each rocket at the end of the period.
+    opts : the physics step and the stopping rules.
+    tables : the design's shared tables.
+
+    Each bundle may also be given as the plain tuple of its fields (``tuple(rows)``): numba types
+    a plain tuple argument in a fraction of the time it takes for a NamedTuple, which a caller
+    stepping once per flight-computer period notices (:func:`~rocket_env.sim.simulate.simulate`
+    passes plain tuples).
+    """
+    rows, opts, tables = SimRows(*rows), StepOptions(*opts), AeroTables(*tables)
     y = np.empty(6)
     prev = np.empty(3)
-    t_end = (step0 + n_sub) * dt
-    for i in range(states.shape[0]):
-        if states[i, S_ACTIVE] > 0.0:
-            advance_rocket(states[i], params[i], gusts[i], cmds[i], step0, n_sub, dt, integrator, winds[i], comps,
-                            fins, mq, mt, mf, mi, cdm, events[i], y, prev, stop_on_tumble, stop_at_apogee)
-        if do_log:
-            log_row(states[i], params[i], gusts[i], cmds[i], t_end, winds[i], comps, fins, mq, mt, mf, mi, cdm,
-                     log_out[i])
+    for i in range(rows.states.shape[0]):
+        _advance_row(rows, i, step0, n_sub, do_log, opts, tables, y, prev)
 
 
 @njit(cache=True, parallel=True)
-def advance_parallel(states, params, gusts, cmds, step0, n_sub, dt, integrator, winds, comps, fins, mq, mt, mf, mi,
-                     cdm, events, log_out, do_log, stop_on_tumble, stop_at_apogee):
+def advance_parallel(rows: SimRows, step0: int, n_sub: int, do_log: bool, opts: StepOptions,
+                     tables: AeroTables) -> None:
     """As :func:`advance_serial`, rockets shared over all cores."""
-    t_end = (step0 + n_sub) * dt
-    for i in prange(states.shape[0]):
+    rows, opts, tables = SimRows(*rows), StepOptions(*opts), AeroTables(*tables)
+    for i in prange(rows.states.shape[0]):
         y = np.empty(6)
         prev = np.empty(3)
-        if states[i, S_ACTIVE] > 0.0:
-            advance_rocket(states[i], params[i], gusts[i], cmds[i], step0, n_sub, dt, integrator, winds[i], comps,
-                            fins, mq, mt, mf, mi, cdm, events[i], y, prev, stop_on_tumble, stop_at_apogee)
-        if do_log:
-            log_row(states[i], params[i], gusts[i], cmds[i], t_end, winds[i], comps, fins, mq, mt, mf, mi, cdm,
-                     log_out[i])
+        _advance_row(rows, i, step0, n_sub, do_log, opts, tables, y, prev)
 
 
 PARALLEL_MIN_BATCH = 8  # below this the thread start-up costs more than it saves
-

@@ -22,7 +22,7 @@ from rocket_env.config import Rocket
 from rocket_env.physics.model import RocketModel, build_model
 from rocket_env.physics.params import P_GUST_PERIOD, P_NRED, P_WIND
 from rocket_env.sim.controller import Controller, Observation
-from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, advance_parallel, advance_serial
+from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, SimRows, StepOptions, advance_parallel, advance_serial
 from rocket_env.sim.state import (
     EVENT_NAMES,
     INTEGRATORS,
@@ -150,9 +150,14 @@ def simulate(
     tick_buf = np.zeros((n, N_LOG))
     active_ticks = np.zeros(n, dtype=np.int64)
     kernel = advance_parallel if (parallel if parallel is not None else n >= PARALLEL_MIN_BATCH) else advance_serial
-    integrator = INTEGRATORS[sim.integrator]
+    opts = StepOptions(dt_s=float(dt), integrator=INTEGRATORS[sim.integrator], stop_on_tumble=bool(sim.stop_on_tumble),
+                       stop_at_apogee=bool(sim.stop_at_apogee))
     act = _as_act(controller, n)
     cmds = np.zeros(n)
+    # the bundles as plain tuples: numba types those faster, once per tick (see advance_serial)
+    rows = tuple(SimRows(states=states, params=p, gusts=gusts, cmds=cmds, winds=winds, events=events, log=tick_buf))
+    opts = tuple(opts)
+    tables = tuple(model.tables)
     for tick in range(n_ticks):
         t = tick * sim.controller_dt_s
         active = states[:, S_ACTIVE] > 0.0
@@ -171,15 +176,11 @@ def simulate(
                     f"controller returned non-finite commands {out[bad[:5]].tolist()} for rockets "
                     f"{bad[:10].tolist()} at t={t:g} s; commands must be finite angles in rad"
                 )
-            cmds = np.where(active, out, cmds)
+            cmds[active] = out[active]  # a stopped rocket keeps its last command
         if tick == 0 and log:
-            kernel(states, p, gusts, cmds, 0, 0, dt, integrator, winds, model.components, model.fins,
-                   model.pitch_damping, model.motor_t, model.motor_f, model.motor_impulse, model.cd_mach, events,
-                   tick_buf, True, sim.stop_on_tumble, sim.stop_at_apogee)
+            kernel(rows, 0, 0, True, opts, tables)
             log_buf[:, 0] = tick_buf
-        kernel(states, p, gusts, cmds, tick * n_sub, n_sub, dt, integrator, winds, model.components, model.fins,
-               model.pitch_damping, model.motor_t, model.motor_f, model.motor_impulse, model.cd_mach, events, tick_buf,
-               log, sim.stop_on_tumble, sim.stop_at_apogee)
+        kernel(rows, tick * n_sub, n_sub, bool(log), opts, tables)
         active_ticks += active
         if log:
             log_buf[:, tick + 1] = np.where(active[:, None], tick_buf, log_buf[:, tick])

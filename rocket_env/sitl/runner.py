@@ -114,9 +114,7 @@ class SitlController:
         st[S_ONPAD], st[S_ONRAIL] = float(self.on_pad), float(self.on_rail)
         nz = self.noise_rng.standard_normal(5) if self.noise.any else np.zeros(5)
         h = np.empty(4)
-        m = self.model
-        sense(st, self.p, self.gust, float(obs.t_s), nz[:4], self.sd, 0.0, m.components, m.fins, m.pitch_damping,
-               m.motor_t, m.motor_f, m.motor_impulse, m.cd_mach, h)
+        sense(st, self.p, self.gust, float(obs.t_s), nz[:4], self.sd, 0.0, self.model.tables, h)
         alt = x + self.noise.altitude_sd_m * nz[4]
         wind = float(wind_at(float(obs.t_s), self.p, self.gust, float(self.p[P_WIND])))
         return SensorSample(float(obs.t_s), float(h[0]), float(h[1]), float(h[2]), float(h[3]), alt), wind

@@ -172,8 +172,9 @@ def cmd_perf(args: argparse.Namespace) -> int:
         res = perf_all(quick=args.quick, batch=args.batch)
         print(format_all(res))
     else:
-        res = physics_benchmark(batch=args.batch, quick=args.quick, startup=not args.no_startup)
-        print(format_physics(res))
+        phys = physics_benchmark(batch=args.batch, quick=args.quick, startup=not args.no_startup)
+        print(format_physics(phys))
+        res = dict(phys)
     if args.json:
         write_json(args.json, res)
     return 0

@@ -1,4 +1,4 @@
-"""Speed benchmarks (issue 2 §8): physics substeps per second, single rocket and batched, and the
+"""Speed benchmarks: physics substeps per second, single rocket and batched, and the
 compile / cached start-up times. Figures are measured here, in one run; nothing is typed in."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-FLOOR_SINGLE = 250_000  # rocket-substeps/s, issue 2 §8, on the 2-core reference machine
+FLOOR_SINGLE = 250_000  # rocket-substeps/s on the 2-core reference machine
 FLOOR_BATCH = 600_000
 
 
@@ -20,7 +20,7 @@ def _kernel_rate(n: int, parallel: bool, n_sub: int, reps: int, t_start_s: float
     from rocket_env.config import load_rocket
     from rocket_env.physics.model import build_model
     from rocket_env.physics.params import P_WIND
-    from rocket_env.sim.kernel import advance_parallel, advance_serial
+    from rocket_env.sim.kernel import SimRows, StepOptions, advance_parallel, advance_serial
     from rocket_env.sim.state import N_EVENTS, N_LOG, initial_states
 
     model = build_model(load_rocket(None))
@@ -29,16 +29,13 @@ def _kernel_rate(n: int, parallel: bool, n_sub: int, reps: int, t_start_s: float
     kernel = advance_parallel if parallel else advance_serial
     dt = model.rocket.simulation.physics_dt_s
     step0 = int(round(t_start_s / dt))
-    args = (model.components, model.fins, model.pitch_damping, model.motor_t, model.motor_f, model.motor_impulse,
-            model.cd_mach)
+    opts = StepOptions(dt_s=float(dt), integrator=0, stop_on_tumble=False, stop_at_apogee=False)
     best = float("inf")
     for _ in range(reps + 1):  # the first pass warms the caches
-        st = initial_states(p)
-        ev = np.full((n, N_EVENTS), -1.0)
-        log = np.zeros((n, N_LOG))
+        rows = SimRows(states=initial_states(p), params=p, gusts=gusts, cmds=np.zeros(n), winds=p[:, P_WIND].copy(),
+                       events=np.full((n, N_EVENTS), -1.0), log=np.zeros((n, N_LOG)))
         t0 = time.perf_counter()
-        kernel(st, p, gusts, np.zeros(n), step0, n_sub, dt, 0, p[:, P_WIND].copy(), *args, ev, log, False, False,
-               False)
+        kernel(tuple(rows), step0, n_sub, False, tuple(opts), tuple(model.tables))  # as simulate() passes them
         best = min(best, time.perf_counter() - t0)
     return n * n_sub / best
 
@@ -111,9 +108,9 @@ def format_physics(res: dict[str, float]) -> str:
     return "\n".join(lines)
 
 
-# --- env throughput (issue 3) -------------------------------------------------------------------------
+# --- env throughput -------------------------------------------------------------------------------------
 
-FLOOR_SCALAR_ENV = 10_000  # steps/s via gymnasium.make, issue 3
+FLOOR_SCALAR_ENV = 10_000  # steps/s via gymnasium.make
 FLOOR_VECTOR_ENV = 60_000  # env-steps/s, 1024 rockets
 
 
@@ -145,7 +142,8 @@ def _vector_rate(step, reset, num_envs: int, actions: np.ndarray, seconds: float
             return n * num_envs / elapsed
 
 
-def env_benchmark(env_id: str = "RocketEnv/TVCHold-v0", num_envs: int = 1024, quick: bool = False) -> dict[str, float]:
+def env_benchmark(env_id: str = "RocketEnv/TVCHold-v0", num_envs: int = 1024,
+                  quick: bool = False) -> dict[str, float | str]:
     """Env steps per second: the scalar env and CartPole through ``gymnasium.make`` (so with the
     default wrappers), the native vector env and the SB3 adapter with ``num_envs`` rockets; one
     env step is one flight-computer period (10 physics substeps on the default rocket)."""
@@ -153,6 +151,7 @@ def env_benchmark(env_id: str = "RocketEnv/TVCHold-v0", num_envs: int = 1024, qu
 
     import rocket_env  # noqa: F401
     from rocket_env.envs import make_sb3_vec_env
+    from rocket_env.envs.vector import RocketVectorEnv
 
     seconds = 0.25 if quick else 2.0
     rng = np.random.default_rng(0)
@@ -166,7 +165,9 @@ def env_benchmark(env_id: str = "RocketEnv/TVCHold-v0", num_envs: int = 1024, qu
     vector = max(_vector_rate(venv.step, lambda: venv.reset(seed=0), num_envs, actions, seconds) for _ in range(2))
     sb3 = make_sb3_vec_env(env_id, n_envs=num_envs, seed=0)
     sb3_rate = max(_vector_rate(sb3.step, sb3.reset, num_envs, actions, seconds) for _ in range(2))
-    substeps = venv.unwrapped.task.rocket.simulation.substeps
+    unwrapped = venv.unwrapped
+    assert isinstance(unwrapped, RocketVectorEnv)
+    substeps = unwrapped.task.rocket.simulation.substeps
     return {
         "env_id": env_id,
         "scalar_steps_per_s": scalar,
@@ -199,7 +200,7 @@ def format_env(res: dict) -> str:
     ])
 
 
-# --- references and the tuner (issue 7) -----------------------------------------------------------
+# --- references and the tuner -------------------------------------------------------------------
 
 _PLAIN = (
     "import time\n"

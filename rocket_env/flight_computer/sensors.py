@@ -50,11 +50,10 @@ import numpy as np
 from numba import njit
 
 from rocket_env.physics.constants import G0
-from rocket_env.physics.dynamics import forces
 from rocket_env.physics.model import RocketModel
 from rocket_env.physics.params import P_G, P_WIND
-from rocket_env.sim.kernel import actuator_angle, wind_at
-from rocket_env.sim.state import S_ONPAD, S_ONRAIL, S_Q, S_TH, S_VX, S_VZ, S_X, S_Z
+from rocket_env.sim.kernel import state_forces, wind_at
+from rocket_env.sim.state import S_Q, S_TH, S_VX, S_VZ, S_X, S_Z
 
 _DEG = math.pi / 180.0
 
@@ -183,10 +182,10 @@ def sensor_spec(name: str | SensorSpec) -> SensorSpec:
 
 # --- the compiled kernel -------------------------------------------------------------------------
 @njit(cache=True)
-def body_specific_force(t_s, st, p, gust, comps, fins, mq, mt, mf, mi, cdm):
+def body_specific_force(t_s, st, p, gust, tables):
     """True specific force (a - g) / g0 on body (x, z) of one state row at ``t_s``, in g.
 
-    The body accelerations r[3], r[4] of :func:`forces` (gravity included, zero on the pad while
+    The body accelerations of :func:`rocket_env.sim.kernel.state_forces` (gravity included, zero on the pad while
     thrust < weight) plus the gravity components g cos(theta), g sin(theta) (S0-SITL-1). The one
     place the accelerometer's truth is computed from the force model: :func:`sense`,
     :func:`true_specific_force` and :meth:`Sensors.sample` all read it from here.
@@ -195,19 +194,16 @@ def body_specific_force(t_s, st, p, gust, comps, fins, mq, mt, mf, mi, cdm):
     ----------
     t_s : time (s).
     st, p, gust : one state row (S_*), parameter row (P_*) and gust row.
-    comps, fins, mq, mt, mf, mi, cdm : the model's tables (:class:`RocketModel`).
+    tables : the design's :class:`~rocket_env.physics.tables.AeroTables` (``RocketModel.tables``).
 
     Returns
     -------
     (accel_x_g, accel_z_g) : float, float
         Along body x (toward the nose) and body z, in g.
     """
-    act = actuator_angle(st, p)
-    w_total = wind_at(t_s, p, gust, p[P_WIND])
-    r = forces(t_s, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], act, w_total, st[S_ONPAD] > 0.0,
-               st[S_ONRAIL] > 0.0, p, comps, fins, mq, mt, mf, mi, cdm)
+    r = state_forces(t_s, st, p, wind_at(t_s, p, gust, p[P_WIND]), tables)
     g = p[P_G]
-    return (r[3] + g * math.cos(st[S_TH])) / G0, (r[4] + g * math.sin(st[S_TH])) / G0
+    return (r.a_xb_m_s2 + g * math.cos(st[S_TH])) / G0, (r.a_zb_m_s2 + g * math.sin(st[S_TH])) / G0
 
 
 @njit(cache=True)
@@ -229,7 +225,7 @@ def imu_readings(values, biases, noise_sd, z, full_scale, out):
 
 
 @njit(cache=True)
-def sense(st, p, gust, t, nz, sd, bias, comps, fins, mq, mt, mf, mi, cdm, h):
+def sense(st, p, gust, t, nz, sd, bias, tables, h):
     """The flight computer's sample of one rocket at time ``t`` (s) into ``h`` (4,): (attitude rad,
     gyro rad/s, accel x g, accel z g); the env core's and the SITL runner's sensors.
 
@@ -240,14 +236,14 @@ def sense(st, p, gust, t, nz, sd, bias, comps, fins, mq, mt, mf, mi, cdm, h):
     nz : (4,) standard normals, one per reading.
     sd : (4,) white-noise SDs (attitude rad, gyro rad/s, accel x g, accel z g).
     bias : the gyro bias (rad/s); the accelerometer has none here.
-    comps, fins, mq, mt, mf, mi, cdm : the model's tables.
+    tables : the design's :class:`~rocket_env.physics.tables.AeroTables`.
     h : (4,) output.
 
     The attitude is the true angle plus white noise (a flight computer without an estimator);
     the gyro and the accelerometer are :func:`imu_reading` of the true pitch rate and of
     :func:`body_specific_force` (S0-SITL-1), saturating at :data:`GYRO_FULL_SCALE_RAD_S` and
     :data:`ACCEL_FULL_SCALE_G`."""
-    fx, fz = body_specific_force(t, st, p, gust, comps, fins, mq, mt, mf, mi, cdm)
+    fx, fz = body_specific_force(t, st, p, gust, tables)
     h[0] = st[S_TH] + sd[0] * nz[0]
     h[1] = imu_reading(st[S_Q], bias, sd[1], nz[1], GYRO_FULL_SCALE_RAD_S)
     h[2] = imu_reading(fx, 0.0, sd[2], nz[2], ACCEL_FULL_SCALE_G)
@@ -255,12 +251,11 @@ def sense(st, p, gust, t, nz, sd, bias, comps, fins, mq, mt, mf, mi, cdm, h):
 
 
 @njit(cache=True)
-def true_specific_force(t_s, states, params, gusts, comps, fins, mq, mt, mf, mi, cdm, out):
+def true_specific_force(t_s, states, params, gusts, tables, out):
     """True specific force (a - g) / g0 on body (x, z) of each row into ``out`` (N, 2), in g
     (:func:`body_specific_force` of each row: the env core's accelerometer truth)."""
     for i in range(states.shape[0]):
-        out[i, 0], out[i, 1] = body_specific_force(t_s, states[i], params[i], gusts[i], comps, fins, mq, mt, mf, mi,
-                                                   cdm)
+        out[i, 0], out[i, 1] = body_specific_force(t_s, states[i], params[i], gusts[i], tables)
 
 
 def specific_force_from_acceleration(theta_rad, ax_global_m_s2, az_global_m_s2, gravity_m_s2: float = G0):
@@ -343,9 +338,7 @@ class Sensors:
             raise ValueError(f"Sensors.sample: states {states.shape}, params {params.shape}, gusts {gusts.shape}; "
                              f"expected {self.n} rows each (reset(n, rng) first)")
         f = np.empty((self.n, 2))
-        m = model
-        true_specific_force(float(t_s), states, params, gusts, m.components, m.fins, m.pitch_damping, m.motor_t,
-                            m.motor_f, m.motor_impulse, m.cd_mach, f)
+        true_specific_force(float(t_s), states, params, gusts, model.tables, f)
         return self.measure(t_s, states[:, S_Q], f[:, 0], f[:, 1], states[:, S_X], states[:, S_Z],
                             states[:, S_VX], states[:, S_VZ])
 

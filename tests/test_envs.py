@@ -445,3 +445,22 @@ def test_attitude_estimators_feed_the_observation_from_sensed_gyro_and_accel(est
         assert np.max(np.abs(err[:burn])) < math.radians(1.0)
     with pytest.raises(ValueError, match="attitude_estimator = 'sextant'"):
         RocketEnv(attitude_estimator="sextant")
+
+
+@pytest.mark.parametrize("estimator", ["true", "complementary"])
+def test_batch_core_parallel_kernel_equals_serial(estimator):
+    from rocket_env.envs.core import RocketBatch
+    from rocket_env.envs.task import make_task
+
+    task = make_task(**rocket_env.envs.ENV_KWARGS["TVCHold-v0"], attitude_estimator=estimator,
+                     gyro_noise_sd_rad_s=0.001, sensor_latency_steps=1)
+    n = 9
+    batches = [RocketBatch(task, n, parallel=parallel) for parallel in (False, True)]
+    actions = np.linspace(-0.5, 0.5, n)
+    for b in batches:
+        b.reset_rows(np.arange(n), [np.random.default_rng(i) for i in range(n)])
+        for _ in range(20):
+            b.step(actions)
+    serial, parallel = batches
+    for name in ("obs", "out", "states", "events", "ep", "est"):
+        np.testing.assert_array_equal(getattr(parallel, name), getattr(serial, name), err_msg=name)

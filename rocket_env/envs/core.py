@@ -257,7 +257,8 @@ def _step_rows_parallel(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, co
         y = np.empty(6)
         prev = np.empty(3)
         h = np.empty(4)
-        _step_row(rows, i, actions[i], opts, consts, tables, y, prev, h)
+        # prange's index is unsigned: as int64 the serial and parallel loops share one compiled body
+        _step_row(rows, np.int64(i), actions[i], opts, consts, tables, y, prev, h)
 
 
 @njit(cache=True)

@@ -299,7 +299,8 @@ def _advance_rows_parallel(rows: SimRows, step0: int, n_sub: int, do_log: bool, 
     for i in prange(rows.states.shape[0]):
         y = np.empty(6)
         prev = np.empty(3)
-        _advance_row(rows, i, step0, n_sub, do_log, opts, tables, y, prev)
+        # prange's index is unsigned: as int64 the serial and parallel loops share one compiled body
+        _advance_row(rows, np.int64(i), step0, n_sub, do_log, opts, tables, y, prev)
 
 
 @njit(cache=True)

@@ -249,23 +249,20 @@ def step_serial(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, consts: En
 
 
 @njit(cache=True, parallel=True)
-def _step_rows_parallel(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, consts: EnvConstants,
-                        tables: AeroTables) -> None:
-    """The rows shared over all cores (the bundles already NamedTuples: numba's parallel lowering
-    cannot rebuild them from plain tuples inside the parallel function)."""
+def step_parallel(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, consts: EnvConstants,
+                  tables: AeroTables) -> None:
+    """As :func:`step_serial`, rows shared over all cores (one assignment per bundle: numba's
+    parallel lowering cannot rebuild several NamedTuples in one tuple assignment)."""
+    rows = EnvRows(*rows)
+    opts = EnvOptions(*opts)
+    consts = EnvConstants(*consts)
+    tables = AeroTables(*tables)
     for i in prange(rows.states.shape[0]):
         y = np.empty(6)
         prev = np.empty(3)
         h = np.empty(4)
         # prange's index is unsigned: as int64 the serial and parallel loops share one compiled body
         _step_row(rows, np.int64(i), actions[i], opts, consts, tables, y, prev, h)
-
-
-@njit(cache=True)
-def step_parallel(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, consts: EnvConstants,
-                  tables: AeroTables) -> None:
-    """As :func:`step_serial`, rows shared over all cores."""
-    _step_rows_parallel(EnvRows(*rows), actions, EnvOptions(*opts), EnvConstants(*consts), AeroTables(*tables))
 
 
 @njit(cache=True)

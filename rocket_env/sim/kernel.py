@@ -292,22 +292,18 @@ def advance_serial(rows: SimRows | tuple, step0: int, n_sub: int, do_log: bool, 
 
 
 @njit(cache=True, parallel=True)
-def _advance_rows_parallel(rows: SimRows, step0: int, n_sub: int, do_log: bool, opts: StepOptions,
-                           tables: AeroTables) -> None:
-    """The rockets shared over all cores (the bundles already NamedTuples: numba's parallel
-    lowering cannot rebuild them from plain tuples inside the parallel function)."""
+def advance_parallel(rows: SimRows | tuple, step0: int, n_sub: int, do_log: bool, opts: StepOptions | tuple,
+                     tables: AeroTables | tuple) -> None:
+    """As :func:`advance_serial`, rockets shared over all cores (one assignment per bundle: numba's
+    parallel lowering cannot rebuild several NamedTuples in one tuple assignment)."""
+    rows = SimRows(*rows)
+    opts = StepOptions(*opts)
+    tables = AeroTables(*tables)
     for i in prange(rows.states.shape[0]):
         y = np.empty(6)
         prev = np.empty(3)
         # prange's index is unsigned: as int64 the serial and parallel loops share one compiled body
         _advance_row(rows, np.int64(i), step0, n_sub, do_log, opts, tables, y, prev)
-
-
-@njit(cache=True)
-def advance_parallel(rows: SimRows | tuple, step0: int, n_sub: int, do_log: bool, opts: StepOptions | tuple,
-                     tables: AeroTables | tuple) -> None:
-    """As :func:`advance_serial`, rockets shared over all cores."""
-    _advance_rows_parallel(SimRows(*rows), step0, n_sub, do_log, StepOptions(*opts), AeroTables(*tables))
 
 
 PARALLEL_MIN_BATCH = 8  # below this the thread start-up costs more than it saves

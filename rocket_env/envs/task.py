@@ -17,6 +17,7 @@ import numpy as np
 
 from rocket_env.config import Rocket, Setpoint, load_rocket, parse_setpoint, with_changes
 from rocket_env.envs.cost import CostWeights
+from rocket_env.flight_computer.sensors import SensorSpec
 from rocket_env.physics.model import RocketModel, build_model
 from rocket_env.physics.params import (
     P_CG0,
@@ -115,9 +116,11 @@ class Task:
 
     @property
     def noise_sd(self) -> np.ndarray:
-        """(attitude rad, gyro rad/s, accel x g, accel z g) white-noise SDs."""
-        return np.array([self.attitude_noise_sd_rad, self.gyro_noise_sd_rad_s, self.accel_noise_sd_g,
-                         self.accel_noise_sd_g])
+        """(attitude rad, gyro rad/s, accel x g, accel z g) white-noise SDs, in the sensor model's order
+        (:attr:`rocket_env.flight_computer.sensors.SensorSpec.sense_noise_sd`)."""
+        return SensorSpec(attitude_noise_sd_rad=self.attitude_noise_sd_rad,
+                          gyro_noise_sd_rad_s=self.gyro_noise_sd_rad_s,
+                          accel_noise_sd_g=self.accel_noise_sd_g).sense_noise_sd
 
     @property
     def gust_period_s(self) -> float:

@@ -9,6 +9,7 @@ shared by the batch.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -113,8 +114,35 @@ class RocketModel:
         return rows
 
 
+MODEL_CACHE_SIZE = 32  # designs kept built; a tuner or a sweep flies one or a few
+
+
+_models: OrderedDict[Rocket, RocketModel] = OrderedDict()
+
+
 def build_model(rocket: Rocket) -> RocketModel:
-    """Derive every geometric and aerodynamic constant of ``rocket`` (seed 000 §2.2 steps 1-3)."""
+    """The compiled-physics view of ``rocket`` (seed 000 §2.2 steps 1-3), built once per design.
+
+    Models are cached on the rocket's content (a :class:`~rocket_env.config.Rocket` is a frozen,
+    hashable value: two equal rockets share one model), least recently used first out beyond
+    ``MODEL_CACHE_SIZE`` designs. The model's arrays are read-only, since every caller of the
+    same design shares them; :meth:`RocketModel.batch_params` returns writable copies.
+    """
+    model = _models.get(rocket)
+    if model is None:
+        model = _build(rocket)
+        for arr in (model.params, model.components, model.fins, model.pitch_damping, model.motor_t, model.motor_f,
+                    model.motor_impulse, model.cd_mach):
+            arr.flags.writeable = False
+        _models[rocket] = model
+        while len(_models) > MODEL_CACHE_SIZE:
+            _models.popitem(last=False)
+    else:
+        _models.move_to_end(rocket)
+    return model
+
+
+def _build(rocket: Rocket) -> RocketModel:
     b = rocket.body
     d = b.max_diameter_m
     a_ref = math.pi * d * d / 4.0

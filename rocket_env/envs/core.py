@@ -24,6 +24,7 @@ from rocket_env.physics.dynamics import motor_state
 from rocket_env.physics.params import P_DMAX, P_IGN_DELAY, P_RAIL_ANGLE, P_WIND
 from rocket_env.physics.tables import AeroTables
 from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, StepOptions, actuator_angle, advance_rocket, wind_at
+from rocket_env.sim.laws import ControlLaw, law_command
 from rocket_env.sim.state import (
     E_APOGEE,
     E_CRASH,
@@ -281,6 +282,97 @@ def reset_rows_kernel(reset: np.ndarray, rows: EnvRows, opts: EnvOptions, consts
         _true_state(rows.states[i], rows.params[i], rows.gusts[i], 0.0, sp, rows.out[i])
 
 
+# --- whole episodes in closed loop: a compiled control law flies every row ---------------------------
+LOG_ROWS = ("theta_rad", "q_rad_s", "setpoint_rad", "actuator_rad", "action")  # EpisodeLog.logs rows
+(L_TH, L_Q, L_SP, L_ACT, L_ACTION) = range(len(LOG_ROWS))
+
+
+class EpisodeClock(NamedTuple):
+    """How many ticks to fly at most, the flight computer's period and whether to log."""
+
+    max_ticks: int
+    controller_dt_s: float
+    do_log: bool
+
+
+class EpisodeLog(NamedTuple):
+    """What :func:`fly_episodes_serial` / :func:`fly_episodes_parallel` write (in place)."""
+
+    logs: np.ndarray  # (5, N, T+1) LOG_ROWS at each tick's end (column 0: the reset), or (5, N, 1) unused
+    bad_command_s: np.ndarray  # (N,) time (s) the law gave a non-finite command (the row stops), -1 none
+
+
+@njit(cache=True)
+def _fly_episode(rows: EnvRows, law: ControlLaw, i: int, clock: EpisodeClock, out: EpisodeLog, opts: EnvOptions,
+                 consts: EnvConstants, tables: AeroTables, y: np.ndarray, prev: np.ndarray, h: np.ndarray) -> None:
+    """Row ``i``'s episode from its reset to its end under the law, each tick exactly as
+    :func:`~rocket_env.envs.rollout.rollout` flies a controller: the law sees the sensed attitude
+    (setpoint - observed error), the observed gyro, the row's setpoint and its rate (as the float32
+    observation holds it); its command / delta_max is the action. After the end the last logged
+    values repeat."""
+    ep, obs, res, p = rows.ep[i], rows.obs[i], rows.out[i], rows.params[i]
+    logs = out.logs
+    dmax = p[P_DMAX]
+    k = 0
+    while k < clock.max_ticks and ep[EP_DONE] == 0.0:
+        t = k * clock.controller_dt_s
+        sp = obs[O_SP]
+        sp_rate = float(np.float32(obs[O_SPRATE]))
+        cmd = law_command(law, i, k, t, sp - obs[O_ERR], obs[O_GYRO], sp, sp_rate)
+        if not math.isfinite(cmd):
+            bad = out.bad_command_s[i:i + 1]  # a one-element view: see fly_parallel in rocket_env.sim.kernel
+            bad[0] = t
+            break
+        k += 1
+        a = cmd / dmax
+        _step_row(rows, i, a, opts, consts, tables, y, prev, h)
+        if clock.do_log:
+            logs[L_TH, i, k] = res[OUT_TH]
+            logs[L_Q, i, k] = res[OUT_Q]
+            logs[L_SP, i, k] = res[OUT_SP]
+            logs[L_ACT, i, k] = res[OUT_ACT]
+            logs[L_ACTION, i, k] = min(max(a, -1.0), 1.0)
+    if clock.do_log:
+        for j in range(k + 1, logs.shape[2]):
+            for c in range(logs.shape[0]):
+                logs[c, i, j] = logs[c, i, k]
+
+
+@njit(cache=True)
+def fly_episodes_serial(rows: EnvRows | tuple, law: ControlLaw | tuple, clock: EpisodeClock | tuple,
+                        out: EpisodeLog | tuple, opts: EnvOptions | tuple, consts: EnvConstants | tuple,
+                        tables: AeroTables | tuple) -> None:
+    """Fly every row (just reset) to its episode's end under the compiled control ``law`` (one
+    state row per env row), on one thread; bundles as for :func:`step_serial`."""
+    rows, law, clock, out = EnvRows(*rows), ControlLaw(*law), EpisodeClock(*clock), EpisodeLog(*out)
+    opts, consts, tables = EnvOptions(*opts), EnvConstants(*consts), AeroTables(*tables)
+    y = np.empty(6)
+    prev = np.empty(3)
+    h = np.empty(4)
+    for i in range(rows.states.shape[0]):
+        _fly_episode(rows, law, i, clock, out, opts, consts, tables, y, prev, h)
+
+
+@njit(cache=True, parallel=True)
+def fly_episodes_parallel(rows: EnvRows | tuple, law: ControlLaw | tuple, clock: EpisodeClock | tuple,
+                          out: EpisodeLog | tuple, opts: EnvOptions | tuple, consts: EnvConstants | tuple,
+                          tables: AeroTables | tuple) -> None:
+    """As :func:`fly_episodes_serial`, rows shared over all cores, each episode on one thread
+    with no synchronisation per tick."""
+    rows = EnvRows(*rows)
+    law = ControlLaw(*law)
+    clock = EpisodeClock(*clock)
+    out = EpisodeLog(*out)
+    opts = EnvOptions(*opts)
+    consts = EnvConstants(*consts)
+    tables = AeroTables(*tables)
+    for i in prange(rows.states.shape[0]):
+        y = np.empty(6)
+        prev = np.empty(3)
+        h = np.empty(4)
+        _fly_episode(rows, law, np.int64(i), clock, out, opts, consts, tables, y, prev, h)
+
+
 def observation_bounds(task: Task) -> tuple[np.ndarray, np.ndarray]:
     """Finite (low, high) bounds of the observation (float64; the spaces use float32)."""
     two_pi = 2.0 * math.pi
@@ -396,6 +488,25 @@ class RocketBatch:
         self.step_rows(actions)
         self.obs[:] = self.obs64
 
+    def fly(self, law: ControlLaw, max_ticks: int, log: bool = True,
+            parallel: bool = True) -> EpisodeLog:
+        """Fly every row, just reset, to its episode's end under the compiled control ``law`` (one
+        state row per env row) in one compiled call; returns the per-tick log (``log``) and the
+        non-finite command record. The rows end as :meth:`step` would leave them."""
+        n = self.n
+        out = EpisodeLog(logs=np.zeros((len(LOG_ROWS), n, max_ticks + 1 if log else 1)),
+                         bad_command_s=np.full(n, -1.0))
+        if log:
+            res = self.out
+            out.logs[L_TH, :, 0], out.logs[L_Q, :, 0] = res[:, OUT_TH], res[:, OUT_Q]
+            out.logs[L_SP, :, 0], out.logs[L_ACT, :, 0] = res[:, OUT_SP], res[:, OUT_ACT]
+        clock = EpisodeClock(max_ticks=int(max_ticks), controller_dt_s=float(self.task.controller_dt_s),
+                             do_log=bool(log))
+        kernel = fly_episodes_parallel if parallel else fly_episodes_serial
+        kernel(self._rows, tuple(law), tuple(clock), tuple(out), self._opts, self._consts, self._tables)
+        self.obs[:] = self.obs64
+        return out
+
     def step_rows(self, actions: np.ndarray) -> None:
         """:meth:`step` without refreshing the float32 ``obs`` (``obs64`` holds the result)."""
         self._kernel(self._rows, actions, self._opts, self._consts, self._tables)
@@ -445,4 +556,5 @@ def info_dict(batch: RocketBatch, i: int) -> dict[str, float | bool]:
     return info
 
 
-__all__ = ["OBS_DIM", "OBS_NAMES", "OUT_NAMES", "RocketBatch", "check_actions", "info_dict", "setpoint_at"]
+__all__ = ["LOG_ROWS", "OBS_DIM", "OBS_NAMES", "OUT_NAMES", "EpisodeLog", "RocketBatch", "check_actions", "info_dict",
+           "setpoint_at"]

@@ -24,6 +24,12 @@ from rocket_env.envs.core import (
     EP_SPV,
     EP_TERM,
     EP_TICK,
+    L_ACT,
+    L_ACTION,
+    L_Q,
+    L_SP,
+    L_TH,
+    LOG_ROWS,
     O_ERR,
     O_GYRO,
     O_SP,
@@ -36,7 +42,7 @@ from rocket_env.envs.core import (
 from rocket_env.envs.cost import COST_COMPONENTS, N_COST
 from rocket_env.envs.task import Task
 from rocket_env.physics.params import P_DMAX
-from rocket_env.sim import Controller, SensedState
+from rocket_env.sim import Controller, SensedState, compiled_law
 from rocket_env.sim.state import EVENT_NAMES
 
 SATURATION_FRACTION = 0.999  # |a| at or above this fraction of full travel counts as saturated
@@ -72,6 +78,8 @@ class Rollout:
         """The standard figures of row ``i``: cost, failure, attitude RMSE, max deflection, time in
         saturation and, for a step setpoint, overshoot, 10-90 % rise and 5 % settling time (NaN
         when they do not apply or the response never gets there)."""
+        if self.t_s.shape[0] == 0:
+            raise ValueError("rollout flown with logs=False: metrics need the per-tick logs (fly it with logs=True)")
         k = int(self.steps[i])
         t = self.t_s[: k + 1]
         theta = self.theta_rad[i, : k + 1]
@@ -121,18 +129,44 @@ def step_response_metrics(t_s: np.ndarray, theta_rad: np.ndarray, step_rad: floa
     return {"overshoot_pct": overshoot, "rise_time_s": rise, "settling_time_s": settling}
 
 
+ROLLOUT_CHUNK_ROWS = 4096  # rows flown per compiled call: bounds the memory of a large rollout
+
+
 def rollout(
     task: Task,
-    controller: Controller,
+    controller: Controller | None,
     seeds: Sequence[int],
     tasks: Sequence[Task] | None = None,
     parallel: bool | None = None,
+    fused: bool | None = None,
+    logs: bool = True,
+    chunk_rows: int = ROLLOUT_CHUNK_ROWS,
 ) -> Rollout:
     """Fly ``controller`` on ``len(seeds)`` episodes in one batch: row i is reset as a scalar env
     of ``tasks[i]`` (default ``task``) reset with ``seed=seeds[i]``.
 
-    ``tasks`` may differ in what is drawn (setpoint, wind, randomisation) but must share the
-    rocket, the clock, the episode end, the sensors and the cost weights with ``task``.
+    Parameters
+    ----------
+    task : the base task; ``tasks`` may differ from it in what is drawn (setpoint, wind,
+        randomisation) but must share the rocket, the clock, the episode end, the sensors and the
+        cost weights.
+    controller : a :class:`~rocket_env.sim.Controller`, or None for a zero command. A built-in
+        controller (the seed PID, the state feedback: one with ``compiled_law``) is flown inside
+        the compiled kernel, every episode in one call per chunk with no Python per tick; any other
+        goes through ``act`` tick by tick. The two paths give the same episodes.
+    seeds : one reset seed per row.
+    parallel : share rows over all cores (default: the compiled path always, the per-tick path
+        from 8 rows).
+    fused : None = the compiled path whenever the controller has one, False = always the per-tick
+        path, True = require the compiled path.
+    logs : keep the per-tick logs (``theta_rad`` ...); without them the rollout holds only the
+        per-episode figures (cost, failure, events) and :meth:`Rollout.metrics` is unavailable.
+    chunk_rows : rows per compiled call (memory bound); the per-tick path flies one batch.
+
+    Returns
+    -------
+    Rollout
+        The logs and per-episode figures, rows in the order of ``seeds``.
     """
     n = len(seeds)
     if n == 0:
@@ -140,12 +174,50 @@ def rollout(
     row_tasks = list(tasks) if tasks is not None else [task] * n
     if len(row_tasks) != n:
         raise ValueError(f"rollout: {len(row_tasks)} tasks for {n} seeds")
+    if not isinstance(chunk_rows, (int, np.integer)) or chunk_rows < 1:
+        raise ValueError(f"rollout: chunk_rows = {chunk_rows!r}; allowed: an integer >= 1")
     for tk in row_tasks:
         _check_compatible(task, tk)
-    batch = RocketBatch(task, n, parallel=parallel)
     rngs = [seeding.np_random(int(s))[0] for s in seeds]
-    batch.reset_rows(np.arange(n), rngs, row_tasks)
     max_ticks = int(max(tk.episode_ticks for tk in row_tasks))
+    dt = task.controller_dt_s
+    law = compiled_law(controller, n, np.arange(max_ticks) * dt, fused)
+    if law is None:
+        assert controller is not None  # compiled_law flies None as the zero law
+        return _rollout_per_tick(task, controller, row_tasks, rngs, max_ticks, parallel, logs, seeds)
+    parts = []
+    for c0 in range(0, n, int(chunk_rows)):
+        c1 = min(n, c0 + int(chunk_rows))
+        batch = RocketBatch(task, c1 - c0)
+        batch.reset_rows(np.arange(c1 - c0), rngs[c0:c1], row_tasks[c0:c1])
+        part = law._replace(row_params=law.row_params[c0:c1], state=law.state[c0:c1])
+        flown = batch.fly(part, max_ticks, log=logs, parallel=parallel is not False)
+        _check_commands(flown.bad_command_s, c0)
+        parts.append((batch, flown.logs))
+    steps = np.concatenate([b.ep[:, EP_TICK] for b, _ in parts]).astype(np.int64)
+    k = int(np.max(steps))
+    log_arr = (np.concatenate([lg[:, :, : k + 1] for _, lg in parts], axis=1) if logs
+               else np.zeros((len(LOG_ROWS), n, 0)))
+
+    def cat(get) -> np.ndarray:
+        return np.concatenate([get(b) for b, _ in parts])
+
+    return Rollout(
+        task=task, t_s=np.arange(k + 1) * dt if logs else np.zeros(0), theta_rad=log_arr[L_TH],
+        q_rad_s=log_arr[L_Q], setpoint_rad=log_arr[L_SP], actuator_rad=log_arr[L_ACT], action=log_arr[L_ACTION],
+        steps=steps, episode_cost=cat(lambda b: b.ep[:, EP_COST]), cost_components=cat(lambda b: b.component_totals),
+        failed=cat(lambda b: b.ep[:, EP_FAILED] > 0.0), terminated=cat(lambda b: b.ep[:, EP_TERM] > 0.0),
+        events=cat(lambda b: b.events), setpoint_program=cat(lambda b: b.ep[:, [EP_SPK, EP_SPV, EP_SPT]]),
+        meta={"seeds": [int(s) for s in seeds], "fused": True},
+    )
+
+
+def _rollout_per_tick(task: Task, controller: Controller, row_tasks: list[Task], rngs: list[np.random.Generator],
+                      max_ticks: int, parallel: bool | None, keep_logs: bool, seeds: Sequence[int]) -> Rollout:
+    """The generic path: one batch, the controller's ``act`` called at every tick."""
+    n = len(row_tasks)
+    batch = RocketBatch(task, n, parallel=parallel)
+    batch.reset_rows(np.arange(n), rngs, row_tasks)
     logs = np.zeros((5, n, max_ticks + 1))
     logs[:, :, 0] = _snapshot(batch)
     dmax = batch.params[:, P_DMAX]
@@ -174,15 +246,26 @@ def rollout(
         snap = _snapshot(batch)
         snap[4] = np.clip(a, -1.0, 1.0)
         logs[:, :, k] = np.where(active, snap, logs[:, :, k - 1])
-    logs = logs[:, :, : k + 1]
+    logs = logs[:, :, : k + 1] if keep_logs else logs[:, :, :0]
     return Rollout(
-        task=task, t_s=np.arange(k + 1) * dt, theta_rad=logs[0], q_rad_s=logs[1], setpoint_rad=logs[2],
-        actuator_rad=logs[3], action=logs[4], steps=batch.ep[:, EP_TICK].astype(np.int64),
+        task=task, t_s=np.arange(k + 1) * dt if keep_logs else np.zeros(0), theta_rad=logs[0], q_rad_s=logs[1],
+        setpoint_rad=logs[2], actuator_rad=logs[3], action=logs[4], steps=batch.ep[:, EP_TICK].astype(np.int64),
         episode_cost=batch.ep[:, EP_COST].copy(), cost_components=batch.component_totals.copy(),
         failed=batch.ep[:, EP_FAILED] > 0.0,
         terminated=batch.ep[:, EP_TERM] > 0.0, events=batch.events.copy(),
-        setpoint_program=batch.ep[:, [EP_SPK, EP_SPV, EP_SPT]].copy(), meta={"seeds": [int(s) for s in seeds]},
+        setpoint_program=batch.ep[:, [EP_SPK, EP_SPV, EP_SPT]].copy(),
+        meta={"seeds": [int(s) for s in seeds], "fused": False},
     )
+
+
+def _check_commands(bad_command_s: np.ndarray, row0: int) -> None:
+    """The per-tick path's error for a non-finite command, from the compiled path's record."""
+    bad = np.flatnonzero(bad_command_s >= 0.0)
+    if bad.size:
+        t = float(np.min(bad_command_s[bad]))
+        rows = bad[bad_command_s[bad] == t] + row0
+        raise ValueError(f"controller returned non-finite commands for rows {rows[:10].tolist()} at t={t:g} s; "
+                         "commands must be finite angles in rad")
 
 
 def _snapshot(batch: RocketBatch) -> np.ndarray:

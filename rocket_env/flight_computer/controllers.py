@@ -15,6 +15,25 @@ import numpy as np
 
 from rocket_env.config import ControllerConfig, Rocket, Setpoint, parse_setpoint
 from rocket_env.sim import Controller, SensedState, TrueState
+from rocket_env.sim.laws import (
+    LAW_PID,
+    LAW_STATE_FEEDBACK,
+    N_TICK_COLS,
+    PID_CONSTS,
+    PID_ROW,
+    PID_STATE,
+    R_KALL,
+    R_KD,
+    R_KDAMP,
+    R_KI,
+    R_KP,
+    SF_HEADER,
+    SF_STATE0,
+    TICK_SETPOINT,
+    TICK_THRUST,
+    ControlLaw,
+    sf_offsets,
+)
 
 THRUST_FLOOR_N = 1e-3  # S0-CTRL-7 [CODE]: the torque controller divides by max(thrust, 1 mN)
 
@@ -146,6 +165,32 @@ class SeedPID:
         """Actuator command (mount or fin angle, rad, before the reduction) for the simulator."""
         return self.servo_command(obs.t_s, obs.theta_rad, obs.q_rad_s, obs.setpoint_rad) / self.reduction
 
+    def compiled_law(self, n: int, tick_times_s: np.ndarray) -> ControlLaw:
+        """This PID as the compiled kernels fly it (:mod:`rocket_env.sim.laws`) on ``n`` rockets at
+        the ticks ``tick_times_s`` (s): per-rocket gains, its setpoint program and the thrust the
+        flight computer knows at each tick, and a fresh state (this object is reset too)."""
+        gains = np.empty((n, PID_ROW))
+        for col, name in ((R_KP, "kp"), (R_KI, "ki"), (R_KD, "kd"), (R_KALL, "k_all"), (R_KDAMP, "k_damping")):
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.ndim and v.shape != (n,) and v.shape != (1,):
+                raise ValueError(f"SeedPID: {name} has {v.shape[0]} values for {n} rockets; allowed: one number "
+                                 "or one per rocket")
+            gains[:, col] = v
+        consts = np.zeros(PID_CONSTS)
+        consts[:] = (self.max_angle_rad, self.reduction, float(self.anti_windup),
+                     float(self.derivative_on == "measurement"), float(self.torque_controller),
+                     self.reference_thrust_n, self.period_s)
+        times = np.asarray(tick_times_s, dtype=np.float64).reshape(-1)
+        per_tick = np.zeros((max(times.shape[0], 1), N_TICK_COLS))
+        if times.shape[0]:
+            per_tick[:, TICK_SETPOINT] = self.setpoint.at(times)
+            if self.torque_controller:
+                assert self.thrust_n is not None  # __init__ refuses torque_controller without thrust_n
+                per_tick[:, TICK_THRUST] = [max(self.thrust_n(float(t)), THRUST_FLOOR_N) for t in times]
+        self.reset(n)
+        return ControlLaw(kind=LAW_PID, row_params=gains, consts=consts, per_tick=per_tick,
+                          state=np.zeros((n, PID_STATE)))
+
 
 class StateFeedbackController:
     """Gain-scheduled state feedback with an observer, as a flight computer would run it.
@@ -253,6 +298,25 @@ class StateFeedbackController:
         self.u_prev = u
         self.started = True
         return u
+
+    def compiled_law(self, n: int, tick_times_s: np.ndarray) -> ControlLaw:
+        """This controller as the compiled kernels fly it (:mod:`rocket_env.sim.laws`) on ``n``
+        rockets: the schedule and observer tables shared, a fresh state per rocket (this object is
+        reset too). ``tick_times_s`` is not needed: the schedule is interpolated in the kernel."""
+        m, k = self.K.shape
+        o_t, o_k, o_a, o_b, o_c, o_l, o_i, end = sf_offsets(m, k)
+        consts = np.zeros(end)
+        consts[:SF_HEADER] = (m, k, self.max_angle_rad, self.period_s, self.ignition_delay_s)
+        consts[o_t:o_k] = self.times_s
+        consts[o_k:o_a] = self.K.ravel()
+        consts[o_a:o_b] = self.Ad.ravel()
+        consts[o_b:o_c] = self.Bd.ravel()
+        consts[o_c:o_l] = self.C.ravel()
+        consts[o_l:o_i] = self.L.ravel()
+        consts[o_i:end] = self.k_i
+        self.reset(n)
+        return ControlLaw(kind=LAW_STATE_FEEDBACK, row_params=np.zeros((n, 1)), consts=consts,
+                          per_tick=np.zeros((1, N_TICK_COLS)), state=np.zeros((n, SF_STATE0 + 2 * k)))
 
 
 def canards_ahead_of_cg(rocket: Rocket) -> bool:

@@ -14,6 +14,8 @@ from typing import Protocol
 
 import numpy as np
 
+from rocket_env.sim.laws import ControlLaw
+
 
 @dataclass
 class TrueState:
@@ -73,3 +75,12 @@ class TrueStateController(Protocol):
     def reset(self, n: int) -> None: ...
 
     def act(self, obs: TrueState) -> np.ndarray: ...
+
+
+class CompiledController(Protocol):
+    """A controller the compiled kernels can fly themselves (the built-in ones): ``compiled_law``
+    gives its law as a :class:`~rocket_env.sim.laws.ControlLaw` for ``n`` rockets flown at the
+    flight-computer ticks ``tick_times_s`` (s), with a fresh state, or None when this
+    configuration must go through ``act`` tick by tick. Both paths must give the same flight."""
+
+    def compiled_law(self, n: int, tick_times_s: np.ndarray) -> ControlLaw | None: ...

@@ -40,6 +40,7 @@ from rocket_env.physics.params import (
 )
 from rocket_env.physics.servo import quantise, servo_latch_due, servo_step
 from rocket_env.physics.tables import AeroTables
+from rocket_env.sim.laws import ControlLaw, law_command, own_setpoint
 from rocket_env.sim.state import (
     E_APOGEE,
     E_BURNOUT,
@@ -307,3 +308,104 @@ def advance_parallel(rows: SimRows | tuple, step0: int, n_sub: int, do_log: bool
 
 
 PARALLEL_MIN_BATCH = 8  # below this the thread start-up costs more than it saves
+
+
+# --- whole flights in closed loop: the built-in control laws inside the kernel ---------------------------
+
+
+class FlightLog(NamedTuple):
+    """What :func:`fly_serial` / :func:`fly_parallel` write per rocket (updated in place)."""
+
+    log: np.ndarray  # (N, T+1, N_LOG) the logged rows: the start, then the end of every tick; (N, 1, N_LOG) unused
+    active_ticks: np.ndarray  # (N,) int64: ticks each rocket flew (was active at the tick's start)
+    bad_command_s: np.ndarray  # (N,) time (s) the law gave a non-finite command (the rocket stops), -1 none
+
+
+class FlightClock(NamedTuple):
+    """The flight computer's clock and what to record, for a whole flight."""
+
+    n_ticks: int  # flight-computer periods to fly
+    controller_dt_s: float  # flight-computer period
+    substeps: int  # physics steps per period
+    do_log: bool  # write the log
+
+
+@njit(cache=True, inline="always")  # inlined into both loops, so compiled once per kernel
+def _fly_row(rows: SimRows, law: ControlLaw, i: int, clock: FlightClock, out: FlightLog, opts: StepOptions,
+             tables: AeroTables, y: np.ndarray, prev: np.ndarray) -> None:
+    """Row ``i``'s whole flight: at each tick the law's command from the true attitude and rate
+    and its own setpoint program, then the period's physics steps and the log row; after the
+    rocket stops, its last log row repeats to the end (as :func:`~rocket_env.sim.simulate` logs)."""
+    st, p, gust, ev = rows.states[i], rows.params[i], rows.gusts[i], rows.events[i]
+    wind = rows.winds[i]
+    n_sub = clock.substeps
+    log = out.log[i]
+    last = 0
+    for tick in range(clock.n_ticks):
+        if st[S_ACTIVE] <= 0.0:
+            break
+        t = tick * clock.controller_dt_s
+        cmd = law_command(law, i, tick, t, st[S_TH], st[S_Q], own_setpoint(law, tick), 0.0)
+        if not math.isfinite(cmd):
+            bad = out.bad_command_s[i:i + 1]
+            bad[0] = t
+            break
+        cmd_row = rows.cmds[i:i + 1]
+        cmd_row[0] = cmd
+        if tick == 0 and clock.do_log:
+            log_row(st, p, gust, cmd, 0.0, wind, tables, log[0])
+        step0 = tick * n_sub
+        advance_rocket(st, p, gust, ev, cmd, wind, step0, n_sub, opts, tables, y, prev)
+        last = tick + 1
+        if clock.do_log:
+            log_row(st, p, gust, cmd, (step0 + n_sub) * opts.dt_s, wind, tables, log[last])
+    # written through one-element views: numba's parallel lowering drops a scalar store into a 1-D
+    # array of a bundle at the row index (the stores of row views, as here and in advance_rocket, hold)
+    ticks = out.active_ticks[i:i + 1]
+    ticks[0] = last
+    if clock.do_log:
+        for k in range(last + 1, log.shape[0]):
+            for c in range(log.shape[1]):
+                log[k, c] = log[last, c]
+
+
+@njit(cache=True)
+def fly_serial(rows: SimRows | tuple, law: ControlLaw | tuple, clock: FlightClock | tuple, out: FlightLog | tuple,
+               opts: StepOptions | tuple, tables: AeroTables | tuple) -> None:
+    """Fly every rocket of the batch for its whole flight under the compiled control ``law``, on
+    one thread.
+
+    Parameters
+    ----------
+    rows : the batch's per-rocket arrays (``cmds`` ends as each rocket's last command), updated in place.
+    law : the control law, one state row per rocket (:mod:`rocket_env.sim.laws`).
+    clock : ticks to fly, the flight-computer period, substeps and whether to log.
+    out : the log, ticks flown and non-finite-command times, written in place.
+    opts : the physics step and the stopping rules.
+    tables : the design's shared tables.
+
+    Each bundle may be the NamedTuple or the plain tuple of its fields.
+    """
+    rows, law, clock = SimRows(*rows), ControlLaw(*law), FlightClock(*clock)
+    out, opts, tables = FlightLog(*out), StepOptions(*opts), AeroTables(*tables)
+    y = np.empty(6)
+    prev = np.empty(3)
+    for i in range(rows.states.shape[0]):
+        _fly_row(rows, law, i, clock, out, opts, tables, y, prev)
+
+
+@njit(cache=True, parallel=True)
+def fly_parallel(rows: SimRows | tuple, law: ControlLaw | tuple, clock: FlightClock | tuple, out: FlightLog | tuple,
+                 opts: StepOptions | tuple, tables: AeroTables | tuple) -> None:
+    """As :func:`fly_serial`, rockets shared over all cores: each flies its whole flight on one
+    thread, with no synchronisation per tick."""
+    rows = SimRows(*rows)
+    law = ControlLaw(*law)
+    clock = FlightClock(*clock)
+    out = FlightLog(*out)
+    opts = StepOptions(*opts)
+    tables = AeroTables(*tables)
+    for i in prange(rows.states.shape[0]):
+        y = np.empty(6)
+        prev = np.empty(3)
+        _fly_row(rows, law, np.int64(i), clock, out, opts, tables, y, prev)

@@ -22,7 +22,18 @@ from rocket_env.config import Rocket
 from rocket_env.physics.model import RocketModel, build_model
 from rocket_env.physics.params import P_GUST_PERIOD, P_NRED, P_WIND
 from rocket_env.sim.controller import TrueState, TrueStateController
-from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, SimRows, StepOptions, advance_parallel, advance_serial
+from rocket_env.sim.kernel import (
+    PARALLEL_MIN_BATCH,
+    FlightClock,
+    FlightLog,
+    SimRows,
+    StepOptions,
+    advance_parallel,
+    advance_serial,
+    fly_parallel,
+    fly_serial,
+)
+from rocket_env.sim.laws import ControlLaw, zero_law
 from rocket_env.sim.state import (
     EVENT_NAMES,
     INTEGRATORS,
@@ -119,16 +130,23 @@ def simulate(
     duration_s: float | None = None,
     log: bool = True,
     parallel: bool | None = None,
+    fused: bool | None = None,
 ) -> Flight:
     """Fly ``n`` rockets of one design at once.
 
     ``controller`` is called every flight-computer period with a :class:`TrueState` and returns
-    the actuator commands (rad); None flies with a zero command. ``params`` replaces per-rocket
+    the actuator commands (rad); None flies with a zero command. A built-in controller (one with
+    a ``compiled_law``, :class:`~rocket_env.sim.controller.CompiledController`: the seed PID, the
+    state feedback) and None are flown inside the compiled kernel, each rocket's whole flight in
+    one call (``fused``: None = whenever possible, False = always the generic per-tick loop, True
+    = require it); the two paths give the same flight. ``params`` replaces per-rocket
     parameters by name (``rocket_env.physics.model.PARAM_NAMES``: mass, inertia, CG, thrust scale,
     wind, misalignment, servo compensation, initial tilt ``theta0_rad`` and rate ``q0_rad_s``, ...).
     Gusts are drawn from ``rng`` (a seeded Generator; required when the gust SD is non-zero).
     """
     model = rocket_or_model if isinstance(rocket_or_model, RocketModel) else build_model(rocket_or_model)
+    if fused is not None and not isinstance(fused, bool):
+        raise ValueError(f"simulate(): fused = {fused!r}; allowed: None, True, False")
     rocket = model.rocket
     sim = rocket.simulation
     dt = sim.physics_dt_s
@@ -146,18 +164,35 @@ def simulate(
     states = initial_states(p)
     events = np.full((n, N_EVENTS), -1.0)
     winds = np.ascontiguousarray(p[:, P_WIND])
-    log_buf = np.zeros((n, n_ticks + 1, N_LOG))
     tick_buf = np.zeros((n, N_LOG))
-    active_ticks = np.zeros(n, dtype=np.int64)
-    kernel = advance_parallel if (parallel if parallel is not None else n >= PARALLEL_MIN_BATCH) else advance_serial
     step_opts = StepOptions(dt_s=float(dt), integrator=INTEGRATORS[sim.integrator],
                             stop_on_tumble=bool(sim.stop_on_tumble), stop_at_apogee=bool(sim.stop_at_apogee))
-    act = _as_act(controller, n)
     cmds = np.zeros(n)
     # the bundles as plain tuples: numba types those faster, once per tick (see advance_serial)
     rows = tuple(SimRows(states=states, params=p, gusts=gusts, cmds=cmds, winds=winds, events=events, log=tick_buf))
     opts = tuple(step_opts)
     tables = tuple(model.tables)
+    meta = {"stop_on_tumble": sim.stop_on_tumble, "stop_at_apogee": sim.stop_at_apogee, "duration_s": duration}
+    law = compiled_law(controller, n, np.arange(n_ticks) * sim.controller_dt_s, fused)
+    if law is not None:
+        flown = FlightLog(log=np.zeros((n, n_ticks + 1 if log else 1, N_LOG)), active_ticks=np.zeros(n, np.int64),
+                          bad_command_s=np.full(n, -1.0))
+        clock = FlightClock(n_ticks=n_ticks, controller_dt_s=float(sim.controller_dt_s), substeps=int(n_sub),
+                            do_log=bool(log))
+        fly = fly_serial if parallel is False else fly_parallel  # one whole-flight call: threads cost nothing
+        fly(rows, tuple(law), tuple(clock), tuple(flown), opts, tables)
+        _check_commands(flown.bad_command_s)
+        ticks = flown.active_ticks
+        if not log:
+            return Flight(model=model, log=flown.log[:, :0], events=events, final_state=states, params=p,
+                          n_ticks=ticks, meta=meta)
+        length = int(np.max(ticks)) + 1 if n_ticks > 0 else 1
+        return Flight(model=model, log=flown.log[:, :length], events=events, final_state=states, params=p,
+                      n_ticks=np.minimum(ticks + 1, length), meta=meta)
+    kernel = advance_parallel if (parallel if parallel is not None else n >= PARALLEL_MIN_BATCH) else advance_serial
+    act = _as_act(controller, n)
+    log_buf = np.zeros((n, n_ticks + 1, N_LOG))
+    active_ticks = np.zeros(n, dtype=np.int64)
     for tick in range(n_ticks):
         t = tick * sim.controller_dt_s
         active = states[:, S_ACTIVE] > 0.0
@@ -189,9 +224,38 @@ def simulate(
             break
     return Flight(
         model=model, log=log_buf if log else log_buf[:, :0], events=events, final_state=states, params=p,
-        n_ticks=np.minimum(active_ticks + 1, log_buf.shape[1]) if log else active_ticks,
-        meta={"stop_on_tumble": sim.stop_on_tumble, "stop_at_apogee": sim.stop_at_apogee, "duration_s": duration},
+        n_ticks=np.minimum(active_ticks + 1, log_buf.shape[1]) if log else active_ticks, meta=meta,
     )
+
+
+def compiled_law(controller: object, n: int, tick_times_s: np.ndarray, fused: bool | None = None) -> ControlLaw | None:
+    """The compiled law that flies ``controller`` on ``n`` rockets at the flight-computer ticks
+    ``tick_times_s`` (s), or None for the generic per-tick path.
+
+    None (no controller) is the zero law; an object with ``compiled_law`` gives its own (or None
+    when this configuration has none). ``fused`` False always answers None; True refuses a
+    controller without a compiled law.
+    """
+    if fused is False:
+        return None
+    if controller is None:
+        return zero_law(n)
+    make = getattr(controller, "compiled_law", None)
+    law = make(n, np.ascontiguousarray(tick_times_s, dtype=np.float64)) if callable(make) else None
+    if law is None and fused:
+        raise ValueError(f"fused = True, but {type(controller).__name__} has no compiled law; allowed: a built-in "
+                         "controller (SeedPID, StateFeedbackController) or None, or fused = None / False")
+    return law
+
+
+def _check_commands(bad_command_s: np.ndarray) -> None:
+    """The generic path's error for a non-finite command, from the fused path's record."""
+    bad = np.flatnonzero(bad_command_s >= 0.0)
+    if bad.size:
+        t = float(np.min(bad_command_s[bad]))
+        rows = bad[bad_command_s[bad] == t]
+        raise ValueError(f"controller returned non-finite commands for rockets {rows[:10].tolist()} at t={t:g} s; "
+                         "commands must be finite angles in rad")
 
 
 

@@ -1,0 +1,244 @@
+"""Control laws the compiled kernels fly in closed loop: the built-in flight-computer controllers
+as one bundle of arrays, so a whole flight (or episode) runs without Python per controller tick.
+
+A law is a :class:`ControlLaw` bundle (a NamedTuple of arrays, or the plain tuple of its fields):
+
+========== ============ =================================================================================
+field      shape        meaning
+========== ============ =================================================================================
+kind       int          ``LAW_ZERO`` (no command), ``LAW_PID`` or ``LAW_STATE_FEEDBACK``
+row_params (N, N_ROW)   per-rocket gains (PID: ``R_KP`` ... ``R_KDAMP``); one row per rocket of the batch
+consts     (C,)         shared settings and tables, laid out per kind (``PID_*``; ``SF_*`` + the schedule)
+per_tick   (T, 2)       at flight-computer tick k: the law's own setpoint program (rad, ``TICK_SETPOINT``)
+                        and the thrust the flight computer knows, floored (N, ``TICK_THRUST``)
+state      (N, N_STATE) per-rocket law state (``PS_*`` / ``SS_*``), updated in place; starts as built
+========== ============ =================================================================================
+
+:func:`law_command` is the law at one tick of one rocket. The Python classes in
+:mod:`rocket_env.flight_computer.controllers` build these bundles (``compiled_law``) and keep a
+numpy implementation of the same law, flown by the generic path and used as the test oracle: the
+fused and generic flights agree to 1e-12 rad. The laws are here, below the flight-computer layer,
+because the kernels of :mod:`rocket_env.sim` and :mod:`rocket_env.envs` call them.
+
+The PID (seed 000 Fig 2.15, S0-CTRL-2..7): e = (theta_sp - theta) k_all; derivative on the error
+with the actual period (or on the measurement -theta k_all); trapezoidal integral with conditional
+integration and the first saturation (S0-CTRL-4); u = out - k_damping Q and the second saturation
+(S0-CTRL-5); x N_red (S0-CTRL-6); optionally x T_ref / T and the third saturation (S0-CTRL-7). The
+command returned is u_servo / N_red: the mount or fin angle before the reduction.
+
+The state feedback: a current-estimator observer on the gain-scheduled discrete model (predict with
+the last command, correct with theta and Q), u = -K (x_hat - x_ref) - k_i z, clipped, with
+conditional integration of z; the schedule interpolated linearly in time since ignition.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+LAW_ZERO, LAW_PID, LAW_STATE_FEEDBACK = 0, 1, 2
+LAW_NAMES = ("zero", "pid", "state feedback")
+
+TICK_SETPOINT, TICK_THRUST = 0, 1  # per_tick columns
+N_TICK_COLS = 2
+
+# PID: per-rocket gains (row_params columns), shared settings (consts) and state columns
+R_KP, R_KI, R_KD, R_KALL, R_KDAMP = range(5)
+PID_ROW = 5
+(PID_DMAX, PID_RED, PID_ANTI_WINDUP, PID_D_ON_MEAS, PID_TORQUE, PID_TREF, PID_PERIOD) = range(7)
+PID_CONSTS = 7
+PS_INTEGRAL, PS_EPREV, PS_MEASPREV, PS_HAS_MEAS, PS_TPREV, PS_STARTED = range(6)
+PID_STATE = 6
+
+# State feedback: consts header, then times (m), K (m n), Ad (m n n), Bd (m n), C (2 n), L (m n 2), k_i (m)
+SF_M, SF_N, SF_DMAX, SF_PERIOD, SF_IGN = range(5)
+SF_HEADER = 5
+SS_STARTED, SS_Z, SS_UPREV = range(3)  # then x_hat (n), then scratch (n)
+SF_STATE0 = 3
+
+
+class ControlLaw(NamedTuple):
+    """A built-in controller as the compiled kernels fly it (module docstring)."""
+
+    kind: int
+    row_params: np.ndarray  # (N, N_ROW) float64
+    consts: np.ndarray  # (C,) float64
+    per_tick: np.ndarray  # (T, N_TICK_COLS) float64
+    state: np.ndarray  # (N, N_STATE) float64
+
+
+def zero_law(n: int) -> ControlLaw:
+    """No command: the actuator held at zero (what :func:`~rocket_env.sim.simulate` flies without a controller)."""
+    return ControlLaw(kind=LAW_ZERO, row_params=np.zeros((n, 1)), consts=np.zeros(1),
+                      per_tick=np.zeros((1, N_TICK_COLS)), state=np.zeros((n, 1)))
+
+
+@njit(cache=True)
+def sf_offsets(m: int, n: int) -> tuple[int, int, int, int, int, int, int, int]:
+    """Start of each table in a state-feedback law's ``consts``: times, K, Ad, Bd, C, L, k_i, end."""
+    o_t = SF_HEADER
+    o_k = o_t + m
+    o_a = o_k + m * n
+    o_b = o_a + m * n * n
+    o_c = o_b + m * n
+    o_l = o_c + 2 * n
+    o_i = o_l + m * n * 2
+    return o_t, o_k, o_a, o_b, o_c, o_l, o_i, o_i + m
+
+
+@njit(cache=True)
+def _clip(x: float, lo: float, hi: float) -> float:
+    return min(max(x, lo), hi)
+
+
+@njit(cache=True)
+def _sign(x: float) -> float:
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return 0.0
+
+
+@njit(cache=True)
+def pid_command(g: np.ndarray, c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad_s: float,
+                sp_rad: float, thrust_n: float) -> float:
+    """The seed PID at one tick (module docstring): gains ``g`` (R_*), settings ``c`` (PID_*),
+    state ``s`` (PS_*, updated); returns the actuator angle before the reduction (rad)."""
+    tp = c[PID_PERIOD] if s[PS_STARTED] == 0.0 else t_s - s[PS_TPREV]
+    kp, ki, kd, k_all = g[R_KP], g[R_KI], g[R_KD], g[R_KALL]
+    e = (sp_rad - theta_rad) * k_all
+    if c[PID_D_ON_MEAS] == 0.0:
+        de = (e - s[PS_EPREV]) / tp
+    else:
+        meas = -theta_rad * k_all
+        de = 0.0 if s[PS_HAS_MEAS] == 0.0 else (meas - s[PS_MEASPREV]) / tp
+        s[PS_MEASPREV] = meas
+        s[PS_HAS_MEAS] = 1.0
+    dmax = c[PID_DMAX]
+    out = kp * e + ki * s[PS_INTEGRAL] + kd * de
+    if c[PID_ANTI_WINDUP] != 0.0:  # conditional integration, then the first saturation (S0-CTRL-4)
+        if abs(out) < dmax:
+            s[PS_INTEGRAL] = s[PS_INTEGRAL] + 0.5 * (s[PS_EPREV] + e) * tp
+            out = kp * e + ki * s[PS_INTEGRAL] + kd * de
+        out = _clip(out, -dmax, dmax)
+    else:
+        s[PS_INTEGRAL] = s[PS_INTEGRAL] + 0.5 * (s[PS_EPREV] + e) * tp
+        out = kp * e + ki * s[PS_INTEGRAL] + kd * de
+    u = _clip(out - g[R_KDAMP] * q_rad_s, -dmax, dmax)  # second saturation (S0-CTRL-5)
+    red = c[PID_RED]
+    u_servo = u * red  # S0-CTRL-6
+    if c[PID_TORQUE] != 0.0:  # S0-CTRL-7, third saturation; the thrust is already floored
+        u_servo = _clip(u_servo * c[PID_TREF] / thrust_n, -dmax * red, dmax * red)
+    s[PS_EPREV] = e
+    s[PS_TPREV] = t_s
+    s[PS_STARTED] = 1.0
+    return u_servo / red
+
+
+@njit(cache=True)
+def sf_command(c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad_s: float, sp_rad: float,
+               sp_rate_rad_s: float) -> float:
+    """The scheduled state feedback with its observer at one tick (module docstring): tables in
+    ``c``, state ``s`` (SS_*, x_hat, scratch; updated); returns the actuator angle (rad)."""
+    m, n = int(c[SF_M]), int(c[SF_N])
+    o_t, o_k, o_a, o_b, o_c, o_l, o_i, _ = sf_offsets(m, n)
+    # schedule point j and fraction f (held outside the schedule)
+    t = t_s - c[SF_IGN]
+    single = m == 1
+    j, f = 0, 0.0
+    if not single:
+        if t <= c[o_t]:
+            j, f = 0, 0.0
+        elif t >= c[o_t + m - 1]:
+            j, f = m - 2, 1.0
+        else:
+            j = int(np.searchsorted(c[o_t:o_t + m], t)) - 1
+            f = (t - c[o_t + j]) / (c[o_t + j + 1] - c[o_t + j])
+    x = s[SF_STATE0:SF_STATE0 + n]
+    pred = s[SF_STATE0 + n:SF_STATE0 + 2 * n]
+    u_prev = s[SS_UPREV]
+    if s[SS_STARTED] != 0.0:  # predict with the command sent last period
+        for r in range(n):
+            acc = 0.0
+            for k in range(n):
+                a0 = c[o_a + (j * n + r) * n + k]
+                a_rk = a0 if single else (1.0 - f) * a0 + f * c[o_a + ((j + 1) * n + r) * n + k]
+                acc += x[k] * a_rk
+            b0 = c[o_b + j * n + r]
+            b_r = b0 if single else (1.0 - f) * b0 + f * c[o_b + (j + 1) * n + r]
+            pred[r] = acc + u_prev * b_r
+    else:
+        for r in range(n):
+            pred[r] = 0.0
+        pred[0], pred[1] = theta_rad, q_rad_s
+    # correct with the measurement y = (theta, Q)
+    i0 = theta_rad
+    i1 = q_rad_s
+    y0 = 0.0
+    y1 = 0.0
+    for k in range(n):
+        y0 += pred[k] * c[o_c + k]
+        y1 += pred[k] * c[o_c + n + k]
+    i0 -= y0
+    i1 -= y1
+    for r in range(n):
+        l0a = c[o_l + (j * n + r) * 2]
+        l1a = c[o_l + (j * n + r) * 2 + 1]
+        if single:
+            l0, l1 = l0a, l1a
+        else:
+            l0 = (1.0 - f) * l0a + f * c[o_l + ((j + 1) * n + r) * 2]
+            l1 = (1.0 - f) * l1a + f * c[o_l + ((j + 1) * n + r) * 2 + 1]
+        x[r] = pred[r] + (i0 * l0 + i1 * l1)
+    # u = -K (x_hat - x_ref) - k_i z
+    acc = 0.0
+    for k in range(n):
+        k0 = c[o_k + j * n + k]
+        kk = k0 if single else (1.0 - f) * k0 + f * c[o_k + (j + 1) * n + k]
+        xe = x[k]
+        if k == 0:
+            xe = xe - sp_rad
+        elif k == 1:
+            xe = xe - sp_rate_rad_s
+        acc += xe * kk
+    ki0 = c[o_i + j]
+    k_i = ki0 if single else (1.0 - f) * ki0 + f * c[o_i + j + 1]
+    u_raw = -acc - k_i * s[SS_Z]
+    dmax = c[SF_DMAX]
+    u = _clip(u_raw, -dmax, dmax)
+    dz = (theta_rad - sp_rad) * c[SF_PERIOD]
+    # conditional integration: hold z while saturated and integrating would push further
+    pushing = abs(u_raw) >= dmax and _sign(-k_i * dz) == _sign(u_raw)
+    if not pushing:
+        s[SS_Z] = s[SS_Z] + dz
+    s[SS_UPREV] = u
+    s[SS_STARTED] = 1.0
+    return u
+
+
+@njit(cache=True)
+def law_command(law: ControlLaw, i: int, tick: int, t_s: float, theta_rad: float, q_rad_s: float, sp_rad: float,
+                sp_rate_rad_s: float) -> float:
+    """The command of rocket ``i`` at flight-computer tick ``tick`` (time ``t_s``): the actuator
+    angle before the reduction (rad), from the sensed (or true) attitude and rate, the setpoint and
+    its rate. Updates the law's state row ``i``."""
+    if law.kind == LAW_PID:
+        k = min(tick, law.per_tick.shape[0] - 1)
+        return pid_command(law.row_params[i], law.consts, law.state[i], t_s, theta_rad, q_rad_s, sp_rad,
+                           law.per_tick[k, TICK_THRUST])
+    if law.kind == LAW_STATE_FEEDBACK:
+        return sf_command(law.consts, law.state[i], t_s, theta_rad, q_rad_s, sp_rad, sp_rate_rad_s)
+    return 0.0
+
+
+@njit(cache=True)
+def own_setpoint(law: ControlLaw, tick: int) -> float:
+    """The law's own setpoint program at tick ``tick`` (rad): what it flies when nobody gives it one."""
+    return law.per_tick[min(tick, law.per_tick.shape[0] - 1), TICK_SETPOINT]
+
+
+__all__ = ["LAW_NAMES", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "ControlLaw", "law_command", "own_setpoint",
+           "sf_offsets", "zero_law"]

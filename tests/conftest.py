@@ -2,8 +2,8 @@
 registered tasks and a seeded Generator.
 
 Rocket, RocketModel and Task are frozen dataclasses, so one instance serves the whole session.
-Their arrays (``RocketModel.params``, the tables) are not write-protected: a test that changes
-one works on a copy, as ``model.params.copy()`` does.
+A model's arrays (``RocketModel.params``, the tables) are read-only (``build_model`` shares one
+model per design): a test that changes one works on a copy, as ``model.params.copy()`` does.
 """
 
 from __future__ import annotations

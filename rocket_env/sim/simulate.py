@@ -174,6 +174,7 @@ def simulate(
     tables = tuple(model.tables)
     meta = {"stop_on_tumble": sim.stop_on_tumble, "stop_at_apogee": sim.stop_at_apogee, "duration_s": duration}
     law = compiled_law(controller, n, np.arange(n_ticks) * sim.controller_dt_s, fused)
+    meta["fused"] = law is not None
     if law is not None:
         flown = FlightLog(log=np.zeros((n, n_ticks + 1 if log else 1, N_LOG)), active_ticks=np.zeros(n, np.int64),
                           bad_command_s=np.full(n, -1.0))

@@ -30,6 +30,7 @@ if TYPE_CHECKING:  # margins() imports the linear layer on first use only, to ke
 PARAMS = ("kp", "ki", "kd", "k_damping")
 CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad", "min_phase_margin_deg",
                "min_gain_margin_db")
+FLIGHT_CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad")  # read from the flights
 CONSTRAINT_PENALTY = 10.0  # cost units per unit of (relative) violation
 # What a first flight needs from the linear model along the burn (servo and sample delays in):
 # the classical 30 deg / 6 dB. The tuners apply them unless told otherwise.
@@ -131,7 +132,8 @@ class Objective:
         for c0 in range(0, x.shape[0], per_chunk):
             chunk = x[c0 : c0 + per_chunk]
             rows = np.repeat(chunk, n_ep, axis=0)
-            ro = rollout(tasks[0], self.controller(rows), seeds * chunk.shape[0], tasks=tasks * chunk.shape[0])
+            ro = rollout(tasks[0], self.controller(rows), seeds * chunk.shape[0], tasks=tasks * chunk.shape[0],
+                         logs=keep or self._needs_logs)
             costs[c0 : c0 + chunk.shape[0]] = ro.episode_cost.reshape(chunk.shape[0], n_ep)
             raw[c0 : c0 + chunk.shape[0]] = costs[c0 : c0 + chunk.shape[0]]
             failed[c0 : c0 + chunk.shape[0]] = ro.failed.reshape(chunk.shape[0], n_ep)
@@ -150,8 +152,13 @@ class Objective:
                           shared_cost=shared, rollouts=kept)
 
     # -- constraints ------------------------------------------------------------------------------
+    @property
+    def _needs_logs(self) -> bool:
+        """The flight constraints read the per-tick logs; the shared cost alone does not."""
+        return any(k in self.constraints for k in FLIGHT_CONSTRAINTS)
+
     def _flight_penalty(self, ro: Rollout) -> np.ndarray | None:
-        keys = [k for k in ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad") if k in self.constraints]
+        keys = [k for k in FLIGHT_CONSTRAINTS if k in self.constraints]
         if not keys:
             return None
         out = np.zeros(ro.n)

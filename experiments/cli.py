@@ -161,22 +161,12 @@ def cmd_servo_test(args: argparse.Namespace) -> int:
 
 
 def cmd_perf(args: argparse.Namespace) -> int:
-    from experiments.perf import env_benchmark, format_env, format_physics, physics_benchmark
+    from experiments.perf import format_perf, run_perf
 
-    if args.what == "env":
-        res = env_benchmark(num_envs=args.batch, quick=args.quick)
-        print(format_env(res))
-    elif args.what == "all":
-        from experiments.perf import format_all, perf_all
-
-        res = perf_all(quick=args.quick, batch=args.batch)
-        print(format_all(res))
-    else:
-        phys = physics_benchmark(batch=args.batch, quick=args.quick, startup=not args.no_startup)
-        print(format_physics(phys))
-        res = dict(phys)
+    res = run_perf(args.what, quick=args.quick, batch=args.batch, startup=not args.no_startup)
+    print(format_perf(args.what, res))
     if args.json:
-        write_json(args.json, res)
+        write_json(args.json, to_json(res))
     return 0
 
 
@@ -223,7 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("what", nargs="?", default="all", choices=("all", "physics", "env"),
                     help="all (default): physics, env and tuner figures with their references")
     pf.add_argument("--batch", type=int, default=1024, help="rockets in the batch / vector env (default 1024)")
-    pf.add_argument("--quick", action="store_true", help="shorter runs (noisier figures)")
+    pf.add_argument("--quick", action="store_true",
+                    help="shorter runs (noisier figures); skips the first-compile start-up, times processes once")
     pf.add_argument("--no-startup", action="store_true", help="skip the compile / start-up timing")
     pf.add_argument("--json", metavar="PATH")
     pf.set_defaults(func=cmd_perf)

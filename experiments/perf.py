@@ -1,5 +1,7 @@
-"""Speed benchmarks: physics substeps per second, single rocket and batched, and the
-compile / cached start-up times. Figures are measured here, in one run; nothing is typed in."""
+"""Speed benchmarks: physics substeps per second (single rocket, batched, a whole flight through
+``simulate()``), env steps per second, the tuner objective, the compile / cached start-up times
+and the wall time of a ``rocket-env fly`` process; then the project's speed targets, each a ratio
+of two figures of the same run. Figures are measured here, in one run; nothing is typed in."""
 
 from __future__ import annotations
 
@@ -8,11 +10,21 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 FLOOR_SINGLE = 250_000  # rocket-substeps/s on the 2-core reference machine
 FLOOR_BATCH = 600_000
+
+
+def child_env(**extra: str) -> dict[str, str]:
+    """The environment of a timed child interpreter: this one's, with this project's root first on
+    ``PYTHONPATH`` (so the child runs the very code measured here, whatever the working folder)
+    and ``extra`` set."""
+    root = str(Path(__file__).resolve().parent.parent)
+    path = os.environ.get("PYTHONPATH")
+    return dict(os.environ, PYTHONPATH=root + (os.pathsep + path if path else ""), **extra)
 
 
 def _kernel_rate(n: int, parallel: bool, n_sub: int, reps: int, t_start_s: float = 0.2) -> float:
@@ -40,6 +52,44 @@ def _kernel_rate(n: int, parallel: bool, n_sub: int, reps: int, t_start_s: float
     return n * n_sub / best
 
 
+def flown_substeps(flight, substeps: int) -> int:
+    """Physics substeps a :class:`~rocket_env.sim.simulate.Flight` actually flew: the ticks each rocket
+    was active for, times ``substeps`` per tick. With the log on (simulate's default) ``n_ticks``
+    counts the logged rows, the initial row included, so the flown ticks are ``n_ticks - 1``."""
+    ticks = np.asarray(flight.n_ticks, dtype=np.int64)
+    if flight.log.shape[1] > 0:
+        ticks = ticks - 1
+    return int(np.sum(ticks)) * int(substeps)
+
+
+def simulate_rate(reps: int = 3) -> dict[str, float]:
+    """Substeps/s of a whole default flight of the default rocket through ``simulate()``, called as
+    a user calls it (``simulate(rocket, SeedPID.for_rocket(rocket), rng=...)``, the closed loop and
+    the per-call set-up included); best of ``reps`` after one warm-up flight, which compiles and
+    builds (or caches) what the call needs. Also returns the flight's wall time, its flown
+    substeps and, for reference, the time of one ``build_model`` of that rocket."""
+    from rocket_env.config import load_rocket
+    from rocket_env.flight_computer.controllers import SeedPID
+    from rocket_env.physics.model import build_model
+    from rocket_env.sim import simulate
+
+    rocket = load_rocket(None)
+    best, flight = float("inf"), None
+    for _ in range(reps + 1):  # the first flight warms the caches
+        t0 = time.perf_counter()
+        flight = simulate(rocket, SeedPID.for_rocket(rocket), rng=np.random.default_rng(0))
+        best = min(best, time.perf_counter() - t0)
+    assert flight is not None
+    substeps = flown_substeps(flight, rocket.simulation.substeps)
+    build = float("inf")
+    for _ in range(2):
+        t0 = time.perf_counter()
+        build_model(rocket)
+        build = min(build, time.perf_counter() - t0)
+    return {"simulate_substeps_per_s": substeps / best, "simulate_flight_s": best,
+            "simulate_substeps": float(substeps), "simulate_build_model_s": build}
+
+
 _STARTUP = (
     "import time, sys; t0 = time.perf_counter()\n"
     "from rocket_env.config import load_rocket\n"
@@ -57,7 +107,7 @@ def startup_times() -> tuple[float, float]:
     """(first-compile s, cached s): a fresh interpreter importing, building the default rocket and
     flying its first ticks, once with an empty numba cache and once with that cache filled."""
     with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        env = child_env(NUMBA_CACHE_DIR=cache)
         out = []
         for _ in range(2):
             t0 = time.perf_counter()
@@ -66,8 +116,21 @@ def startup_times() -> tuple[float, float]:
     return out[0], out[1]
 
 
-def physics_benchmark(batch: int = 1024, quick: bool = False, startup: bool = True) -> dict[str, float]:
-    """Measure the physics throughput and start-up times; returns the figures (JSON keys)."""
+def cached_startup_time() -> float:
+    """Cached start-up (s) alone, as in :func:`startup_times` but with this environment's own numba
+    cache (one warm-up run fills it): the cheap half, for quick runs."""
+    cmd, env = [sys.executable, "-c", _STARTUP], child_env()
+    subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)  # warm-up
+    t0 = time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+    return time.perf_counter() - t0
+
+
+def physics_benchmark(batch: int = 1024, quick: bool = False, startup: bool = True,
+                      cold_start: bool = True) -> dict[str, float]:
+    """Measure the physics throughput, a whole flight through ``simulate()`` and the start-up
+    times (``startup``; the first-compile one, with an empty numba cache, only with ``cold_start``);
+    returns the figures (JSON keys)."""
     n_single = 2000 if quick else 4000
     n_batch = 200 if quick else 1000
     reps = 2 if quick else 4
@@ -75,16 +138,18 @@ def physics_benchmark(batch: int = 1024, quick: bool = False, startup: bool = Tr
         "single_substeps_per_s": _kernel_rate(1, False, n_single, reps),
         "batch_size": float(batch),
         "batch_substeps_per_s": _kernel_rate(batch, True, n_batch, reps),
-        "batch_serial_substeps_per_s": _kernel_rate(batch, False, n_batch, reps),
+        # the serial batch is the slowest pass here and only the speed-up's reference: fewer repetitions
+        "batch_serial_substeps_per_s": _kernel_rate(batch, False, n_batch, 2),
         "threads": float(__import__("numba").get_num_threads()),
         "floor_single_substeps_per_s": float(FLOOR_SINGLE),
         "floor_batch_substeps_per_s": float(FLOOR_BATCH),
     }
     res["parallel_speedup"] = res["batch_substeps_per_s"] / res["batch_serial_substeps_per_s"]
-    if startup:
-        first, cached = startup_times()
-        res["first_compile_startup_s"] = first
-        res["cached_startup_s"] = cached
+    res.update(simulate_rate(reps=2 if quick else 3))
+    if startup and cold_start:
+        res["first_compile_startup_s"], res["cached_startup_s"] = startup_times()
+    elif startup:
+        res["cached_startup_s"] = cached_startup_time()
     return res
 
 
@@ -97,12 +162,17 @@ def format_physics(res: dict[str, float]) -> str:
         f" x{res['batch_substeps_per_s'] / res['single_substeps_per_s']:.2f} the single-rocket rate)",
         f"  same batch, 1 core : {res['batch_serial_substeps_per_s']:>12,.0f} rocket-substeps/s"
         f"   (the serial batch kernel; parallel over it x{res['parallel_speedup']:.2f})",
+        f"  simulate(), flight : {res['simulate_substeps_per_s']:>12,.0f} substeps/s   (a whole default flight,"
+        f" {int(res['simulate_substeps']):,} substeps in {res['simulate_flight_s']:.3f} s, SeedPID in the loop;"
+        f" build_model alone {res['simulate_build_model_s']:.3f} s)",
     ]
-    if "cached_startup_s" in res:
+    if "first_compile_startup_s" in res:
         lines += [
             f"  start-up to flying : {res['first_compile_startup_s']:.2f} s with an empty compile cache,"
             f" {res['cached_startup_s']:.2f} s cached",
         ]
+    elif "cached_startup_s" in res:
+        lines.append(f"  start-up to flying : {res['cached_startup_s']:.2f} s cached (empty-cache compile not timed)")
     ok = res["single_substeps_per_s"] >= FLOOR_SINGLE and res["batch_substeps_per_s"] >= FLOOR_BATCH
     lines.append("  floors: " + ("met" if ok else "NOT MET"))
     return "\n".join(lines)
@@ -213,7 +283,7 @@ _PLAIN = (
 def plain_python_rate(n_substeps: int = 300) -> float:
     """Substeps/s of the very same physics code run as plain Python + numpy (numba's JIT off, in a
     fresh interpreter): the reference the compiled kernel is measured against."""
-    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    env = child_env(NUMBA_DISABLE_JIT="1")
     res = subprocess.run([sys.executable, "-c", _PLAIN.format(n=n_substeps)], env=env, check=True,
                          capture_output=True, text=True)
     return float(res.stdout.strip().splitlines()[-1])
@@ -242,15 +312,19 @@ def tuner_speed(candidates: int = 32, quick: bool = False) -> dict[str, float]:
             "tuner_evaluations_per_s": n / wall, "tuner_env_steps_per_s": steps / wall, "tuner_generation_s": wall}
 
 
-def perf_all(quick: bool = False, batch: int = 1024) -> dict:
-    """Every speed figure of the project in one run, each beside its reference."""
-    res: dict = {"physics": physics_benchmark(batch=batch, quick=quick, startup=not quick)}
+def perf_all(quick: bool = False, batch: int = 1024, startup: bool = True) -> dict:
+    """Every speed figure of the project in one run, each beside its reference. ``quick`` shortens
+    every run, skips the first-compile start-up (an empty numba cache costs a full compile; the cached
+    start-up is timed with this environment's own cache) and times the processes once after their
+    warm-up instead of best of 3; ``startup`` False skips both start-up timings."""
+    res: dict = {"physics": physics_benchmark(batch=batch, quick=quick, startup=startup, cold_start=not quick)}
     res["physics"]["plain_python_substeps_per_s"] = plain_python_rate(150 if quick else 400)
     res["physics"]["single_over_plain_python"] = (res["physics"]["single_substeps_per_s"]
                                                   / res["physics"]["plain_python_substeps_per_s"])
     res["env"] = env_benchmark(num_envs=batch, quick=quick)
     res["tuner"] = tuner_speed(quick=quick)
     res["tuner"]["env_steps_over_cartpole"] = res["tuner"]["tuner_env_steps_per_s"] / res["env"]["cartpole_steps_per_s"]
+    res["processes"] = process_times(reps=1 if quick else 3)
     return res
 
 
@@ -264,4 +338,175 @@ def format_all(res: dict) -> str:
              f"  {int(t['tuner_candidates'])} candidates x {int(t['tuner_episodes_per_candidate'])} episodes in "
              f"{t['tuner_generation_s']:.2f} s: {t['tuner_evaluations_per_s']:.1f} candidate evaluations/s, "
              f"{t['tuner_env_steps_per_s']:,.0f} env-steps/s (x{t['env_steps_over_cartpole']:.2f} CartPole)"]
+    if "processes" in res:
+        pr = res["processes"]
+        reps, w = int(pr["process_repetitions"]), max(len(pr["fly_command"]), len(CARTPOLE_PROCESS_LABEL))
+        lines += ["", f"processes (wall time, best of {reps} after a warm-up)",
+                  f"  {pr['fly_command']:<{w}s} : {pr['fly_process_s']:.2f} s"
+                  f"   (x{pr['fly_over_cartpole_process']:.2f} the CartPole process)",
+                  f"  {CARTPOLE_PROCESS_LABEL:<{w}s} : {pr['cartpole_process_s']:.2f} s   (reference, same run)"]
     return "\n".join(lines)
+
+
+# --- process wall times --------------------------------------------------------------------------
+
+_CARTPOLE_PROCESS = "import gymnasium; gymnasium.make('CartPole-v1')"
+CARTPOLE_PROCESS_LABEL = f'python -c "{_CARTPOLE_PROCESS}"'
+
+
+def fly_command() -> tuple[list[str], str]:
+    """The ``rocket-env fly --plot none`` command of this interpreter and how to show it: its console
+    script when that sits beside ``sys.executable`` (an installed package), else
+    ``python -m experiments.cli``."""
+    script = Path(sys.executable).with_name("rocket-env.exe" if os.name == "nt" else "rocket-env")
+    if script.is_file():
+        return [str(script), "fly", "--plot", "none"], "rocket-env fly --plot none"
+    cmd = [sys.executable, "-m", "experiments.cli", "fly", "--plot", "none"]
+    return cmd, "python -m experiments.cli fly --plot none"
+
+
+def _process_s(cmd: list[str], reps: int, env: dict[str, str]) -> float:
+    """Best wall time (s) of ``reps`` runs of ``cmd`` after one warm-up run (which fills the numba
+    cache and the OS file cache)."""
+    best = float("inf")
+    for k in range(reps + 1):
+        t0 = time.perf_counter()
+        subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+        if k:
+            best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def process_times(reps: int = 3) -> dict[str, float | str]:
+    """Wall time of a warm ``rocket-env fly --plot none`` process and of a Python process making
+    CartPole-v1 (its reference: the same interpreter start-up and gymnasium import), best of
+    ``reps`` after one warm-up each; both in :func:`child_env`."""
+    env = child_env()
+    cmd, shown = fly_command()
+    fly = _process_s(cmd, reps, env)
+    cart = _process_s([sys.executable, "-c", _CARTPOLE_PROCESS], reps, env)
+    return {"fly_process_s": fly, "cartpole_process_s": cart, "fly_over_cartpole_process": fly / cart,
+            "fly_command": shown, "process_repetitions": float(reps)}
+
+
+# --- the flat figures and the targets ---------------------------------------------------------------
+
+FIGURE_KEYS = (
+    "simulate_substeps_per_s", "objective_env_steps_per_s", "vector_env_steps_per_s", "sb3_env_steps_per_s",
+    "single_substeps_per_s", "batch_substeps_per_s", "cartpole_steps_per_s", "physics_substeps_per_env_step",
+    "cold_start_s", "warm_start_s", "fly_process_s", "cartpole_process_s",
+)
+
+# (name, numerator figure, denominator figure or None, multiply the numerator by substeps per env step, op, target)
+TARGETS = (
+    ("simulate / single rocket substeps", "simulate_substeps_per_s", "single_substeps_per_s", False, ">=", 0.6),
+    ("objective / vector env steps", "objective_env_steps_per_s", "vector_env_steps_per_s", False, ">=", 1.0),
+    ("vector env x substeps / batch substeps", "vector_env_steps_per_s", "batch_substeps_per_s", True, ">=", 0.9),
+    ("SB3 / vector env steps", "sb3_env_steps_per_s", "vector_env_steps_per_s", False, ">=", 0.95),
+    ("cold start (s)", "cold_start_s", None, False, "<=", 5.0),
+    ("fly process / CartPole process", "fly_process_s", "cartpole_process_s", False, "<=", 3.0),
+)
+
+
+def figures_of(sections: dict) -> dict:
+    """The flat figures from the nested sections (``physics``, ``env``, ``tuner``, ``processes``; any
+    may be missing): one key per figure, None where a figure was not measured (``--quick`` or
+    ``--no-startup`` skip the start-up timing)."""
+    phys, env = sections.get("physics", {}), sections.get("env", {})
+    tuner, proc = sections.get("tuner", {}), sections.get("processes", {})
+    out: dict = {}
+    if phys:
+        out.update(simulate_substeps_per_s=phys["simulate_substeps_per_s"],
+                   single_substeps_per_s=phys["single_substeps_per_s"],
+                   batch_substeps_per_s=phys["batch_substeps_per_s"],
+                   cold_start_s=phys.get("first_compile_startup_s"), warm_start_s=phys.get("cached_startup_s"))
+    if env:
+        out.update(vector_env_steps_per_s=env["vector_env_steps_per_s"],
+                   sb3_env_steps_per_s=env["sb3_vec_env_steps_per_s"], cartpole_steps_per_s=env["cartpole_steps_per_s"],
+                   physics_substeps_per_env_step=env["physics_substeps_per_env_step"])
+    if tuner:
+        out["objective_env_steps_per_s"] = tuner["tuner_env_steps_per_s"]
+    if proc:
+        out.update(fly_process_s=proc["fly_process_s"], cartpole_process_s=proc["cartpole_process_s"])
+    return {k: out[k] for k in FIGURE_KEYS if k in out}
+
+
+def targets_of(figures: dict) -> list[dict]:
+    """The speed targets whose figures this run has, each ``{name, value, op, target, met}``; value and
+    met are None where a figure was skipped."""
+    rows = []
+    for name, num, den, per_step, op, target in TARGETS:
+        if num not in figures or (den is not None and den not in figures) or (
+                per_step and "physics_substeps_per_env_step" not in figures):
+            continue
+        a, b = figures[num], (figures[den] if den else 1.0)
+        if a is None or b is None:
+            rows.append({"name": name, "value": None, "op": op, "target": target, "met": None})
+            continue
+        value = a * (figures["physics_substeps_per_env_step"] if per_step else 1.0) / b
+        met = value >= target if op == ">=" else value <= target
+        rows.append({"name": name, "value": value, "op": op, "target": target, "met": bool(met)})
+    return rows
+
+
+def floors_met(sections: dict) -> bool:
+    """Whether the measured figures reach their floors (FLOOR_*; the 2-core reference machine)."""
+    phys, env = sections.get("physics", {}), sections.get("env", {})
+    ok = True
+    if phys:
+        ok &= phys["single_substeps_per_s"] >= FLOOR_SINGLE and phys["batch_substeps_per_s"] >= FLOOR_BATCH
+    if env:
+        ok &= env["scalar_steps_per_s"] >= FLOOR_SCALAR_ENV and env["vector_env_steps_per_s"] >= FLOOR_VECTOR_ENV
+    return bool(ok)
+
+
+def run_perf(what: str = "all", quick: bool = False, batch: int = 1024, startup: bool = True) -> dict:
+    """One ``rocket-env perf`` run: ``what`` is ``all`` (nested sections physics, env, tuner,
+    processes), ``physics`` or ``env`` (that section's keys at the top level, as before). Adds the
+    flat ``figures`` (FIGURE_KEYS, the 1-minute load average at the start and the end, the core
+    count), the ``targets`` this run can check and ``floors_met``."""
+    if what not in ("all", "physics", "env"):
+        raise ValueError(f"perf what = {what!r}; allowed: all, physics, env")
+    load0 = os.getloadavg()[0]
+    if what == "all":
+        res = perf_all(quick=quick, batch=batch, startup=startup)
+        sections = res
+    elif what == "physics":
+        res = physics_benchmark(batch=batch, quick=quick, startup=startup)
+        sections = {"physics": res}
+    else:
+        res = env_benchmark(num_envs=batch, quick=quick)
+        sections = {"env": res}
+    figures = figures_of(sections)
+    figures["load_average"] = [load0, os.getloadavg()[0]]
+    figures["cpu_count"] = os.cpu_count() or 1
+    res["figures"] = figures
+    res["targets"] = targets_of(figures)
+    res["floors_met"] = floors_met(sections)
+    return res
+
+
+def format_targets(res: dict) -> str:
+    """The targets block: each ratio beside its target, met / NOT MET, and one line on the load
+    when something is missed on a machine busier than its core count."""
+    lines = ["targets (ratios of figures of this run)"]
+    for t in res["targets"]:
+        if t["value"] is None:
+            lines.append(f"  {t['name']:<40s}: not measured ({t['op']} {t['target']:g}; skipped by --quick or "
+                         "--no-startup)")
+        else:
+            lines.append(f"  {t['name']:<40s}: {t['value']:8.3f}   ({t['op']} {t['target']:g})  "
+                         + ("met" if t["met"] else "NOT MET"))
+    fig = res["figures"]
+    missed = not res["floors_met"] or any(t["met"] is False for t in res["targets"])
+    load, cores = max(fig["load_average"]), fig["cpu_count"]
+    if missed and load > cores:
+        lines.append(f"  load average {load:.2f} on {cores} cores: figures are low because the machine is busy;"
+                     " rerun when quiet")
+    return "\n".join(lines)
+
+
+def format_perf(what: str, res: dict) -> str:
+    """The text of one :func:`run_perf` result."""
+    body = {"all": format_all, "physics": format_physics, "env": format_env}[what](res)
+    return body + "\n\n" + format_targets(res)

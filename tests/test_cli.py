@@ -231,9 +231,13 @@ def test_perf_quick(capsys, tmp_path):
     assert "substeps/s" in out
     doc = json.loads(j.read_text())
     # speed figures belong to the benchmark, not to the tests: only check they are measured
-    for key in ("single_substeps_per_s", "batch_substeps_per_s"):
+    for key in ("single_substeps_per_s", "batch_substeps_per_s", "simulate_substeps_per_s"):
         assert math.isfinite(doc[key]) and doc[key] > 0.0, key
     assert doc["batch_size"] == 64
+    fig = doc["figures"]
+    assert fig["simulate_substeps_per_s"] == doc["simulate_substeps_per_s"] and fig["cold_start_s"] is None
+    assert [t["name"] for t in doc["targets"]] == ["simulate / single rocket substeps", "cold start (s)"]
+    assert "targets" in out
 
 
 def test_perf_env_quick(capsys, tmp_path):
@@ -246,3 +250,33 @@ def test_perf_env_quick(capsys, tmp_path):
         assert math.isfinite(doc[key]) and doc[key] > 0.0, key
     assert doc["vector_num_envs"] == 16
     assert doc["scalar_over_cartpole"] == doc["scalar_steps_per_s"] / doc["cartpole_steps_per_s"]
+    assert doc["figures"]["sb3_env_steps_per_s"] == doc["sb3_vec_env_steps_per_s"]
+    assert [t["name"] for t in doc["targets"]] == ["SB3 / vector env steps"]
+
+
+@pytest.mark.slow
+def test_perf_all_quick_writes_every_figure_and_target(capsys, tmp_path):
+    from experiments.perf import FIGURE_KEYS, TARGETS
+
+    j = tmp_path / "perf_all.json"
+    rc = main(["perf", "all", "--quick", "--batch", "16", "--json", str(j)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    doc = json.loads(j.read_text())
+    assert {"physics", "env", "tuner", "processes"} <= set(doc)  # the nested sections stay
+    fig = doc["figures"]
+    assert set(FIGURE_KEYS) <= set(fig)
+    for key in FIGURE_KEYS:
+        if key == "cold_start_s":  # --quick skips the empty-cache compile
+            assert fig[key] is None
+        else:
+            assert isinstance(fig[key], float) and math.isfinite(fig[key]) and fig[key] > 0.0, key
+    assert fig["objective_env_steps_per_s"] == doc["tuner"]["tuner_env_steps_per_s"]
+    assert len(fig["load_average"]) == 2 and all(x >= 0.0 for x in fig["load_average"])
+    assert fig["cpu_count"] >= 1
+    assert [t["name"] for t in doc["targets"]] == [t[0] for t in TARGETS]
+    for t in doc["targets"]:
+        assert set(t) == {"name", "value", "op", "target", "met"}
+        assert t["met"] is None if t["name"] == "cold start (s)" else isinstance(t["met"], bool)
+        assert t["name"] in out
+    assert "fly --plot none" in out and "CartPole" in out

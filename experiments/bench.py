@@ -116,6 +116,7 @@ def run_bench(
     t0 = time.perf_counter()
     robust = design_robust(rocket)
     timings["robust_design_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     rollouts: dict[str, Any] = {}
     for name, ctrl, info in controllers:
@@ -138,17 +139,32 @@ def run_bench(
     else:
         rows.append({"name": "RL policy", "available": False,
                      "why": "no trained policy given (train one with rocket-env train, then bench --policy DIR)"})
+    timings["validation_flights_s"] = time.perf_counter() - t0  # every controller's flights and their figures
     doc = {
         "rocket": rocket.name, "scenarios": scen.name, "scenario_file": str(scen_path),
         "scenario_list": scen.describe(), "validation_episodes": len(seeds), "controllers": rows,
-        "timings_s": timings, "wall_time_s": time.perf_counter() - t_start,
+        "timings_s": timings,
     }
+    t0 = time.perf_counter()
     from experiments.bench_plots import plot_costs, plot_responses
 
     doc["plots"] = [str(plot_responses(rollouts, scen, out / "responses.png")),
                     str(plot_costs(rows, out / "costs.png"))]
+    timings["plots_s"] = time.perf_counter() - t0
     doc["table_markdown"] = markdown_table(rows)
+    doc["wall_time_s"] = time.perf_counter() - t_start  # the whole run, plots included
     return doc
+
+
+PHASES = (("tune_grid_s", "tuning grid"), ("tune_bayes_s", "tuning Bayesian"), ("lqr_design_s", "LQR design"),
+          ("robust_design_s", "robust design"), ("validation_flights_s", "validation flights"), ("plots_s", "plots"))
+
+
+def format_timings(doc: dict[str, Any]) -> str:
+    """One line: the run's wall time and each phase's (s), from ``doc["timings_s"]``."""
+    t = doc["timings_s"]
+    parts = ", ".join(f"{label} {t[key]:.1f} s" for key, label in PHASES if key in t)
+    return f"wall time {doc['wall_time_s']:.0f} s: {parts}"
 
 
 def _deg(x: float) -> str:
@@ -206,7 +222,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     json_path.parent.mkdir(parents=True, exist_ok=True)
     write_json(json_path, to_json(doc))
     print(f"\ntable: {out / 'table.md'}   json: {json_path}   plots: {', '.join(doc['plots'])}")
-    print(f"wall time {doc['wall_time_s']:.0f} s")
+    print(format_timings(doc))
     return 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -30,6 +31,9 @@ def test_bench_on_a_tiny_set_writes_table_json_and_plots(tmp_path, capsys):
         assert 0.0 <= row["failure_rate"] <= 1.0 and row["attitude_rmse_rad"] > 0.0
     assert doc["controllers"][5]["available"] is False
     assert (out / "table.md").read_text().startswith("| controller |")
+    phases = ("tune_grid_s", "tune_bayes_s", "lqr_design_s", "robust_design_s", "validation_flights_s", "plots_s")
+    assert all(doc["timings_s"][k] >= 0.0 for k in phases)
+    assert re.search(r"wall time \d+ s: tuning grid [\d.]+ s, .*, plots [\d.]+ s\n", text)
     for p in doc["plots"]:
         assert Path(p).stat().st_size > 1000
     # tuned results can be given instead of tuning again

@@ -2,11 +2,14 @@
 
 ``import rocket_env`` registers the Gymnasium ids ``RocketEnv/TVCHold-v0``,
 ``RocketEnv/TVCTrack-v0`` and ``RocketEnv/FinsTrack-v0`` (also reachable without the import as
-``gymnasium.make("rocket_env:RocketEnv/TVCHold-v0")``).
+``gymnasium.make("rocket_env:RocketEnv/TVCHold-v0")``). It does not import Gymnasium itself: the
+ids are registered at once if Gymnasium is already imported, else when its import finishes
+(:func:`rocket_env.envs.registration.register_envs_when_gymnasium_loads`), so that tools which never
+make an env (``rocket-env fly``) start without it.
 """
 
-from rocket_env.envs.registration import register_envs
+from rocket_env.envs.registration import register_envs_when_gymnasium_loads
 
 __version__ = "0.1.0"
 
-register_envs()
+register_envs_when_gymnasium_loads()

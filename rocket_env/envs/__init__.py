@@ -2,10 +2,11 @@
 the SB3 adapter share one compiled core (:mod:`rocket_env.envs.core`) and one task definition
 (:mod:`rocket_env.envs.task`)."""
 
-from rocket_env.envs.registration import ENV_IDS, ENV_KWARGS, register_envs
+from rocket_env.envs.registration import ENV_IDS, ENV_KWARGS, register_envs, register_envs_when_gymnasium_loads
 
-__all__ = ["ENV_IDS", "ENV_KWARGS", "register_envs", "RocketEnv", "RocketVectorEnv", "RocketSB3VecEnv",
-           "make_sb3_vec_env", "Task", "make_task", "RocketBatch", "OBS_NAMES", "record_episode"]
+__all__ = ["ENV_IDS", "ENV_KWARGS", "register_envs", "register_envs_when_gymnasium_loads", "RocketEnv",
+           "RocketVectorEnv", "RocketSB3VecEnv", "make_sb3_vec_env", "Task", "make_task", "RocketBatch", "OBS_NAMES",
+           "record_episode"]
 
 _LAZY = {
     "RocketEnv": "rocket_env.envs.scalar",

@@ -1,12 +1,21 @@
 """The registered ids (namespace ``RocketEnv``). Entry points are strings, so registering costs
-nothing until an env is made and ``import rocket_env`` stays light."""
+nothing until an env is made and ``import rocket_env`` stays light.
+
+``import rocket_env`` calls :func:`register_envs_when_gymnasium_loads`: the ids are registered at
+once when Gymnasium is already imported, otherwise the moment Gymnasium's import finishes. Either
+way ``gymnasium.make("RocketEnv/TVCHold-v0")`` works after ``import rocket_env``, and a process
+that never uses Gymnasium (``rocket-env fly``) does not pay for importing it.
+"""
 
 from __future__ import annotations
 
+import importlib.abc
 import math
+import sys
+from collections.abc import Sequence
+from importlib.machinery import ModuleSpec
+from types import ModuleType
 from typing import Any
-
-import gymnasium as gym
 
 NAMESPACE = "RocketEnv"
 _DEG = math.pi / 180.0
@@ -37,7 +46,9 @@ ENV_KWARGS: dict[str, dict[str, Any]] = {
 
 
 def register_envs() -> None:
-    """Register every id once (idempotent: a second import does not warn)."""
+    """Register every id once (idempotent: a second import does not warn). Imports Gymnasium."""
+    import gymnasium as gym  # here, not at the top: see register_envs_when_gymnasium_loads
+
     for env_id, kwargs in ENV_KWARGS.items():
         full = f"{NAMESPACE}/{env_id}"
         if full in gym.registry:
@@ -51,3 +62,44 @@ def register_envs() -> None:
 
 
 ENV_IDS = tuple(f"{NAMESPACE}/{k}" for k in ENV_KWARGS)
+
+
+class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):
+    """Finds nothing itself: wraps the loader of the ``gymnasium`` spec the other finders return so
+    that :func:`register_envs` runs right after Gymnasium's own import, then leaves ``sys.meta_path``."""
+
+    def find_spec(self, fullname: str, path: Sequence[str] | None,
+                  target: ModuleType | None = None) -> ModuleSpec | None:
+        if fullname != "gymnasium":
+            return None
+        for finder in sys.meta_path:
+            if finder is self or not hasattr(finder, "find_spec"):
+                continue
+            spec = finder.find_spec(fullname, path, target)
+            if spec is not None:
+                break
+        else:
+            return None  # not installed: the import fails as it would without this finder
+        loader = spec.loader
+        if loader is None or not hasattr(loader, "exec_module"):
+            return spec
+        run_module = loader.exec_module
+
+        def exec_module(module: ModuleType) -> None:
+            run_module(module)
+            if self in sys.meta_path:
+                sys.meta_path.remove(self)
+            register_envs()
+
+        # this loader object belongs to this one spec, so the wrapper touches nothing else
+        loader.exec_module = exec_module  # type: ignore[method-assign]
+        return spec
+
+
+def register_envs_when_gymnasium_loads() -> None:
+    """Register the ids now if Gymnasium is imported, otherwise as soon as it is (what
+    ``import rocket_env`` does: Gymnasium's import costs start-up time a plain flight never needs)."""
+    if "gymnasium" in sys.modules:
+        register_envs()
+    elif not any(isinstance(f, _RegisterAfterGymnasium) for f in sys.meta_path):
+        sys.meta_path.insert(0, _RegisterAfterGymnasium())

@@ -183,7 +183,9 @@ def cmd_perf(args: argparse.Namespace) -> int:
 # --- parser ----------------------------------------------------------------------------------------
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command_modules: bool = True) -> argparse.ArgumentParser:
+    """The ``rocket-env`` parser; ``command_modules=False`` leaves out the sub-commands of
+    ``COMMAND_MODULES`` (a built-in command parses the same without them, and starts faster)."""
     ap = argparse.ArgumentParser(prog="rocket-env", description="Model-rocket attitude-control simulator and tuner")
     sub = ap.add_subparsers(dest="command", required=True)
 
@@ -228,6 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--json", metavar="PATH")
     pf.set_defaults(func=cmd_perf)
 
+    if not command_modules:
+        return ap
     import importlib
 
     for module in COMMAND_MODULES:  # each adds its sub-commands with register(sub)
@@ -243,8 +247,14 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+# The sub-commands defined in this module (see ``main``).
+BUILTIN_COMMANDS: tuple[str, ...] = ("fly", "servo-test", "perf")
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    # a built-in command needs none of the other command modules: not importing them saves start-up time
+    args = build_parser(command_modules=not (argv and argv[0] in BUILTIN_COMMANDS)).parse_args(argv)
     try:
         return args.func(args)
     except (RocketFileError, ValueError) as exc:

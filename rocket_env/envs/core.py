@@ -320,8 +320,7 @@ def _fly_episode(rows: EnvRows, law: ControlLaw, i: int, clock: EpisodeClock, ou
         sp_rate = float(np.float32(obs[O_SPRATE]))
         cmd = law_command(law, i, k, t, sp - obs[O_ERR], obs[O_GYRO], sp, sp_rate)
         if not math.isfinite(cmd):
-            bad = out.bad_command_s[i:i + 1]  # a one-element view: see fly_parallel in rocket_env.sim.kernel
-            bad[0] = t
+            out.bad_command_s[i] = t
             break
         k += 1
         a = cmd / dmax

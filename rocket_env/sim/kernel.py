@@ -330,7 +330,7 @@ class FlightClock(NamedTuple):
     do_log: bool  # write the log
 
 
-@njit(cache=True, inline="always")  # inlined into both loops, so compiled once per kernel
+@njit(cache=True)  # a called function, not inlined: the parallel loop's body stays small to compile
 def _fly_row(rows: SimRows, law: ControlLaw, i: int, clock: FlightClock, out: FlightLog, opts: StepOptions,
              tables: AeroTables, y: np.ndarray, prev: np.ndarray) -> None:
     """Row ``i``'s whole flight: at each tick the law's command from the true attitude and rate
@@ -347,11 +347,9 @@ def _fly_row(rows: SimRows, law: ControlLaw, i: int, clock: FlightClock, out: Fl
         t = tick * clock.controller_dt_s
         cmd = law_command(law, i, tick, t, st[S_TH], st[S_Q], own_setpoint(law, tick), 0.0)
         if not math.isfinite(cmd):
-            bad = out.bad_command_s[i:i + 1]
-            bad[0] = t
+            out.bad_command_s[i] = t
             break
-        cmd_row = rows.cmds[i:i + 1]
-        cmd_row[0] = cmd
+        rows.cmds[i] = cmd
         if tick == 0 and clock.do_log:
             log_row(st, p, gust, cmd, 0.0, wind, tables, log[0])
         step0 = tick * n_sub
@@ -359,10 +357,7 @@ def _fly_row(rows: SimRows, law: ControlLaw, i: int, clock: FlightClock, out: Fl
         last = tick + 1
         if clock.do_log:
             log_row(st, p, gust, cmd, (step0 + n_sub) * opts.dt_s, wind, tables, log[last])
-    # written through one-element views: numba's parallel lowering drops a scalar store into a 1-D
-    # array of a bundle at the row index (the stores of row views, as here and in advance_rocket, hold)
-    ticks = out.active_ticks[i:i + 1]
-    ticks[0] = last
+    out.active_ticks[i] = last
     if clock.do_log:
         for k in range(last + 1, log.shape[0]):
             for c in range(log.shape[1]):

@@ -88,9 +88,15 @@ class RocketLinearModel:
         return self.A.shape[0]
 
     def discrete(self, dt_s: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """ZOH discretisation (Ad, Bd, C, D) at the controller period (or ``dt_s``)."""
-        ad, bd = discretize_zoh(self.A, self.B, self.controller_dt_s if dt_s is None else dt_s)
-        return ad, bd, self.C.copy(), self.D.copy()
+        """ZOH discretisation (Ad, Bd, C, D) at the controller period (or ``dt_s``); computed once
+        per period and model (the tuners' margin checks ask for it once per candidate), returned as
+        copies the caller may change."""
+        dt = float(self.controller_dt_s if dt_s is None else dt_s)
+        cache = self.__dict__.setdefault("_zoh", {})  # a frozen dataclass: the cache lives in its __dict__
+        if dt not in cache:
+            cache[dt] = discretize_zoh(self.A, self.B, dt)
+        ad, bd = cache[dt]
+        return ad.copy(), bd.copy(), self.C.copy(), self.D.copy()
 
     def statespace(self, discrete: bool = False):
         """A python-control ``StateSpace`` (continuous, or ZOH at the controller period)."""

@@ -212,8 +212,9 @@ def build_parser(command_modules: bool = True) -> argparse.ArgumentParser:
     st.set_defaults(func=cmd_servo_test)
 
     pf = sub.add_parser("perf", help="speed benchmarks")
-    pf.add_argument("what", nargs="?", default="all", choices=("all", "physics", "env"),
-                    help="all (default): physics, env and tuner figures with their references")
+    pf.add_argument("what", nargs="?", default="all", choices=("all", "physics", "env", "memory"),
+                    help="all (default): physics, env and tuner figures with their references; memory: peak RSS "
+                         "of a 100,000-episode rollout (10,000 with --quick; a few minutes)")
     pf.add_argument("--batch", type=int, default=1024, help="rockets in the batch / vector env (default 1024)")
     pf.add_argument("--quick", action="store_true",
                     help="shorter runs (noisier figures); skips the first-compile start-up, times processes once")

@@ -5,6 +5,7 @@ of two figures of the same run. Figures are measured here, in one run; nothing i
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -389,6 +390,55 @@ def process_times(reps: int = 3) -> dict[str, float | str]:
             "fly_command": shown, "process_repetitions": float(reps)}
 
 
+# --- memory: a large rollout in bounded chunks -------------------------------------------------------
+
+_ROLLOUT_MEMORY = (
+    "import json, resource, sys, time\n"
+    "from rocket_env.envs.registration import ENV_KWARGS\n"
+    "from rocket_env.envs.rollout import rollout\n"
+    "from rocket_env.envs.task import make_task\n"
+    "from rocket_env.flight_computer.controllers import SeedPID\n"
+    "task = make_task(**ENV_KWARGS['TVCHold-v0'])\n"
+    "pid = SeedPID.for_rocket(task.rocket)\n"
+    "rollout(task, pid, range(64), logs=False)\n"
+    "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+    "t0 = time.perf_counter()\n"
+    "ro = rollout(task, pid, range(int(sys.argv[1])), logs=False)\n"
+    "wall = time.perf_counter() - t0\n"
+    "print(json.dumps({'wall_s': wall, 'steps': int(ro.steps.sum()), 'failures': int(ro.failed.sum()),\n"
+    "                  'peak_rss_kib': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,\n"
+    "                  'rss_before_kib': before}))\n"
+)
+
+
+def rollout_memory(episodes: int = 100_000) -> dict[str, float]:
+    """Peak memory and speed of one :func:`~rocket_env.envs.rollout.rollout` of ``episodes``
+    TVCHold-v0 episodes with the seed PID (compiled closed loop, ``logs=False``: the per-episode
+    figures only), in a fresh process; the rollout flies them in chunks of ``ROLLOUT_CHUNK_ROWS``,
+    so the peak should not grow with the episode count."""
+    from rocket_env.envs.rollout import ROLLOUT_CHUNK_ROWS
+
+    out = subprocess.run([sys.executable, "-c", _ROLLOUT_MEMORY, str(int(episodes))], env=child_env(), check=True,
+                         capture_output=True, text=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return {"rollout_episodes": float(episodes), "rollout_chunk_rows": float(ROLLOUT_CHUNK_ROWS),
+            "rollout_wall_s": r["wall_s"], "rollout_env_steps_per_s": r["steps"] / r["wall_s"],
+            "rollout_episodes_per_s": episodes / r["wall_s"], "rollout_failures": float(r["failures"]),
+            "rollout_peak_rss_mib": r["peak_rss_kib"] / 1024.0,
+            "rollout_rss_before_mib": r["rss_before_kib"] / 1024.0}
+
+
+def format_memory(res: dict) -> str:
+    return "\n".join([
+        f"rollout memory ({int(res['rollout_episodes']):,} TVCHold-v0 episodes, seed PID, compiled closed loop, "
+        f"no logs, chunks of {int(res['rollout_chunk_rows'])})",
+        f"  wall time {res['rollout_wall_s']:.1f} s: {res['rollout_episodes_per_s']:,.0f} episodes/s, "
+        f"{res['rollout_env_steps_per_s']:,.0f} env-steps/s",
+        f"  peak RSS {res['rollout_peak_rss_mib']:,.0f} MiB (after the warm-up "
+        f"{res['rollout_rss_before_mib']:,.0f} MiB; target <= 2,048 MiB)",
+    ])
+
+
 # --- the flat figures and the targets ---------------------------------------------------------------
 
 FIGURE_KEYS = (
@@ -465,10 +515,15 @@ def run_perf(what: str = "all", quick: bool = False, batch: int = 1024, startup:
     processes), ``physics`` or ``env`` (that section's keys at the top level, as before). Adds the
     flat ``figures`` (FIGURE_KEYS, the 1-minute load average at the start and the end, the core
     count), the ``targets`` this run can check and ``floors_met``."""
-    if what not in ("all", "physics", "env"):
-        raise ValueError(f"perf what = {what!r}; allowed: all, physics, env")
+    if what not in ("all", "physics", "env", "memory"):
+        raise ValueError(f"perf what = {what!r}; allowed: all, physics, env, memory")
     load0 = os.getloadavg()[0]
-    if what == "all":
+    res: dict
+    sections: dict
+    if what == "memory":
+        res = rollout_memory(episodes=10_000 if quick else 100_000)
+        sections = {}
+    elif what == "all":
         res = perf_all(quick=quick, batch=batch, startup=startup)
         sections = res
     elif what == "physics":
@@ -489,6 +544,8 @@ def run_perf(what: str = "all", quick: bool = False, batch: int = 1024, startup:
 def format_targets(res: dict) -> str:
     """The targets block: each ratio beside its target, met / NOT MET, and one line on the load
     when something is missed on a machine busier than its core count."""
+    if not res["targets"]:
+        return ""
     lines = ["targets (ratios of figures of this run)"]
     for t in res["targets"]:
         if t["value"] is None:
@@ -508,5 +565,6 @@ def format_targets(res: dict) -> str:
 
 def format_perf(what: str, res: dict) -> str:
     """The text of one :func:`run_perf` result."""
-    body = {"all": format_all, "physics": format_physics, "env": format_env}[what](res)
-    return body + "\n\n" + format_targets(res)
+    body = {"all": format_all, "physics": format_physics, "env": format_env, "memory": format_memory}[what](res)
+    targets = format_targets(res)
+    return body + ("\n\n" + targets if targets else "")

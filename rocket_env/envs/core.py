@@ -14,7 +14,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from rocket_env.envs.cost import N_COST, failure_cost, stage_cost
 from rocket_env.envs.task import Task, draw_episode, gust_samples
@@ -41,6 +41,7 @@ from rocket_env.sim.state import (
     S_X,
     initial_states,
 )
+from rocket_env.threads import rows_of, run_rows
 
 # --- observation (float32), see the env docstring table --------------------------------------------
 OBS_NAMES = (
@@ -234,7 +235,7 @@ def _true_state(st, p, gust, t, sp, out):
     out[OUT_V] = math.hypot(st[S_VX], st[S_VZ] - wind_at(t, p, gust, p[P_WIND]))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def step_serial(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, consts: EnvConstants,
                 tables: AeroTables) -> None:
     """Step every row by one flight-computer period under ``actions`` (N,), on one thread.
@@ -249,21 +250,12 @@ def step_serial(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, consts: En
         _step_row(rows, i, actions[i], opts, consts, tables, y, prev, h)
 
 
-@njit(cache=True, parallel=True)
-def step_parallel(rows: EnvRows, actions: np.ndarray, opts: EnvOptions, consts: EnvConstants,
-                  tables: AeroTables) -> None:
-    """As :func:`step_serial`, rows shared over all cores (one assignment per bundle: numba's
-    parallel lowering cannot rebuild several NamedTuples in one tuple assignment)."""
-    rows = EnvRows(*rows)
-    opts = EnvOptions(*opts)
-    consts = EnvConstants(*consts)
-    tables = AeroTables(*tables)
-    for i in prange(rows.states.shape[0]):
-        y = np.empty(6)
-        prev = np.empty(3)
-        h = np.empty(4)
-        # prange's index is unsigned: as int64 the serial and parallel loops share one compiled body
-        _step_row(rows, np.int64(i), actions[i], opts, consts, tables, y, prev, h)
+def step_parallel(rows: EnvRows | tuple, actions: np.ndarray, opts: EnvOptions | tuple, consts: EnvConstants | tuple,
+                  tables: AeroTables | tuple) -> None:
+    """As :func:`step_serial`, rows shared over all cores: the same compiled kernel on contiguous
+    row chunks, one worker thread each (:func:`rocket_env.threads.run_rows`)."""
+    cut = tuple(rows)
+    run_rows(lambda a, b: step_serial(rows_of(cut, a, b), actions[a:b], opts, consts, tables), cut[0].shape[0])
 
 
 @njit(cache=True)
@@ -298,7 +290,7 @@ class EpisodeClock(NamedTuple):
 class EpisodeLog(NamedTuple):
     """What :func:`fly_episodes_serial` / :func:`fly_episodes_parallel` write (in place)."""
 
-    logs: np.ndarray  # (5, N, T+1) LOG_ROWS at each tick's end (column 0: the reset), or (5, N, 1) unused
+    logs: np.ndarray  # (N, 5, T+1) LOG_ROWS at each tick's end (column 0: the reset), or (N, 5, 1) unused
     bad_command_s: np.ndarray  # (N,) time (s) the law gave a non-finite command (the row stops), -1 none
 
 
@@ -326,18 +318,18 @@ def _fly_episode(rows: EnvRows, law: ControlLaw, i: int, clock: EpisodeClock, ou
         a = cmd / dmax
         _step_row(rows, i, a, opts, consts, tables, y, prev, h)
         if clock.do_log:
-            logs[L_TH, i, k] = res[OUT_TH]
-            logs[L_Q, i, k] = res[OUT_Q]
-            logs[L_SP, i, k] = res[OUT_SP]
-            logs[L_ACT, i, k] = res[OUT_ACT]
-            logs[L_ACTION, i, k] = min(max(a, -1.0), 1.0)
+            logs[i, L_TH, k] = res[OUT_TH]
+            logs[i, L_Q, k] = res[OUT_Q]
+            logs[i, L_SP, k] = res[OUT_SP]
+            logs[i, L_ACT, k] = res[OUT_ACT]
+            logs[i, L_ACTION, k] = min(max(a, -1.0), 1.0)
     if clock.do_log:
         for j in range(k + 1, logs.shape[2]):
-            for c in range(logs.shape[0]):
-                logs[c, i, j] = logs[c, i, k]
+            for c in range(logs.shape[1]):
+                logs[i, c, j] = logs[i, c, k]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fly_episodes_serial(rows: EnvRows | tuple, law: ControlLaw | tuple, clock: EpisodeClock | tuple,
                         out: EpisodeLog | tuple, opts: EnvOptions | tuple, consts: EnvConstants | tuple,
                         tables: AeroTables | tuple) -> None:
@@ -352,24 +344,25 @@ def fly_episodes_serial(rows: EnvRows | tuple, law: ControlLaw | tuple, clock: E
         _fly_episode(rows, law, i, clock, out, opts, consts, tables, y, prev, h)
 
 
-@njit(cache=True, parallel=True)
+_LAW_PER_ROW = (False, True, False, False, True)  # ControlLaw fields cut per row: row_params, state
+
+
 def fly_episodes_parallel(rows: EnvRows | tuple, law: ControlLaw | tuple, clock: EpisodeClock | tuple,
                           out: EpisodeLog | tuple, opts: EnvOptions | tuple, consts: EnvConstants | tuple,
                           tables: AeroTables | tuple) -> None:
-    """As :func:`fly_episodes_serial`, rows shared over all cores, each episode on one thread
-    with no synchronisation per tick."""
-    rows = EnvRows(*rows)
-    law = ControlLaw(*law)
-    clock = EpisodeClock(*clock)
-    out = EpisodeLog(*out)
-    opts = EnvOptions(*opts)
-    consts = EnvConstants(*consts)
-    tables = AeroTables(*tables)
-    for i in prange(rows.states.shape[0]):
-        y = np.empty(6)
-        prev = np.empty(3)
-        h = np.empty(4)
-        _fly_episode(rows, law, np.int64(i), clock, out, opts, consts, tables, y, prev, h)
+    """As :func:`fly_episodes_serial`, rows shared over all cores: each worker thread flies chunks
+    of whole episodes with no synchronisation per tick; several chunks per thread, so episodes of
+    different lengths balance (:func:`rocket_env.threads.run_rows`)."""
+    r, lw, o = tuple(rows), tuple(law), tuple(out)
+
+    def run(a: int, b: int) -> None:
+        fly_episodes_serial(rows_of(r, a, b), rows_of(lw, a, b, _LAW_PER_ROW), clock, rows_of(o, a, b), opts, consts,
+                            tables)
+
+    run_rows(run, r[0].shape[0], chunks_per_thread=EPISODE_CHUNKS_PER_THREAD)
+
+
+EPISODE_CHUNKS_PER_THREAD = 8  # episodes differ in length: hand them out in smaller chunks
 
 
 def observation_bounds(task: Task) -> tuple[np.ndarray, np.ndarray]:
@@ -493,12 +486,12 @@ class RocketBatch:
         state row per env row) in one compiled call; returns the per-tick log (``log``) and the
         non-finite command record. The rows end as :meth:`step` would leave them."""
         n = self.n
-        out = EpisodeLog(logs=np.zeros((len(LOG_ROWS), n, max_ticks + 1 if log else 1)),
+        out = EpisodeLog(logs=np.zeros((n, len(LOG_ROWS), max_ticks + 1 if log else 1)),
                          bad_command_s=np.full(n, -1.0))
         if log:
             res = self.out
-            out.logs[L_TH, :, 0], out.logs[L_Q, :, 0] = res[:, OUT_TH], res[:, OUT_Q]
-            out.logs[L_SP, :, 0], out.logs[L_ACT, :, 0] = res[:, OUT_SP], res[:, OUT_ACT]
+            out.logs[:, L_TH, 0], out.logs[:, L_Q, 0] = res[:, OUT_TH], res[:, OUT_Q]
+            out.logs[:, L_SP, 0], out.logs[:, L_ACT, 0] = res[:, OUT_SP], res[:, OUT_ACT]
         clock = EpisodeClock(max_ticks=int(max_ticks), controller_dt_s=float(self.task.controller_dt_s),
                              do_log=bool(log))
         kernel = fly_episodes_parallel if parallel else fly_episodes_serial

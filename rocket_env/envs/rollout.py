@@ -176,27 +176,29 @@ def rollout(
         raise ValueError(f"rollout: {len(row_tasks)} tasks for {n} seeds")
     if not isinstance(chunk_rows, (int, np.integer)) or chunk_rows < 1:
         raise ValueError(f"rollout: chunk_rows = {chunk_rows!r}; allowed: an integer >= 1")
-    for tk in row_tasks:
+    for tk in {id(tk): tk for tk in row_tasks}.values():  # each distinct task once
         _check_compatible(task, tk)
-    rngs = [seeding.np_random(int(s))[0] for s in seeds]
     max_ticks = int(max(tk.episode_ticks for tk in row_tasks))
     dt = task.controller_dt_s
     law = compiled_law(controller, n, np.arange(max_ticks) * dt, fused)
     if law is None:
         assert controller is not None  # compiled_law flies None as the zero law
+        rngs = [seeding.np_random(int(s))[0] for s in seeds]
         return _rollout_per_tick(task, controller, row_tasks, rngs, max_ticks, parallel, logs, seeds)
     parts = []
     for c0 in range(0, n, int(chunk_rows)):
         c1 = min(n, c0 + int(chunk_rows))
         batch = RocketBatch(task, c1 - c0)
-        batch.reset_rows(np.arange(c1 - c0), rngs[c0:c1], row_tasks[c0:c1])
+        rngs = [seeding.np_random(int(s))[0] for s in seeds[c0:c1]]  # made per chunk: memory stays bounded
+        batch.reset_rows(np.arange(c1 - c0), rngs, row_tasks[c0:c1])
         part = law._replace(row_params=law.row_params[c0:c1], state=law.state[c0:c1])
         flown = batch.fly(part, max_ticks, log=logs, parallel=parallel is not False)
         _check_commands(flown.bad_command_s, c0)
         parts.append((batch, flown.logs))
     steps = np.concatenate([b.ep[:, EP_TICK] for b, _ in parts]).astype(np.int64)
     k = int(np.max(steps))
-    log_arr = (np.concatenate([lg[:, :, : k + 1] for _, lg in parts], axis=1) if logs
+    # (5, N, k+1): the rows of LOG_ROWS, each (N, k+1) contiguous
+    log_arr = (np.ascontiguousarray(np.concatenate([lg[:, :, : k + 1] for _, lg in parts]).transpose(1, 0, 2)) if logs
                else np.zeros((len(LOG_ROWS), n, 0)))
 
     def cat(get) -> np.ndarray:

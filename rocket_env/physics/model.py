@@ -131,9 +131,7 @@ def build_model(rocket: Rocket) -> RocketModel:
     model = _models.get(rocket)
     if model is None:
         model = _build(rocket)
-        for arr in (model.params, model.components, model.fins, model.pitch_damping, model.motor_t, model.motor_f,
-                    model.motor_impulse, model.cd_mach):
-            arr.flags.writeable = False
+        model.params.flags.writeable = False  # the tables already are (_build)
         _models[rocket] = model
         while len(_models) > MODEL_CACHE_SIZE:
             _models.popitem(last=False)
@@ -212,6 +210,10 @@ def _build(rocket: Rocket) -> RocketModel:
     p[P_IMPULSE] = mi[-1]
     p[P_BURN_TIME] = mt[-1]
     p[P_TUMBLE] = sim.tumble_angle_rad
+    # read-only before static_cp flies them: the compiled aerodynamics is then typed once, for
+    # read-only tables, as every kernel sees them
+    for arr in (comps, fins, mq, mt, mf, mi, cdm):
+        arr.flags.writeable = False
     model = RocketModel(
         rocket=rocket, params=p, components=comps, fins=fins, fin_geometry=tuple(geoms), pitch_damping=mq,
         motor_t=mt, motor_f=mf, motor_impulse=mi, cd_mach=cdm,

@@ -2,14 +2,21 @@
 
 Inside each period every rocket takes ``n_sub`` physics steps of ``dt``: one servo step (latch on
 its own period, quantise, Tustin), the gust held, then one RK4 (or seed-scheme) step of the rigid
-body, then the events. Rockets are independent rows; the parallel kernel shares them over all
-cores. A rocket whose state becomes non-finite keeps its last finite state and stops, with the
-``nonfinite`` event.
+body, then the events. Rockets are independent rows: each kernel is compiled once, serially
+over its rows and without the GIL, and its ``*_parallel`` face runs it on row chunks from worker
+threads on all cores (:mod:`rocket_env.threads`). A rocket whose state becomes non-finite keeps its
+last finite state and stops, with the ``nonfinite`` event.
 
-The batch kernels take three bundles: :class:`SimRows` (the per-rocket arrays, one row per
-rocket), :class:`StepOptions` (the physics step and the stopping rules) and the design's
-:class:`~rocket_env.physics.tables.AeroTables`, each as the NamedTuple or as the plain tuple of
-its fields.
+Two kinds of kernel: :func:`advance_serial` advances a batch by one flight-computer period under
+commands set from Python (the generic closed loop of :func:`~rocket_env.sim.simulate`), and
+:func:`fly_serial` flies each rocket's whole flight under a compiled control law
+(:mod:`rocket_env.sim.laws`: the built-in controllers), with no Python per tick.
+
+The kernels take bundles: :class:`SimRows` (the per-rocket arrays, one row per rocket),
+:class:`StepOptions` (the physics step and the stopping rules), the design's
+:class:`~rocket_env.physics.tables.AeroTables`, and for whole flights the
+:class:`~rocket_env.sim.laws.ControlLaw`, a :class:`FlightClock` and a :class:`FlightLog`; each as
+the NamedTuple or as the plain tuple of its fields.
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from rocket_env.physics.atmosphere import isa
 from rocket_env.physics.constants import CRASH_ALTITUDE_M, MACH_LIMIT, PAD_RELEASE_ALTITUDE_M
@@ -71,6 +78,7 @@ from rocket_env.sim.state import (
     S_X,
     S_Z,
 )
+from rocket_env.threads import rows_of, run_rows
 
 MIN_ISA_SOUND_SPEED_M_S = 295.0  # the ISA minimum, 11-20 km (295.07 m/s)
 
@@ -252,11 +260,10 @@ def log_row(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, t: floa
     out[22] = r.q_dyn_pa
 
 
-@njit(cache=True, inline="always")  # inlined into both loops, so compiled once per kernel as before
+@njit(cache=True, inline="always")  # inlined: the body of advance_serial's loop
 def _advance_row(rows: SimRows, i: int, step0: int, n_sub: int, do_log: bool, opts: StepOptions,
                  tables: AeroTables, y: np.ndarray, prev: np.ndarray) -> None:
-    """Row ``i`` of the batch: advance it when active, then log it when asked (the body of both
-    batch kernels)."""
+    """Row ``i`` of the batch: advance it when active, then log it when asked."""
     st, p, gust = rows.states[i], rows.params[i], rows.gusts[i]
     if st[S_ACTIVE] > 0.0:
         advance_rocket(st, p, gust, rows.events[i], rows.cmds[i], rows.winds[i], step0, n_sub, opts, tables, y,
@@ -265,7 +272,7 @@ def _advance_row(rows: SimRows, i: int, step0: int, n_sub: int, do_log: bool, op
         log_row(st, p, gust, rows.cmds[i], (step0 + n_sub) * opts.dt_s, rows.winds[i], tables, rows.log[i])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def advance_serial(rows: SimRows | tuple, step0: int, n_sub: int, do_log: bool, opts: StepOptions | tuple,
                    tables: AeroTables | tuple) -> None:
     """Advance every active rocket of the batch by ``n_sub`` physics steps from step ``step0`` on
@@ -292,19 +299,12 @@ def advance_serial(rows: SimRows | tuple, step0: int, n_sub: int, do_log: bool, 
         _advance_row(rows, i, step0, n_sub, do_log, opts, tables, y, prev)
 
 
-@njit(cache=True, parallel=True)
 def advance_parallel(rows: SimRows | tuple, step0: int, n_sub: int, do_log: bool, opts: StepOptions | tuple,
                      tables: AeroTables | tuple) -> None:
-    """As :func:`advance_serial`, rockets shared over all cores (one assignment per bundle: numba's
-    parallel lowering cannot rebuild several NamedTuples in one tuple assignment)."""
-    rows = SimRows(*rows)
-    opts = StepOptions(*opts)
-    tables = AeroTables(*tables)
-    for i in prange(rows.states.shape[0]):
-        y = np.empty(6)
-        prev = np.empty(3)
-        # prange's index is unsigned: as int64 the serial and parallel loops share one compiled body
-        _advance_row(rows, np.int64(i), step0, n_sub, do_log, opts, tables, y, prev)
+    """As :func:`advance_serial`, rockets shared over all cores: the same compiled kernel on
+    contiguous row chunks, one worker thread each (:func:`rocket_env.threads.run_rows`)."""
+    cut = tuple(rows)
+    run_rows(lambda a, b: advance_serial(rows_of(cut, a, b), step0, n_sub, do_log, opts, tables), cut[0].shape[0])
 
 
 PARALLEL_MIN_BATCH = 8  # below this the thread start-up costs more than it saves
@@ -330,7 +330,7 @@ class FlightClock(NamedTuple):
     do_log: bool  # write the log
 
 
-@njit(cache=True)  # a called function, not inlined: the parallel loop's body stays small to compile
+@njit(cache=True)
 def _fly_row(rows: SimRows, law: ControlLaw, i: int, clock: FlightClock, out: FlightLog, opts: StepOptions,
              tables: AeroTables, y: np.ndarray, prev: np.ndarray) -> None:
     """Row ``i``'s whole flight: at each tick the law's command from the true attitude and rate
@@ -364,7 +364,7 @@ def _fly_row(rows: SimRows, law: ControlLaw, i: int, clock: FlightClock, out: Fl
                 log[k, c] = log[last, c]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fly_serial(rows: SimRows | tuple, law: ControlLaw | tuple, clock: FlightClock | tuple, out: FlightLog | tuple,
                opts: StepOptions | tuple, tables: AeroTables | tuple) -> None:
     """Fly every rocket of the batch for its whole flight under the compiled control ``law``, on
@@ -389,18 +389,20 @@ def fly_serial(rows: SimRows | tuple, law: ControlLaw | tuple, clock: FlightCloc
         _fly_row(rows, law, i, clock, out, opts, tables, y, prev)
 
 
-@njit(cache=True, parallel=True)
+_LAW_PER_ROW = (False, True, False, False, True)  # ControlLaw fields cut per row: row_params, state
+
+
 def fly_parallel(rows: SimRows | tuple, law: ControlLaw | tuple, clock: FlightClock | tuple, out: FlightLog | tuple,
                  opts: StepOptions | tuple, tables: AeroTables | tuple) -> None:
-    """As :func:`fly_serial`, rockets shared over all cores: each flies its whole flight on one
-    thread, with no synchronisation per tick."""
-    rows = SimRows(*rows)
-    law = ControlLaw(*law)
-    clock = FlightClock(*clock)
-    out = FlightLog(*out)
-    opts = StepOptions(*opts)
-    tables = AeroTables(*tables)
-    for i in prange(rows.states.shape[0]):
-        y = np.empty(6)
-        prev = np.empty(3)
-        _fly_row(rows, law, np.int64(i), clock, out, opts, tables, y, prev)
+    """As :func:`fly_serial`, rockets shared over all cores: each worker thread flies chunks of
+    rockets, whole flights with no synchronisation per tick; several chunks per thread, so flights
+    of different lengths balance (:func:`rocket_env.threads.run_rows`)."""
+    r, lw, o = tuple(rows), tuple(law), tuple(out)
+
+    def run(a: int, b: int) -> None:
+        fly_serial(rows_of(r, a, b), rows_of(lw, a, b, _LAW_PER_ROW), clock, rows_of(o, a, b), opts, tables)
+
+    run_rows(run, r[0].shape[0], chunks_per_thread=FLIGHT_CHUNKS_PER_THREAD)
+
+
+FLIGHT_CHUNKS_PER_THREAD = 8  # whole flights differ in length: hand them out in smaller chunks

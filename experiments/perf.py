@@ -518,7 +518,6 @@ def run_perf(what: str = "all", quick: bool = False, batch: int = 1024, startup:
     if what not in ("all", "physics", "env", "memory"):
         raise ValueError(f"perf what = {what!r}; allowed: all, physics, env, memory")
     load0 = os.getloadavg()[0]
-    res: dict
     sections: dict
     if what == "memory":
         res = rollout_memory(episodes=10_000 if quick else 100_000)
@@ -535,10 +534,9 @@ def run_perf(what: str = "all", quick: bool = False, batch: int = 1024, startup:
     figures = figures_of(sections)
     figures["load_average"] = [load0, os.getloadavg()[0]]
     figures["cpu_count"] = os.cpu_count() or 1
-    res["figures"] = figures
-    res["targets"] = targets_of(figures)
-    res["floors_met"] = floors_met(sections)
-    return res
+    out: dict = dict(res)
+    out.update(figures=figures, targets=targets_of(figures), floors_met=floors_met(sections))
+    return out
 
 
 def format_targets(res: dict) -> str:

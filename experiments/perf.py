@@ -520,7 +520,7 @@ def run_perf(what: str = "all", quick: bool = False, batch: int = 1024, startup:
     load0 = os.getloadavg()[0]
     sections: dict
     if what == "memory":
-        res = rollout_memory(episodes=10_000 if quick else 100_000)
+        res: dict = rollout_memory(episodes=10_000 if quick else 100_000)
         sections = {}
     elif what == "all":
         res = perf_all(quick=quick, batch=batch, startup=startup)

@@ -6,6 +6,13 @@ latch exactly as :func:`rocket_env.sim.simulate` flies it, then take the flight 
 sample, build the observation, the shared cost (:mod:`rocket_env.envs.cost`) and the end flags. The
 scalar env is this core with N = 1; the vector env and the SB3 adapter use it with N rows, so all
 three are the same numbers.
+
+:meth:`RocketBatch.fly` runs the same step inside one compiled call for every row's whole episode,
+under a compiled control law (:mod:`rocket_env.sim.laws`, the built-in controllers):
+:func:`~rocket_env.envs.rollout.rollout`, the tuners and ``bench`` fly the seed PID and the state
+feedback that way, with no Python per tick. The kernels are compiled serially and without the GIL;
+their ``*_parallel`` faces share the rows over the cores from worker threads
+(:mod:`rocket_env.threads`).
 """
 
 from __future__ import annotations

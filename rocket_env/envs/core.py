@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from rocket_env.envs.cost import N_COST, failure_cost, stage_cost
-from rocket_env.envs.task import Task, draw_episode, gust_samples
+from rocket_env.envs.task import EpisodeSampler, Task, gust_samples
 from rocket_env.flight_computer.estimators import N_EST_STATE, estimator_init, estimator_rate, estimator_step
 from rocket_env.flight_computer.sensors import ACCEL_FULL_SCALE_G, GYRO_FULL_SCALE_RAD_S, sense
 from rocket_env.physics.dynamics import motor_state
@@ -429,6 +429,7 @@ class RocketBatch:
         self.out = np.zeros((n, N_OUT))
         parallel = self.n >= PARALLEL_MIN_BATCH if parallel is None else parallel
         self._kernel = step_parallel if parallel else step_serial
+        self._sampler = EpisodeSampler(task)  # the batch's own task is drawn at every reset: worked out once
         self.consts = EnvConstants(
             p_nom=self.p_nom, noise_sd=self.sd, est_params=self.est_p, cost_weights=self.w,
             max_thrust_n=self.max_thrust_n, obs_low=self.low, obs_high=self.high,
@@ -449,29 +450,64 @@ class RocketBatch:
     def reset_rows(self, rows: np.ndarray | list[int], rngs: list[np.random.Generator],
                    tasks: list[Task] | None = None) -> None:
         """Start a new episode in each of ``rows``, drawing from ``rngs[k]`` for ``rows[k]`` (and
-        from ``tasks[k]``'s distributions and time limit when given: see :func:`rollout`)."""
+        from ``tasks[k]``'s distributions and time limit when given: see :func:`rollout`).
+
+        The rows of one task are drawn together (:class:`EpisodeSampler`) and written in whole
+        blocks; each Generator gives the numbers a reset of its row alone would."""
         rows = np.asarray(rows, dtype=np.int64).reshape(-1)
-        for k, i in enumerate(rows):
-            task = self.task if tasks is None else tasks[k]
-            d = draw_episode(rngs[k], task)
-            self.params[i] = d.params
-            self._fit("gusts", d.gusts.shape[0])
-            self.gusts[i, : d.gusts.shape[0]] = d.gusts
-            self.gusts[i, d.gusts.shape[0]:] = d.gusts[-1]
+        if tasks is None:
+            draws = [(rows, self.task, self._sampler.draw([rngs[k] for k in range(rows.shape[0])]))]
+        else:
+            draws = [(rows[ks], task, self._sampler_for(task).draw([rngs[k] for k in ks]))
+                     for task, ks in self._task_groups(rows, rngs, tasks)]
+        for _, _, d in draws:  # grow the tables first: every row past its own draws is then filled alike
+            self._fit("gusts", d.gusts.shape[1])
             if d.noise is not None:
-                self._fit("noise", d.noise.shape[0])
-                self.noise[i, : d.noise.shape[0]] = d.noise
-                self.noise[i, d.noise.shape[0]:] = 0.0
-            self.events[i] = -1.0
-            self.est[i] = 0.0
-            self.states[i] = initial_states(d.params[None, :])[0]
-            ep = self.ep[i]
-            ep[:] = 0.0
-            ep[EP_LIMIT] = task.episode_ticks
-            ep[EP_SPK], ep[EP_SPV], ep[EP_SPT] = d.setpoint
-            ep[EP_BIAS] = d.gyro_bias_rad_s
+                self._fit("noise", d.noise.shape[1])
+        for idx, task, d in draws:
+            n_gust = d.gusts.shape[1]
+            self.params[idx] = d.params
+            self.gusts[idx, :n_gust] = d.gusts
+            if n_gust < self.gusts.shape[1]:
+                self.gusts[idx, n_gust:] = d.gusts[:, -1:]
+            if d.noise is not None:
+                n_noise = d.noise.shape[1]
+                self.noise[idx, :n_noise] = d.noise
+                if n_noise < self.noise.shape[1]:
+                    self.noise[idx, n_noise:] = 0.0
+            self.events[idx] = -1.0
+            self.est[idx] = 0.0
+            self.states[idx] = initial_states(d.params)
+            ep = np.zeros((idx.shape[0], N_EP))
+            ep[:, EP_LIMIT] = task.episode_ticks
+            ep[:, EP_SPK:EP_SPT + 1] = d.setpoints
+            ep[:, EP_BIAS] = d.gyro_bias_rad_s
+            self.ep[idx] = ep
         reset_rows_kernel(rows, self._rows, self._opts, self._consts, self._tables)
         self.obs[rows] = self.obs64[rows]
+
+    def _sampler_for(self, task: Task) -> EpisodeSampler:
+        return self._sampler if task is self.task else EpisodeSampler(task)
+
+    def _task_groups(self, rows: np.ndarray, rngs: list[np.random.Generator],
+                     tasks: list[Task]) -> list[tuple[Task, list[int]]]:
+        """(task, positions k in ``rows``) groups of :meth:`reset_rows`: one per task when the rows
+        and the Generators are all distinct (then the order of the draws across rows cannot
+        matter), else one per run of equal consecutive tasks, so a shared Generator is drawn in
+        row order."""
+        n = rows.shape[0]
+        groups: dict[int, tuple[Task, list[int]]] = {}
+        runs: list[tuple[Task, list[int]]] = []
+        distinct = len({id(rngs[k]) for k in range(n)}) == n and len(set(rows.tolist())) == n
+        for k in range(n):
+            task = tasks[k]
+            if distinct:
+                groups.setdefault(id(task), (task, []))[1].append(k)
+            elif runs and runs[-1][0] is task:
+                runs[-1][1].append(k)
+            else:
+                runs.append((task, [k]))
+        return list(groups.values()) if distinct else runs
 
     def _fit(self, name: str, length: int) -> None:
         """Grow a per-row table along axis 1 when a task's episode needs more samples."""

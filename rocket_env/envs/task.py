@@ -1,6 +1,6 @@
 """What an episode is: the rocket, the setpoint program, the randomised conditions, the sensors,
 the end of the episode and the cost weights. One validated :class:`Task` drives the
-scalar env, the native vector env and the SB3 adapter alike, and :func:`draw_episode` is the one
+scalar env, the native vector env and the SB3 adapter alike, and :class:`EpisodeSampler` is the one
 place where an episode's random draws are made, so that every env flavour draws the same numbers
 in the same order from the same Generator.
 """
@@ -8,7 +8,7 @@ in the same order from the same Generator.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -289,64 +289,138 @@ class EpisodeDraw:
     noise: np.ndarray | None  # (episode_ticks + 1, 4) standard normals, None without sensor noise
 
 
+@dataclass
+class EpisodeDraws:
+    """Everything random about the episodes of n rockets of one task (row k drawn from the k-th
+    Generator; each row as :class:`EpisodeDraw`)."""
+
+    params: np.ndarray  # (n, N_PARAMS) parameter rows
+    gusts: np.ndarray  # (n, K) m/s, held over the gust period
+    setpoints: np.ndarray  # (n, 3) (kind code, value rad or rad/s, input time s)
+    gyro_bias_rad_s: np.ndarray  # (n,)
+    noise: np.ndarray | None  # (n, episode_ticks + 1, 4) standard normals, None without sensor noise
+
+
 def gust_samples(task: Task) -> int:
     """Length of one episode's gust sequence (one value per gust period, with margin)."""
     return int(math.ceil(task.episode_time_s / task.gust_period_s)) + 2
 
 
+# how each randomisation knob changes the parameter row: multiply ("*"), add ("+") or replace ("=") columns
+_KNOB_COLUMNS: dict[str, tuple[str, tuple[int, ...]]] = {
+    "mass_scale": ("*", (P_M0, P_M1)),
+    "inertia_scale": ("*", (P_I0, P_I1)),
+    "cg_offset_m": ("+", (P_CG0, P_CG1)),
+    "thrust_scale": ("*", (P_THRUST_SCALE,)),
+    "misalignment_rad": ("=", (P_MISALIGN,)),
+    "servo_compensation_scale": ("*", (P_SCOMP,)),
+    "air_density_scale": ("*", (P_RHO_SCALE,)),
+    "theta0_rad": ("=", (P_THETA0,)),
+    "q0_rad_s": ("=", (P_Q0,)),
+}
+
+
+class EpisodeSampler:
+    """Draws the episodes of one task (:meth:`draw`), with everything about the task that the
+    draws need worked out once, here: a batch that resets rows at every step keeps one per task."""
+
+    def __init__(self, task: Task):
+        self.task = task
+        self.knobs = [(j, *_KNOB_COLUMNS[key]) for j, key in enumerate(k for k in RANDOMIZABLE if k in task.randomize)]
+        lows = [task.randomize[key][0] for key in RANDOMIZABLE if key in task.randomize]
+        highs = [task.randomize[key][1] for key in RANDOMIZABLE if key in task.randomize]
+        self.wind_lo, wind_hi = task.wind_speed_m_s
+        self.gust_lo, gust_hi = task.gust_sd_m_s
+        self.draw_wind, self.draw_gust = wind_hi > self.wind_lo, gust_hi > self.gust_lo
+        self.wind_column = len(lows)  # the wind's column of the uniforms (when drawn)
+        if self.draw_wind:
+            lows.append(self.wind_lo)
+            highs.append(wind_hi)
+        if self.draw_gust:
+            lows.append(self.gust_lo)
+            highs.append(gust_hi)
+        self.gust_span = gust_hi - self.gust_lo
+        self.n_uniform = len(lows)
+        self.low = np.array(lows, dtype=np.float64)
+        self.span = np.array(highs, dtype=np.float64) - self.low
+        self.n_gust = gust_samples(task)
+        self.n_noise = task.episode_ticks + 1
+        self.noisy = bool(np.any(task.noise_sd > 0.0))
+        self.bias_sd = task.gyro_bias_sd_rad_s
+        sp = task.setpoint
+        self.fixed_setpoint = None if sp is None else (SP_CODE[sp.kind], sp.value, sp.t_s)
+        self.base_params = task.model.params[None, :]
+        self.gust_period_s = task.gust_period_s
+
+    def draw(self, rngs: Sequence[np.random.Generator]) -> EpisodeDraws:
+        """The episodes of ``len(rngs)`` rockets, row k from ``rngs[k]``, always in the same order
+        from one Generator: randomised parameters (:data:`RANDOMIZABLE` order), wind, gust SD,
+        setpoint, gusts, gyro bias, sensor noise. Draws whose range is empty consume nothing: fixed
+        values are used. Row k does not depend on the other rows: it equals ``draw_episode(rngs[k], task)``."""
+        task = self.task
+        n = len(rngs)
+        unit = np.empty((n, self.n_uniform))  # the Generators' doubles in [0, 1) behind the uniforms
+        gusts = np.zeros((n, self.n_gust))
+        setpoints = np.empty((n, 3))
+        bias = np.zeros(n)
+        noise = np.empty((n, self.n_noise, 4)) if self.noisy else None
+        if self.fixed_setpoint is not None:
+            setpoints[:] = self.fixed_setpoint
+        draw_gust, gust_lo, gust_span, bias_sd = self.draw_gust, self.gust_lo, self.gust_span, self.bias_sd
+        kinds = task.setpoint_kinds
+        for k, rng in enumerate(rngs):
+            if self.n_uniform:
+                rng.random(out=unit[k])
+            if self.fixed_setpoint is None:
+                kind = kinds[int(rng.integers(len(kinds)))]
+                rng_range = task.setpoint_step_rad if kind == "step" else task.setpoint_ramp_rad_s
+                magnitude = float(rng.uniform(*rng_range))
+                sign = 1.0 if rng.random() < 0.5 else -1.0
+                t0 = float(rng.uniform(*task.setpoint_time_s))
+                setpoints[k] = (SP_CODE[kind], 0.0 if kind == "zero" else sign * magnitude, t0)
+            gust_sd = gust_lo + gust_span * float(unit[k, -1]) if draw_gust else gust_lo
+            if gust_sd > 0.0:
+                rng.standard_normal(out=gusts[k])
+            if bias_sd > 0.0:
+                bias[k] = rng.normal(0.0, bias_sd)
+            if noise is not None:
+                rng.standard_normal(out=noise[k])
+        # Generator.uniform(low, high) is low + (high - low) x its next double: the same numbers, in whole columns
+        uniforms = self.low + self.span * unit
+        p = self.base_params.repeat(n, axis=0)
+        for j, op, columns in self.knobs:
+            v = uniforms[:, j]
+            for c in columns:
+                if op == "*":
+                    p[:, c] *= v
+                elif op == "+":
+                    p[:, c] += v
+                else:
+                    p[:, c] = v
+        p[:, P_WIND] = uniforms[:, self.wind_column] if self.draw_wind else self.wind_lo
+        if draw_gust:
+            gusts *= uniforms[:, -1:]
+        elif gust_lo > 0.0:
+            gusts *= gust_lo
+        p[:, P_GUST_PERIOD] = self.gust_period_s
+        return EpisodeDraws(params=p, gusts=gusts, setpoints=setpoints, gyro_bias_rad_s=bias, noise=noise)
+
+
+def draw_episodes(rngs: Sequence[np.random.Generator], task: Task) -> EpisodeDraws:
+    """The episodes of ``len(rngs)`` rockets of ``task``, row k from ``rngs[k]`` (:meth:`EpisodeSampler.draw`)."""
+    return EpisodeSampler(task).draw(rngs)
+
+
 def draw_episode(rng: np.random.Generator, task: Task) -> EpisodeDraw:
-    """One episode's random draws from the caller's Generator, always in the same order:
-    randomised parameters (:data:`RANDOMIZABLE` order), wind, gust SD, setpoint, gusts, gyro bias,
-    sensor noise. Draws whose range is empty still consume nothing extra: fixed values are used."""
-    p = task.model.params.copy()
-    for key in RANDOMIZABLE:
-        if key not in task.randomize:
-            continue
-        lo, hi = task.randomize[key]
-        v = float(rng.uniform(lo, hi))
-        if key == "mass_scale":
-            p[P_M0] *= v
-            p[P_M1] *= v
-        elif key == "inertia_scale":
-            p[P_I0] *= v
-            p[P_I1] *= v
-        elif key == "cg_offset_m":
-            p[P_CG0] += v
-            p[P_CG1] += v
-        elif key == "thrust_scale":
-            p[P_THRUST_SCALE] *= v
-        elif key == "misalignment_rad":
-            p[P_MISALIGN] = v
-        elif key == "servo_compensation_scale":
-            p[P_SCOMP] *= v
-        elif key == "air_density_scale":
-            p[P_RHO_SCALE] *= v
-        elif key == "theta0_rad":
-            p[P_THETA0] = v
-        elif key == "q0_rad_s":
-            p[P_Q0] = v
-    lo, hi = task.wind_speed_m_s
-    p[P_WIND] = float(rng.uniform(lo, hi)) if hi > lo else lo
-    lo, hi = task.gust_sd_m_s
-    gust_sd = float(rng.uniform(lo, hi)) if hi > lo else lo
-    if task.setpoint is not None:
-        sp = (SP_CODE[task.setpoint.kind], task.setpoint.value, task.setpoint.t_s)
-    else:
-        kind = task.setpoint_kinds[int(rng.integers(len(task.setpoint_kinds)))]
-        rng_range = task.setpoint_step_rad if kind == "step" else task.setpoint_ramp_rad_s
-        magnitude = float(rng.uniform(*rng_range))
-        sign = 1.0 if rng.random() < 0.5 else -1.0
-        t0 = float(rng.uniform(*task.setpoint_time_s))
-        sp = (SP_CODE[kind], 0.0 if kind == "zero" else sign * magnitude, t0)
-    k = gust_samples(task)
-    gusts = rng.standard_normal(k) * gust_sd if gust_sd > 0.0 else np.zeros(k)
-    bias = float(rng.normal(0.0, task.gyro_bias_sd_rad_s)) if task.gyro_bias_sd_rad_s > 0.0 else 0.0
-    noise = rng.standard_normal((task.episode_ticks + 1, 4)) if np.any(task.noise_sd > 0.0) else None
-    p[P_GUST_PERIOD] = task.gust_period_s
-    return EpisodeDraw(params=p, gusts=gusts, setpoint=sp, gyro_bias_rad_s=bias, noise=noise)
+    """One episode's random draws from the caller's Generator (:meth:`EpisodeSampler.draw` of one
+    row: the one place where an episode's numbers are drawn)."""
+    d = EpisodeSampler(task).draw([rng])
+    kind, value, t0 = d.setpoints[0].tolist()
+    return EpisodeDraw(params=d.params[0], gusts=d.gusts[0], setpoint=(kind, value, t0),
+                       gyro_bias_rad_s=float(d.gyro_bias_rad_s[0]), noise=None if d.noise is None else d.noise[0])
 
 
 __all__ = [
-    "EPISODE_ENDS", "EpisodeDraw", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS", "Task", "draw_episode",
-    "make_task",
+    "EPISODE_ENDS", "EpisodeDraw", "EpisodeDraws", "EpisodeSampler", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS",
+    "Task", "draw_episode", "draw_episodes", "make_task",
 ]

@@ -45,7 +45,8 @@ class RocketSB3VecEnv(VecEnv):
         unknown = [k for k in keys if k not in OUT_NAMES]
         if unknown:
             raise ValueError(f"info_keys {unknown} unknown; allowed: {', '.join(OUT_NAMES)} or 'all'")
-        self._info_cols = [(k, OUT_NAMES.index(k)) for k in keys]
+        self._info_names = keys
+        self._info_index = np.array([OUT_NAMES.index(k) for k in keys], dtype=np.int64)  # their columns of out
         self.render_mode = render_mode
         self.render_size = render_size
         lo, hi = self.batch.low.astype(np.float32), self.batch.high.astype(np.float32)
@@ -86,11 +87,12 @@ class RocketSB3VecEnv(VecEnv):
         rewards = b.reward.astype(np.float32)
         terminated, truncated = b.terminated, b.truncated
         dones = terminated | truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        for name, k in self._info_cols:
-            col = b.out[:, k]
-            for i in range(self.num_envs):
-                infos[i][name] = float(col[i])
+        infos: list[dict[str, Any]]
+        if self._info_names:  # one tolist() of the chosen columns, then one dict per row
+            names = self._info_names
+            infos = [dict(zip(names, values, strict=True)) for values in b.out[:, self._info_index].tolist()]
+        else:
+            infos = [{} for _ in range(self.num_envs)]
         rows = np.flatnonzero(dones)
         for row in rows:
             info = infos[row]

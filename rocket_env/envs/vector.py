@@ -112,23 +112,24 @@ class RocketVectorEnv(VectorEnv):
         b = self.batch
         a = check_actions(actions, self.num_envs)
         mode = self.autoreset_mode
+        # the batch's reward / terminated / truncated properties make new arrays on every call: no copies needed
         if mode is AutoresetMode.NEXT_STEP:
-            resetting = self._autoreset.copy()
             b.step(a)  # rows that ended last step are done and not stepped
-            rows = np.flatnonzero(resetting)
+            rows = np.flatnonzero(self._autoreset)
             if rows.size:
                 b.reset_rows(rows, [self._rngs[i] for i in rows])
-            rewards = b.reward.copy()
-            terminated, truncated = b.terminated.copy(), b.truncated.copy()
-            rewards[rows] = 0.0
-            terminated[rows] = False
-            truncated[rows] = False
+            rewards = b.reward
+            terminated, truncated = b.terminated, b.truncated
+            if rows.size:
+                rewards[rows] = 0.0
+                terminated[rows] = False
+                truncated[rows] = False
             self._autoreset = terminated | truncated
             return b.obs.copy(), rewards, terminated, truncated, self._info()
         if mode is AutoresetMode.SAME_STEP:
             b.step(a)
-            terminated, truncated = b.terminated.copy(), b.truncated.copy()
-            rewards = b.reward.copy()
+            terminated, truncated = b.terminated, b.truncated
+            rewards = b.reward
             ended = terminated | truncated
             info = self._info()
             rows = np.flatnonzero(ended)
@@ -146,10 +147,10 @@ class RocketVectorEnv(VectorEnv):
                 info["final_info"], info["_final_info"] = final_info, ended
             return b.obs.copy(), rewards, terminated, truncated, info
         # DISABLED: ended rows stay ended until reset(options={"reset_mask": ...})
-        was_done = b.done.copy()
+        was_done = b.done
         b.step(a)
-        rewards = b.reward.copy()
-        terminated, truncated = b.terminated.copy(), b.truncated.copy()
+        rewards = b.reward
+        terminated, truncated = b.terminated, b.truncated
         rewards[was_done] = 0.0
         return b.obs.copy(), rewards, terminated, truncated, self._info()
 
@@ -157,8 +158,9 @@ class RocketVectorEnv(VectorEnv):
         b = self.batch
         info: dict[str, np.ndarray] = {}
         everyone = np.ones(self.num_envs, dtype=bool)
+        columns = b.out.T.copy()  # one copy; each entry is one of its contiguous rows
         for k, name in enumerate(OUT_NAMES):
-            info[name] = b.out[:, k].copy()
+            info[name] = columns[k]
             info["_" + name] = everyone
         info["episode_cost"] = b.ep[:, EP_COST].copy()
         info["_episode_cost"] = everyone

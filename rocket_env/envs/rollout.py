@@ -185,7 +185,8 @@ def rollout(
         assert controller is not None  # compiled_law flies None as the zero law
         rngs = [seeding.np_random(int(s))[0] for s in seeds]
         return _rollout_per_tick(task, controller, row_tasks, rngs, max_ticks, parallel, logs, seeds)
-    parts = []
+    figures: dict[str, list[np.ndarray]] = {k: [] for k in _EPISODE_FIGURES}
+    chunk_logs = []
     for c0 in range(0, n, int(chunk_rows)):
         c1 = min(n, c0 + int(chunk_rows))
         batch = RocketBatch(task, c1 - c0)
@@ -194,24 +195,32 @@ def rollout(
         part = law._replace(row_params=law.row_params[c0:c1], state=law.state[c0:c1])
         flown = batch.fly(part, max_ticks, log=logs, parallel=parallel is not False)
         _check_commands(flown.bad_command_s, c0)
-        parts.append((batch, flown.logs))
-    steps = np.concatenate([b.ep[:, EP_TICK] for b, _ in parts]).astype(np.int64)
-    k = int(np.max(steps))
+        for key, value in _episode_figures(batch).items():  # the batch itself is dropped: only these are kept
+            figures[key].append(value)
+        if logs:
+            chunk_logs.append(flown.logs)
+    out = {k: np.concatenate(v) for k, v in figures.items()}
+    k = int(np.max(out["steps"]))
     # (5, N, k+1): the rows of LOG_ROWS, each (N, k+1) contiguous
-    log_arr = (np.ascontiguousarray(np.concatenate([lg[:, :, : k + 1] for _, lg in parts]).transpose(1, 0, 2)) if logs
-               else np.zeros((len(LOG_ROWS), n, 0)))
-
-    def cat(get) -> np.ndarray:
-        return np.concatenate([get(b) for b, _ in parts])
-
+    log_arr = (np.ascontiguousarray(np.concatenate([lg[:, :, : k + 1] for lg in chunk_logs]).transpose(1, 0, 2))
+               if logs else np.zeros((len(LOG_ROWS), n, 0)))
     return Rollout(
         task=task, t_s=np.arange(k + 1) * dt if logs else np.zeros(0), theta_rad=log_arr[L_TH],
         q_rad_s=log_arr[L_Q], setpoint_rad=log_arr[L_SP], actuator_rad=log_arr[L_ACT], action=log_arr[L_ACTION],
-        steps=steps, episode_cost=cat(lambda b: b.ep[:, EP_COST]), cost_components=cat(lambda b: b.component_totals),
-        failed=cat(lambda b: b.ep[:, EP_FAILED] > 0.0), terminated=cat(lambda b: b.ep[:, EP_TERM] > 0.0),
-        events=cat(lambda b: b.events), setpoint_program=cat(lambda b: b.ep[:, [EP_SPK, EP_SPV, EP_SPT]]),
-        meta={"seeds": [int(s) for s in seeds], "fused": True},
+        meta={"seeds": [int(s) for s in seeds], "fused": True}, **out,
     )
+
+
+_EPISODE_FIGURES = ("steps", "episode_cost", "cost_components", "failed", "terminated", "events", "setpoint_program")
+
+
+def _episode_figures(batch: RocketBatch) -> dict[str, np.ndarray]:
+    """The per-episode fields of a :class:`Rollout` from a batch whose rows have all ended (copies)."""
+    ep = batch.ep
+    return {"steps": ep[:, EP_TICK].astype(np.int64), "episode_cost": ep[:, EP_COST].copy(),
+            "cost_components": batch.component_totals.copy(), "failed": ep[:, EP_FAILED] > 0.0,
+            "terminated": ep[:, EP_TERM] > 0.0, "events": batch.events.copy(),
+            "setpoint_program": ep[:, [EP_SPK, EP_SPV, EP_SPT]].copy()}
 
 
 def _rollout_per_tick(task: Task, controller: Controller, row_tasks: list[Task], rngs: list[np.random.Generator],
@@ -251,12 +260,8 @@ def _rollout_per_tick(task: Task, controller: Controller, row_tasks: list[Task],
     logs = logs[:, :, : k + 1] if keep_logs else logs[:, :, :0]
     return Rollout(
         task=task, t_s=np.arange(k + 1) * dt if keep_logs else np.zeros(0), theta_rad=logs[0], q_rad_s=logs[1],
-        setpoint_rad=logs[2], actuator_rad=logs[3], action=logs[4], steps=batch.ep[:, EP_TICK].astype(np.int64),
-        episode_cost=batch.ep[:, EP_COST].copy(), cost_components=batch.component_totals.copy(),
-        failed=batch.ep[:, EP_FAILED] > 0.0,
-        terminated=batch.ep[:, EP_TERM] > 0.0, events=batch.events.copy(),
-        setpoint_program=batch.ep[:, [EP_SPK, EP_SPV, EP_SPT]].copy(),
-        meta={"seeds": [int(s) for s in seeds], "fused": False},
+        setpoint_rad=logs[2], actuator_rad=logs[3], action=logs[4],
+        meta={"seeds": [int(s) for s in seeds], "fused": False}, **_episode_figures(batch),
     )
 
 

@@ -89,14 +89,17 @@ class RocketLinearModel:
 
     def discrete(self, dt_s: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """ZOH discretisation (Ad, Bd, C, D) at the controller period (or ``dt_s``); computed once
-        per period and model (the tuners' margin checks ask for it once per candidate), returned as
-        copies the caller may change."""
+        per period and model (the tuners' margin checks ask for it once per candidate): Ad and Bd
+        are shared and read-only, C and D copies."""
         dt = float(self.controller_dt_s if dt_s is None else dt_s)
         cache = self.__dict__.setdefault("_zoh", {})  # a frozen dataclass: the cache lives in its __dict__
         if dt not in cache:
-            cache[dt] = discretize_zoh(self.A, self.B, dt)
+            ad, bd = discretize_zoh(self.A, self.B, dt)
+            ad.flags.writeable = False  # kept as computed (views of one exponential): their layout sets the
+            bd.flags.writeable = False  # rounding of the products the designs take of them
+            cache[dt] = (ad, bd)
         ad, bd = cache[dt]
-        return ad.copy(), bd.copy(), self.C.copy(), self.D.copy()
+        return ad, bd, self.C.copy(), self.D.copy()
 
     def statespace(self, discrete: bool = False):
         """A python-control ``StateSpace`` (continuous, or ZOH at the controller period)."""

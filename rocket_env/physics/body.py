@@ -67,7 +67,7 @@ def galejs_cn(k: float, plan_area_m2: float, a_ref_m2: float, alpha_abs_rad: flo
     return k * plan_area_m2 / a_ref_m2 * s * s
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def split_component(comp: np.ndarray, i: int, x_cut: float) -> tuple[float, float, float, float, float, float]:
     """Split frustum ``i`` at ``x_cut`` (the CG, footnote 3 / S0-A.4 step 1).
 

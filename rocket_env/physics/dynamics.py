@@ -85,7 +85,7 @@ class ForceResult(NamedTuple):
     q_dyn_pa: float  # dynamic pressure 1/2 rho V^2
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def motor_state(t_s: float, p: np.ndarray, tables: AeroTables) -> tuple[float, float]:
     """(thrust N, burnt fraction) at sim time ``t_s``: linear interpolation in time since ignition,
     zero before ignition and after burnout (S0-RUN-2), propellant burnt in proportion to impulse."""
@@ -107,7 +107,7 @@ def motor_state(t_s: float, p: np.ndarray, tables: AeroTables) -> tuple[float, f
     return f * p[P_THRUST_SCALE], min(impulse / p[P_IMPULSE], 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _piece(u: float, w: float, q: float, x_c: float, x_cg: float, v2: float, plan: float, d_area: float,
            p: np.ndarray) -> float:
     """C_N of one body piece at its own local angle of attack (S0-BODY-1..3, procedure steps 5-7, 11)."""
@@ -119,7 +119,7 @@ def _piece(u: float, w: float, q: float, x_c: float, x_cg: float, v2: float, pla
     return -cn if ai > 0.0 else cn
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, mach: float, rho: float, mu: float,
                  p: np.ndarray, tables: AeroTables) -> AeroCoefficients:
     """Total coefficients (C_N, C_A, C_M about the CG, sum of C_N,i x_i, alpha) for body-frame
@@ -134,7 +134,7 @@ def aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, ma
     return _aerodynamics(u, w, q, delta_fin, x_cg, mach, rho, mu, p, tables.components, tables.fins, tables.cd_mach)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, mach: float, rho: float, mu: float,
                   p: np.ndarray, comps: np.ndarray, fins: np.ndarray, cdm: np.ndarray) -> AeroCoefficients:
     """:func:`aerodynamics` on the three tables it reads. :func:`forces` calls this one directly:
@@ -188,7 +188,7 @@ def _aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, m
     return AeroCoefficients(cn, ca, cm, cn_x, alpha)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def forces(t_s: float, x: float, z: float, vx: float, vz: float, theta: float, q: float, actuator: float,
            wind: float, on_pad: bool, on_rail: bool, p: np.ndarray, tables: AeroTables) -> ForceResult:
     """Accelerations and diagnostics of one rocket (eq 2.3, S0-EOM-2..6, S0-RUN-1).
@@ -257,7 +257,7 @@ def forces(t_s: float, x: float, z: float, vx: float, vz: float, theta: float, q
                        iy, x_cg, mach, qdyn)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def rk4_step(t_s: float, dt: float, y: np.ndarray, actuator: float, wind: float, on_pad: bool, on_rail: bool,
              p: np.ndarray, tables: AeroTables) -> None:
     """Classical RK4 over one physics step of ``dt`` s with actuator angle (rad) and wind (m/s)
@@ -283,7 +283,7 @@ def rk4_step(t_s: float, dt: float, y: np.ndarray, actuator: float, wind: float,
     y[5] = q + w6 * (k1.q_dot_rad_s2 + 2.0 * k2.q_dot_rad_s2 + 2.0 * k3.q_dot_rad_s2 + k4.q_dot_rad_s2)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def seed_step(t_s: float, dt: float, y: np.ndarray, prev: np.ndarray, actuator: float, wind: float, on_pad: bool,
               on_rail: bool, p: np.ndarray, tables: AeroTables) -> None:
     """The seed's own scheme (S0-INT-2 steps 3-6): trapezoids over this and the previous step's

@@ -34,7 +34,7 @@ F_XCP, F_SCALE, F_AR, F_COS_SWEEP, F_KTB, F_IS_CONTROL = range(6)
 N_FIN_COLS = 6
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def interp_table(x: float, xs: np.ndarray, ys: np.ndarray) -> float:
     """Linear interpolation in an increasing table, end values held."""
     n = xs.shape[0]

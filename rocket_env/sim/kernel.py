@@ -104,14 +104,14 @@ class SimRows(NamedTuple):
     log: np.ndarray  # (N, N_LOG) the logged row at the end of the period (written when logging)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def wind_at(t: float, p: np.ndarray, gust: np.ndarray, wind: float) -> float:
     """Mean wind + the gust held over its period at time ``t`` (m/s toward +Z, S0-WIND-1)."""
     gi = int(t / p[P_GUST_PERIOD] + 1e-9)
     return wind + gust[min(gi, gust.shape[0] - 1)]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def actuator_angle(st: np.ndarray, p: np.ndarray) -> float:
     """Mount or fin angle (rad): servo position / N_red, stopped at the travel limit even when the
     servo overshoots; zero without an actuator."""
@@ -142,7 +142,7 @@ def state_forces(t_s: float, st: np.ndarray, p: np.ndarray, wind_m_s: float, tab
                   st[S_ONPAD] > 0.0, st[S_ONRAIL] > 0.0, p, tables)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, ev: np.ndarray, cmd: float, wind: float,
                    step0: int, n_sub: int, opts: StepOptions, tables: AeroTables, y: np.ndarray,
                    prev: np.ndarray) -> None:
@@ -229,7 +229,7 @@ def advance_rocket(st: np.ndarray, p: np.ndarray, gust: np.ndarray, ev: np.ndarr
                 return
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def log_row(st: np.ndarray, p: np.ndarray, gust: np.ndarray, cmd: float, t: float, wind: float, tables: AeroTables,
             out: np.ndarray) -> None:
     """One logged row (LOG_CHANNELS) from the state at time ``t`` into ``out``."""
@@ -330,7 +330,7 @@ class FlightClock(NamedTuple):
     do_log: bool  # write the log
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _fly_row(rows: SimRows, law: ControlLaw, i: int, clock: FlightClock, out: FlightLog, opts: StepOptions,
              tables: AeroTables, y: np.ndarray, prev: np.ndarray) -> None:
     """Row ``i``'s whole flight: at each tick the law's command from the true attitude and rate

@@ -102,7 +102,7 @@ def _sign(x: float) -> float:
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def pid_command(g: np.ndarray, c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad_s: float,
                 sp_rad: float, thrust_n: float) -> float:
     """The seed PID at one tick (module docstring): gains ``g`` (R_*), settings ``c`` (PID_*),
@@ -138,7 +138,7 @@ def pid_command(g: np.ndarray, c: np.ndarray, s: np.ndarray, t_s: float, theta_r
     return u_servo / red
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def sf_command(c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad_s: float, sp_rad: float,
                sp_rate_rad_s: float) -> float:
     """The scheduled state feedback with its observer at one tick (module docstring): tables in
@@ -219,7 +219,7 @@ def sf_command(c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def law_command(law: ControlLaw, i: int, tick: int, t_s: float, theta_rad: float, q_rad_s: float, sp_rad: float,
                 sp_rate_rad_s: float) -> float:
     """The command of rocket ``i`` at flight-computer tick ``tick`` (time ``t_s``): the actuator
@@ -234,7 +234,7 @@ def law_command(law: ControlLaw, i: int, tick: int, t_s: float, theta_rad: float
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def own_setpoint(law: ControlLaw, tick: int) -> float:
     """The law's own setpoint program at tick ``tick`` (rad): what it flies when nobody gives it one."""
     return law.per_tick[min(tick, law.per_tick.shape[0] - 1), TICK_SETPOINT]

@@ -94,15 +94,20 @@ class RocketSB3VecEnv(VecEnv):
         else:
             infos = [{} for _ in range(self.num_envs)]
         rows = np.flatnonzero(dones)
-        for row in rows:
-            info = infos[row]
-            info["terminal_observation"] = b.obs[row].copy()
-            info["TimeLimit.truncated"] = bool(truncated[row] and not terminated[row])
-            info["episode_cost"] = float(b.ep[row, EP_COST])
-            info["episode_steps"] = int(b.ep[row, EP_TICK])
-            info["failure"] = bool(b.ep[row, EP_FAILED] > 0.0)
-        if rows.size:
-            b.reset_rows(rows, [self._rngs[i] for i in rows])
+        if rows.size:  # the ended rows' values in a few whole-array reads, then plain Python per row
+            ended = rows.tolist()
+            final_obs = b.obs[rows]
+            time_limit = (truncated[rows] & ~terminated[rows]).tolist()
+            ep = b.ep[rows]
+            costs, ticks, failed = ep[:, EP_COST].tolist(), ep[:, EP_TICK].tolist(), (ep[:, EP_FAILED] > 0.0).tolist()
+            for j, row in enumerate(ended):
+                info = infos[row]
+                info["terminal_observation"] = final_obs[j].copy()
+                info["TimeLimit.truncated"] = time_limit[j]
+                info["episode_cost"] = costs[j]
+                info["episode_steps"] = int(ticks[j])
+                info["failure"] = failed[j]
+            b.reset_rows(rows, [self._rngs[i] for i in ended])
         return b.obs.copy(), rewards, dones, infos
 
     def close(self) -> None:

@@ -117,7 +117,7 @@ class RocketVectorEnv(VectorEnv):
             b.step(a)  # rows that ended last step are done and not stepped
             rows = np.flatnonzero(self._autoreset)
             if rows.size:
-                b.reset_rows(rows, [self._rngs[i] for i in rows])
+                b.reset_rows(rows, [self._rngs[i] for i in rows.tolist()])
             rewards = b.reward
             terminated, truncated = b.terminated, b.truncated
             if rows.size:
@@ -141,7 +141,7 @@ class RocketVectorEnv(VectorEnv):
                 for k in list(final_info):
                     if k.startswith("_"):
                         final_info[k] = ended.copy()
-                b.reset_rows(rows, [self._rngs[i] for i in rows])
+                b.reset_rows(rows, [self._rngs[i] for i in rows.tolist()])
                 info = self._info()
                 info["final_obs"], info["_final_obs"] = final_obs, ended
                 info["final_info"], info["_final_info"] = final_info, ended

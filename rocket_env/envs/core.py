@@ -133,7 +133,10 @@ def setpoint_at(kind: float, value: float, t0: float, t: float) -> tuple[float, 
     return value * (t - t0), value
 
 
-@njit(cache=True)
+# _nrt=False (here and on _step_row): the row bodies allocate nothing and every array they see is held by
+# their caller, so numba's reference counting of each array passed in (about 30 atomic increments and
+# decrements per call) is dropped; the numbers are the same
+@njit(cache=True, _nrt=False)
 def _observe(rows: EnvRows, i: int, tick: int, first: bool, opts: EnvOptions, consts: EnvConstants,
              tables: AeroTables, h: np.ndarray) -> None:
     """Sensor sample of row ``i`` at tick ``tick``, latency ring, the attitude estimator (when one
@@ -187,7 +190,7 @@ def _observe(rows: EnvRows, i: int, tick: int, first: bool, opts: EnvOptions, co
         obs[j] = min(max(obs[j], lo[j]), hi[j])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # see _observe
 def _step_row(rows: EnvRows, i: int, a: float, opts: EnvOptions, consts: EnvConstants, tables: AeroTables,
               y: np.ndarray, prev: np.ndarray, h: np.ndarray) -> None:
     """One flight-computer period of row ``i`` under action ``a`` (see the module docstring); the

@@ -156,7 +156,7 @@ def rollout(
         goes through ``act`` tick by tick. The two paths give the same episodes.
     seeds : one reset seed per row.
     parallel : share rows over all cores (default: the compiled path always, the per-tick path
-        from 8 rows).
+        from 64 rows).
     fused : None = the compiled path whenever the controller has one, False = always the per-tick
         path, True = require the compiled path.
     logs : keep the per-tick logs (``theta_rad`` ...); without them the rollout holds only the

@@ -54,7 +54,7 @@ class RocketVectorEnv(VectorEnv):
     that sub-env, returning its first observation with reward 0), ``SameStep`` (reset within the
     step; the last observation and info go to ``info["final_obs"]`` / ``info["final_info"]``) or
     ``Disabled`` (reset sub-envs with ``reset(options={"reset_mask": mask})``).
-    ``parallel`` chooses the multi-core kernel (default: from 8 envs).
+    ``parallel`` shares the rows over the cores (default: from PARALLEL_MIN_BATCH = 64 envs).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}

@@ -307,7 +307,8 @@ def advance_parallel(rows: SimRows | tuple, step0: int, n_sub: int, do_log: bool
     run_rows(lambda a, b: advance_serial(rows_of(cut, a, b), step0, n_sub, do_log, opts, tables), cut[0].shape[0])
 
 
-PARALLEL_MIN_BATCH = 8  # below this the thread start-up costs more than it saves
+PARALLEL_MIN_BATCH = 64  # rows per period-step call below which the hand-off to the worker threads (about
+# 0.2 ms a call, measured with the vector env) costs more than sharing the rows saves
 
 
 # --- whole flights in closed loop: the built-in control laws inside the kernel ---------------------------

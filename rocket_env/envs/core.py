@@ -31,7 +31,7 @@ from rocket_env.physics.dynamics import motor_state
 from rocket_env.physics.params import P_DMAX, P_IGN_DELAY, P_RAIL_ANGLE, P_WIND
 from rocket_env.physics.tables import AeroTables
 from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, StepOptions, actuator_angle, advance_rocket, wind_at
-from rocket_env.sim.laws import ControlLaw, law_command
+from rocket_env.sim.laws import LAW_PER_ROW, ControlLaw, law_command
 from rocket_env.sim.state import (
     E_APOGEE,
     E_CRASH,
@@ -354,9 +354,6 @@ def fly_episodes_serial(rows: EnvRows | tuple, law: ControlLaw | tuple, clock: E
         _fly_episode(rows, law, i, clock, out, opts, consts, tables, y, prev, h)
 
 
-_LAW_PER_ROW = (False, True, False, False, True)  # ControlLaw fields cut per row: row_params, state
-
-
 def fly_episodes_parallel(rows: EnvRows | tuple, law: ControlLaw | tuple, clock: EpisodeClock | tuple,
                           out: EpisodeLog | tuple, opts: EnvOptions | tuple, consts: EnvConstants | tuple,
                           tables: AeroTables | tuple) -> None:
@@ -366,7 +363,7 @@ def fly_episodes_parallel(rows: EnvRows | tuple, law: ControlLaw | tuple, clock:
     r, lw, o = tuple(rows), tuple(law), tuple(out)
 
     def run(a: int, b: int) -> None:
-        fly_episodes_serial(rows_of(r, a, b), rows_of(lw, a, b, _LAW_PER_ROW), clock, rows_of(o, a, b), opts, consts,
+        fly_episodes_serial(rows_of(r, a, b), rows_of(lw, a, b, LAW_PER_ROW), clock, rows_of(o, a, b), opts, consts,
                             tables)
 
     run_rows(run, r[0].shape[0], chunks_per_thread=EPISODE_CHUNKS_PER_THREAD)

@@ -43,6 +43,7 @@ from rocket_env.envs.cost import COST_COMPONENTS, N_COST
 from rocket_env.envs.task import Task
 from rocket_env.physics.params import P_DMAX
 from rocket_env.sim import Controller, SensedState, compiled_law
+from rocket_env.sim.laws import raise_on_bad_commands
 from rocket_env.sim.state import EVENT_NAMES
 
 SATURATION_FRACTION = 0.999  # |a| at or above this fraction of full travel counts as saturated
@@ -194,7 +195,7 @@ def rollout(
         batch.reset_rows(np.arange(c1 - c0), rngs, row_tasks[c0:c1])
         part = law._replace(row_params=law.row_params[c0:c1], state=law.state[c0:c1])
         flown = batch.fly(part, max_ticks, log=logs, parallel=parallel is not False)
-        _check_commands(flown.bad_command_s, c0)
+        raise_on_bad_commands(flown.bad_command_s, c0, rows="rows")
         for key, value in _episode_figures(batch).items():  # the batch itself is dropped: only these are kept
             figures[key].append(value)
         if logs:
@@ -263,16 +264,6 @@ def _rollout_per_tick(task: Task, controller: Controller, row_tasks: list[Task],
         setpoint_rad=logs[2], actuator_rad=logs[3], action=logs[4],
         meta={"seeds": [int(s) for s in seeds], "fused": False}, **_episode_figures(batch),
     )
-
-
-def _check_commands(bad_command_s: np.ndarray, row0: int) -> None:
-    """The per-tick path's error for a non-finite command, from the compiled path's record."""
-    bad = np.flatnonzero(bad_command_s >= 0.0)
-    if bad.size:
-        t = float(np.min(bad_command_s[bad]))
-        rows = bad[bad_command_s[bad] == t] + row0
-        raise ValueError(f"controller returned non-finite commands for rows {rows[:10].tolist()} at t={t:g} s; "
-                         "commands must be finite angles in rad")
 
 
 def _snapshot(batch: RocketBatch) -> np.ndarray:

@@ -47,7 +47,7 @@ from rocket_env.physics.params import (
 )
 from rocket_env.physics.servo import quantise, servo_latch_due, servo_step
 from rocket_env.physics.tables import AeroTables
-from rocket_env.sim.laws import ControlLaw, law_command, own_setpoint
+from rocket_env.sim.laws import LAW_PER_ROW, ControlLaw, law_command, own_setpoint
 from rocket_env.sim.state import (
     E_APOGEE,
     E_BURNOUT,
@@ -390,9 +390,6 @@ def fly_serial(rows: SimRows | tuple, law: ControlLaw | tuple, clock: FlightCloc
         _fly_row(rows, law, i, clock, out, opts, tables, y, prev)
 
 
-_LAW_PER_ROW = (False, True, False, False, True)  # ControlLaw fields cut per row: row_params, state
-
-
 def fly_parallel(rows: SimRows | tuple, law: ControlLaw | tuple, clock: FlightClock | tuple, out: FlightLog | tuple,
                  opts: StepOptions | tuple, tables: AeroTables | tuple) -> None:
     """As :func:`fly_serial`, rockets shared over all cores: each worker thread flies chunks of
@@ -401,7 +398,7 @@ def fly_parallel(rows: SimRows | tuple, law: ControlLaw | tuple, clock: FlightCl
     r, lw, o = tuple(rows), tuple(law), tuple(out)
 
     def run(a: int, b: int) -> None:
-        fly_serial(rows_of(r, a, b), rows_of(lw, a, b, _LAW_PER_ROW), clock, rows_of(o, a, b), opts, tables)
+        fly_serial(rows_of(r, a, b), rows_of(lw, a, b, LAW_PER_ROW), clock, rows_of(o, a, b), opts, tables)
 
     run_rows(run, r[0].shape[0], chunks_per_thread=FLIGHT_CHUNKS_PER_THREAD)
 

@@ -69,6 +69,20 @@ class ControlLaw(NamedTuple):
     state: np.ndarray  # (N, N_STATE) float64
 
 
+LAW_PER_ROW = (False, True, False, False, True)  # the ControlLaw fields with one row per rocket: cut per chunk
+
+
+def raise_on_bad_commands(bad_command_s: np.ndarray, row0: int = 0, rows: str = "rockets") -> None:
+    """The per-tick path's error for a non-finite command, from a compiled flight's record (time
+    of each row's non-finite command, -1 none; rows numbered from ``row0``)."""
+    bad = np.flatnonzero(bad_command_s >= 0.0)
+    if bad.size:
+        t = float(np.min(bad_command_s[bad]))
+        which = bad[bad_command_s[bad] == t] + row0
+        raise ValueError(f"controller returned non-finite commands for {rows} {which[:10].tolist()} at t={t:g} s; "
+                         "commands must be finite angles in rad")
+
+
 def zero_law(n: int) -> ControlLaw:
     """No command: the actuator held at zero (what :func:`~rocket_env.sim.simulate` flies without a controller)."""
     return ControlLaw(kind=LAW_ZERO, row_params=np.zeros((n, 1)), consts=np.zeros(1),
@@ -240,5 +254,5 @@ def own_setpoint(law: ControlLaw, tick: int) -> float:
     return law.per_tick[min(tick, law.per_tick.shape[0] - 1), TICK_SETPOINT]
 
 
-__all__ = ["LAW_NAMES", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "ControlLaw", "law_command", "own_setpoint",
-           "sf_offsets", "zero_law"]
+__all__ = ["LAW_NAMES", "LAW_PER_ROW", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "ControlLaw", "law_command",
+           "own_setpoint", "raise_on_bad_commands", "sf_offsets", "zero_law"]

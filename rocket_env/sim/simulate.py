@@ -33,7 +33,7 @@ from rocket_env.sim.kernel import (
     fly_parallel,
     fly_serial,
 )
-from rocket_env.sim.laws import ControlLaw, zero_law
+from rocket_env.sim.laws import ControlLaw, raise_on_bad_commands, zero_law
 from rocket_env.sim.state import (
     EVENT_NAMES,
     INTEGRATORS,
@@ -182,7 +182,7 @@ def simulate(
                             do_log=bool(log))
         fly = fly_serial if parallel is False else fly_parallel  # one whole-flight call: threads cost nothing
         fly(rows, tuple(law), tuple(clock), tuple(flown), opts, tables)
-        _check_commands(flown.bad_command_s)
+        raise_on_bad_commands(flown.bad_command_s)
         ticks = flown.active_ticks
         if not log:
             return Flight(model=model, log=flown.log[:, :0], events=events, final_state=states, params=p,
@@ -247,17 +247,6 @@ def compiled_law(controller: object, n: int, tick_times_s: np.ndarray, fused: bo
         raise ValueError(f"fused = True, but {type(controller).__name__} has no compiled law; allowed: a built-in "
                          "controller (SeedPID, StateFeedbackController) or None, or fused = None / False")
     return law
-
-
-def _check_commands(bad_command_s: np.ndarray) -> None:
-    """The generic path's error for a non-finite command, from the fused path's record."""
-    bad = np.flatnonzero(bad_command_s >= 0.0)
-    if bad.size:
-        t = float(np.min(bad_command_s[bad]))
-        rows = bad[bad_command_s[bad] == t]
-        raise ValueError(f"controller returned non-finite commands for rockets {rows[:10].tolist()} at t={t:g} s; "
-                         "commands must be finite angles in rad")
-
 
 
 def _as_act(controller, n: int):

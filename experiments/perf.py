@@ -68,7 +68,10 @@ def simulate_rate(reps: int = 3) -> dict[str, float]:
     a user calls it (``simulate(rocket, SeedPID.for_rocket(rocket), rng=...)``, the closed loop and
     the per-call set-up included); best of ``reps`` after one warm-up flight, which compiles and
     builds (or caches) what the call needs. Also returns the flight's wall time, its flown
-    substeps and, for reference, the time of one ``build_model`` of that rocket."""
+    substeps and, for reference, the time ``build_model`` takes for a design it has not cached
+    (what every call paid before the model was cached on the rocket's content)."""
+    import dataclasses
+
     from rocket_env.config import load_rocket
     from rocket_env.flight_computer.controllers import SeedPID
     from rocket_env.physics.model import build_model
@@ -83,9 +86,10 @@ def simulate_rate(reps: int = 3) -> dict[str, float]:
     assert flight is not None
     substeps = flown_substeps(flight, rocket.simulation.substeps)
     build = float("inf")
-    for _ in range(2):
+    for k in range(2):  # a renamed copy is a new design to the cache: a real build
+        fresh = dataclasses.replace(rocket, name=f"{rocket.name} (perf build {k} {time.perf_counter_ns()})")
         t0 = time.perf_counter()
-        build_model(rocket)
+        build_model(fresh)
         build = min(build, time.perf_counter() - t0)
     return {"simulate_substeps_per_s": substeps / best, "simulate_flight_s": best,
             "simulate_substeps": float(substeps), "simulate_build_model_s": build}
@@ -165,7 +169,7 @@ def format_physics(res: dict[str, float]) -> str:
         f"   (the serial batch kernel; parallel over it x{res['parallel_speedup']:.2f})",
         f"  simulate(), flight : {res['simulate_substeps_per_s']:>12,.0f} substeps/s   (a whole default flight,"
         f" {int(res['simulate_substeps']):,} substeps in {res['simulate_flight_s']:.3f} s, SeedPID in the loop;"
-        f" build_model alone {res['simulate_build_model_s']:.3f} s)",
+        f" model cached; building it takes {res['simulate_build_model_s']:.3f} s)",
     ]
     if "first_compile_startup_s" in res:
         lines += [

@@ -406,11 +406,6 @@ class EpisodeSampler:
         return EpisodeDraws(params=p, gusts=gusts, setpoints=setpoints, gyro_bias_rad_s=bias, noise=noise)
 
 
-def draw_episodes(rngs: Sequence[np.random.Generator], task: Task) -> EpisodeDraws:
-    """The episodes of ``len(rngs)`` rockets of ``task``, row k from ``rngs[k]`` (:meth:`EpisodeSampler.draw`)."""
-    return EpisodeSampler(task).draw(rngs)
-
-
 def draw_episode(rng: np.random.Generator, task: Task) -> EpisodeDraw:
     """One episode's random draws from the caller's Generator (:meth:`EpisodeSampler.draw` of one
     row: the one place where an episode's numbers are drawn)."""
@@ -422,5 +417,5 @@ def draw_episode(rng: np.random.Generator, task: Task) -> EpisodeDraw:
 
 __all__ = [
     "EPISODE_ENDS", "EpisodeDraw", "EpisodeDraws", "EpisodeSampler", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS",
-    "Task", "draw_episode", "draw_episodes", "make_task",
+    "Task", "draw_episode", "make_task",
 ]

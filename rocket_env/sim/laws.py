@@ -39,7 +39,6 @@ import numpy as np
 from numba import njit
 
 LAW_ZERO, LAW_PID, LAW_STATE_FEEDBACK = 0, 1, 2
-LAW_NAMES = ("zero", "pid", "state feedback")
 
 TICK_SETPOINT, TICK_THRUST = 0, 1  # per_tick columns
 N_TICK_COLS = 2
@@ -254,5 +253,5 @@ def own_setpoint(law: ControlLaw, tick: int) -> float:
     return law.per_tick[min(tick, law.per_tick.shape[0] - 1), TICK_SETPOINT]
 
 
-__all__ = ["LAW_NAMES", "LAW_PER_ROW", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "ControlLaw", "law_command",
+__all__ = ["LAW_PER_ROW", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "ControlLaw", "law_command",
            "own_setpoint", "raise_on_bad_commands", "sf_offsets", "zero_law"]

@@ -47,6 +47,14 @@ class Schedule:
     state_names: tuple[str, ...]
     models: list[RocketLinearModel] = field(repr=False, default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
+    # the design problem at each schedule point, for the MPC built on the same weights: the state
+    # weight Qd and command weight Rd per period on the design state (x, then the integral z of the
+    # attitude error when ``integral``), and the Riccati solution P (m, n_a, n_a) (u = -[K k_i] x_a)
+    Qd: np.ndarray | None = field(repr=False, default=None)
+    Rd: np.ndarray | None = field(repr=False, default=None)
+    P: np.ndarray | None = field(repr=False, default=None)
+    integral: bool = False
+    prefilter_rad_s: float = 0.0  # reference prefilter's natural frequency (rad/s); 0: setpoint used as is
 
     def controller(self, name: str = "LQR (scheduled)") -> StateFeedbackController:
         return StateFeedbackController(self.times_s, self.K, self.Ad, self.Bd, self.C, self.L, self.max_angle_rad,
@@ -109,7 +117,8 @@ def design_lqr(
     times = burn_times(rocket, n_points) if times_s is None else np.atleast_1d(np.asarray(times_s, dtype=float))
     dt = rocket.simulation.controller_dt_s
     umax = rocket.actuator.max_angle_rad
-    ks, kis, ads, bds, ls, models = [], [], [], [], [], []
+    ks, kis, ads, bds, ls, models, ps = [], [], [], [], [], [], []
+    qd = rd = None
     for t in times:
         lm = linear_model(model, float(t) + rocket.motor.ignition_delay_s, servo_delay=servo_delay)
         ad, bd, c, _ = lm.discrete()
@@ -121,10 +130,16 @@ def design_lqr(
             qa = np.zeros((n + 1, n + 1))
             qa[:n, :n] = q
             qa[n, n] = dt * integral_weight
-            ka = dlqr(aa, ba, qa, r)
+            pa = solve_discrete_are(aa, ba, qa, r)
+            ka = np.linalg.solve(r + ba.T @ pa @ ba, ba.T @ pa @ aa)
             k, ki = ka[0, :n], ka[0, n]
+            qd, p_j = qa, pa
         else:
-            k, ki = dlqr(ad, bd, q, r)[0], 0.0
+            p_j = solve_discrete_are(ad, bd, q, r)
+            k, ki = np.linalg.solve(r + bd.T @ p_j @ bd, bd.T @ p_j @ ad)[0], 0.0
+            qd = q
+        rd = r
+        ps.append(p_j)
         ks.append(k)
         kis.append(ki)
         ads.append(ad)
@@ -134,7 +149,8 @@ def design_lqr(
     return Schedule(
         times_s=times, K=np.array(ks), k_i=np.array(kis), Ad=np.array(ads), Bd=np.array(bds), C=models[0].C,
         L=np.array(ls), max_angle_rad=umax, period_s=dt, ignition_delay_s=rocket.motor.ignition_delay_s,
-        state_names=models[0].state_names, models=models,
+        state_names=models[0].state_names, models=models, Qd=qd, Rd=rd, P=np.array(ps),
+        integral=integral_weight > 0.0,
         meta={"method": "discrete LQR on the shared cost's weights", "weights": w.as_dict(),
               "integral_weight": integral_weight, "servo_delay": servo_delay,
               "measured": ["theta_rad (attitude estimate)", "q_rad_s (gyro)", "time since ignition"]},

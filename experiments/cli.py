@@ -245,8 +245,13 @@ BUILTIN_COMMANDS: tuple[str, ...] = ("fly", "servo-test", "perf")
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    builtin = bool(argv) and argv[0] in BUILTIN_COMMANDS
+    if not builtin:  # tuning, design and margins: small-matrix linear algebra (the built-ins do none)
+        from rocket_env.threads import single_thread_blas
+
+        single_thread_blas()
     # a built-in command needs none of the other command modules: not importing them saves start-up time
-    args = build_parser(command_modules=not (argv and argv[0] in BUILTIN_COMMANDS)).parse_args(argv)
+    args = build_parser(command_modules=not builtin).parse_args(argv)
     try:
         return args.func(args)
     except (RocketFileError, ValueError) as exc:

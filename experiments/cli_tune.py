@@ -1,5 +1,6 @@
-"""``rocket-env tune``: PID gains for a rocket file, by grid or Bayesian search over batched
-flights, validated on held-out episodes and compared with the seed's example gains."""
+"""``rocket-env tune``: PID gains (or the LQR / MPC design weights) for a rocket file, by grid or
+Bayesian search over batched flights, validated on held-out episodes and compared with the
+untuned reference (the seed's example gains; the LQR / MPC on the shared cost's own weights)."""
 
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     rocket = load_rocket(args.rocket, args.set)
     scen_file = scenario_path(args.scenarios, rocket)
     scenarios = load_scenarios(scen_file, rocket=args.rocket if args.rocket else None)
-    names = tuple(n.strip() for n in args.tune.split(","))
+    names = tuple(n.strip() for n in args.tune.split(",")) if args.tune else None
     constraints = {}
     if not args.no_margin_constraints:
         constraints["min_phase_margin_deg"] = args.min_phase_margin
@@ -39,47 +40,60 @@ def cmd_tune(args: argparse.Namespace) -> int:
     folder = Path(args.resume or args.out)
     if args.resume and not (folder / "evaluations.jsonl").is_file():
         raise ValueError(f"--resume {folder}: no evaluations.jsonl there to resume from")
-    print(f"tuning {', '.join(names)} of {rocket.name} by {args.method} search on {scenarios.name} "
+    what = ", ".join(names) if names else f"the {args.controller} design weights"
+    print(f"tuning {what} of {rocket.name} by {args.method} search on {scenarios.name} "
           f"({scen_file}); checkpoint in {folder}")
     res = tune(rocket, scenarios, method=args.method, budget=args.budget, seed=args.seed, names=names,
                bounds=_bounds(args.bounds), constraints=constraints or None, folder=folder, q=args.q,
-               progress=not args.quiet)
-    g = res["gains"]
-    print("\ngains (flight-computer convention: rad in, rad out, before the x reduction):")
-    print("  " + "  ".join(f"{k} {g[k]:.5g}" for k in ("kp", "ki", "kd", "k_damping", "k_all")))
-    print(f"  reduction {g['reduction']:g}, max angle {math.degrees(g['max_angle_rad']):g} deg, period "
-          f"{g['controller_dt_s']:g} s, anti-windup {g['anti_windup']}, torque controller {g['torque_controller']}")
+               progress=not args.quiet, family=args.controller)
+    if "gains" in res:
+        g = res["gains"]
+        print("\ngains (flight-computer convention: rad in, rad out, before the x reduction):")
+        print("  " + "  ".join(f"{k} {g[k]:.5g}" for k in ("kp", "ki", "kd", "k_damping", "k_all")))
+        print(f"  reduction {g['reduction']:g}, max angle {math.degrees(g['max_angle_rad']):g} deg, period "
+              f"{g['controller_dt_s']:g} s, anti-windup {g['anti_windup']}, torque controller "
+              f"{g['torque_controller']}")
+        reference = "the seed's example gains"
+    else:
+        print(f"\n{args.controller} design: " + "  ".join(f"{k} {v:.4g}" for k, v in res["parameters"].items()))
+        reference = f"the {args.controller} on the shared cost's own weights"
     print(f"validation cost {res['validation_cost']:.4g} (pass rate {100 * res['validation_pass_rate']:.0f} %) vs "
-          f"the seed's example gains {res['baseline_cost']:.4g} "
-          f"({100 * res['improvement_over_baseline']:.0f} % lower)")
-    print(f"margins along the burn: phase >= {res['phase_margin_deg']:.1f} deg, gain +{res['gain_margin_db']:.1f} dB /"
-          f" {res['gain_margin_lower_db']:.1f} dB, stable throughout: {res['stable_across_burn']}")
+          f"{reference} {res['baseline_cost']:.4g} ({100 * res['improvement_over_baseline']:.0f} % lower)")
+    ms = res["margins_summary"]
+    print(f"margins along the burn ({ms['check_times']} times): phase >= {ms['min_phase_margin_deg']:.1f} deg "
+          f"(at {ms['min_phase_margin_t_s']:.3f} s), gain +{ms['min_gain_margin_db']:.1f} dB (at "
+          f"{ms['min_gain_margin_t_s']:.3f} s) / {ms['worst_lower_gain_margin_db']:.1f} dB (at "
+          f"{ms['worst_lower_gain_margin_t_s']:.3f} s), stable throughout: {ms['all_stable']}")
     print(f"{res['evaluations']} evaluations, {res['wall_time_s']:.1f} s of search")
     for sc, sb in zip(res["validation"]["scenarios"], res["baseline"]["scenarios"], strict=True):
-        print(f"  {sc['name']:<28s} cost {sc['cost']:8.3f} (seed {sb['cost']:8.3f})  failures "
-              f"{100 * sc['failure_rate']:.0f} % (seed {100 * sb['failure_rate']:.0f} %)")
+        print(f"  {sc['name']:<28s} cost {sc['cost']:8.3f} (reference {sb['cost']:8.3f})  failures "
+              f"{100 * sc['failure_rate']:.0f} % (reference {100 * sb['failure_rate']:.0f} %)")
     out = Path(args.out if not args.resume else args.resume)
     json_path = write_result(res, args.json or out / "result.json")
     print(f"result: {json_path}")
     if not args.no_plots:
-        paths = tune_plots(res, res["_objective"], out, landscape=not args.no_landscape)
+        paths = tune_plots(res, res["_objective"], out, landscape=not args.no_landscape and "gains" in res)
         print("plots: " + ", ".join(str(p) for p in paths))
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("tune", help="tune the PID gains (grid or Bayesian search), validated, with plots")
+    p = sub.add_parser("tune", help="tune the PID gains or the LQR / MPC weights (grid or Bayesian search), "
+                                    "validated, with plots")
+    p.add_argument("--controller", choices=("pid", "lqr", "mpc"), default="pid",
+                   help="what to tune: the PID's gains (default) or the LQR / MPC design weights")
     p.add_argument("rocket", nargs="?", default=None, help="rocket .toml file or built-in name (default: tvc)")
     p.add_argument("--method", choices=("grid", "bayes"), default="bayes")
     p.add_argument("--budget", type=int, help="evaluations (default: 512 grid, 64 bayes)")
     p.add_argument("--scenarios", metavar="FILE", help="scenario file or built-in set (default: the rocket's)")
-    p.add_argument("--tune", default="kp,ki,kd", help="gains to tune (default kp,ki,kd; k_damping may be added)")
+    p.add_argument("--tune", default=None,
+                   help="parameters to tune (PID default kp,ki,kd; k_damping may be added; LQR / MPC default: all)")
     p.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH",
                    help="search bounds of one gain (default: from the rocket's LQR gains)")
     p.add_argument("--min-phase-margin", dest="min_phase_margin", type=float, metavar="DEG", default=30.0,
                    help="penalise gains whose phase margin along the burn falls below this (default 30)")
     p.add_argument("--min-gain-margin", dest="min_gain_margin", type=float, metavar="DB", default=6.0,
-                   help="penalise gains whose upper gain margin along the burn falls below this (default 6)")
+                   help="penalise gains whose gain margin along the burn, up or down, falls below this (default 6)")
     p.add_argument("--no-margin-constraints", dest="no_margin_constraints", action="store_true",
                    help="tune on the flight cost alone")
     p.add_argument("--max-overshoot", dest="max_overshoot", type=float, metavar="PCT")

@@ -83,4 +83,24 @@ def rows_of(bundle: tuple, start: int, stop: int, per_row: tuple[bool, ...] | No
     return tuple(f[start:stop] if cut else f for f, cut in zip(bundle, per_row, strict=True))
 
 
-__all__ = ["num_threads", "row_chunks", "rows_of", "run_rows"]
+_blas_limiter = None
+
+
+def single_thread_blas() -> None:
+    """Run numpy/scipy's BLAS and LAPACK on one thread from now on, for the whole process.
+
+    The project's linear algebra is on small matrices (linear models of 5-8 states, Riccati
+    equations, margin sweeps, QPs of a few dozen variables), where a multi-threaded BLAS only adds
+    hand-off cost, and on a busy machine much more: OpenBLAS threads waiting for cores made an 8-point
+    LQR design 10x slower (0.48 s against 0.05 s, measured with the other core busy). The command
+    line calls this first; library users may call it too. Idempotent."""
+    global _blas_limiter
+    if _blas_limiter is None:
+        import numpy  # noqa: F401  (load both BLAS libraries first: threadpoolctl limits those loaded)
+        import scipy.linalg  # noqa: F401
+        from threadpoolctl import threadpool_limits
+
+        _blas_limiter = threadpool_limits(limits=1, user_api="blas")
+
+
+__all__ = ["num_threads", "row_chunks", "rows_of", "run_rows", "single_thread_blas"]

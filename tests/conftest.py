@@ -16,6 +16,9 @@ from rocket_env.config import Rocket, load_rocket
 from rocket_env.envs.registration import ENV_KWARGS
 from rocket_env.envs.task import Task, make_task
 from rocket_env.physics.model import RocketModel, build_model
+from rocket_env.threads import single_thread_blas
+
+single_thread_blas()  # as the command line runs: the small-matrix linear algebra on one BLAS thread
 
 # --- rockets -------------------------------------------------------------------------------------
 

@@ -83,15 +83,34 @@ def dlqr(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.nda
     return np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
 
 
-def kalman_gain(ad: np.ndarray, c: np.ndarray, state_names: tuple[str, ...]) -> np.ndarray:
-    """Steady-state current-estimator gain L (x_hat = x_pred + L (y - C x_pred))."""
+def kalman_gain(ad: np.ndarray, c: np.ndarray, state_names: tuple[str, ...], bd: np.ndarray | None = None,
+                recovery_rad2: float = 0.0) -> np.ndarray:
+    """Steady-state current-estimator gain L (x_hat = x_pred + L (y - C x_pred)).
+
+    ``recovery_rad2`` > 0 adds a fictitious command noise of that variance (rad^2 per period) on
+    the input, W + recovery Bd Bd' (loop transfer recovery, Doyle and Stein): the larger it is, the
+    closer the observer-based loop broken at the plant input comes to the full-state LQR loop and
+    its margins, at the price of a noisier estimate."""
     n = ad.shape[0]
     w = np.full(n, 1e-6)
     for k, name in enumerate(state_names):
         w[k] = PROCESS_SD.get(name, 1e-6) ** 2
+    cov = np.diag(w)
+    if recovery_rad2 > 0.0:
+        if bd is None:
+            raise ValueError("kalman_gain: recovery_rad2 > 0 needs bd, the model's input matrix")
+        b = np.asarray(bd, dtype=float).reshape(n, 1)
+        cov = cov + recovery_rad2 * (b @ b.T)
     v = np.diag(np.square(MEASUREMENT_SD))
-    p = solve_discrete_are(ad.T, c.T, np.diag(w), v)  # a-priori covariance
+    p = solve_discrete_are(ad.T, c.T, cov, v)  # a-priori covariance
     return p @ c.T @ np.linalg.inv(c @ p @ c.T + v)
+
+
+def _nonnegative(name: str, value: float) -> float:
+    v = float(value)
+    if not (np.isfinite(v) and v >= 0.0):
+        raise ValueError(f"{name} = {value!r}; allowed: a finite number >= 0")
+    return v
 
 
 def design_lqr(
@@ -101,17 +120,41 @@ def design_lqr(
     integral_weight: float = 0.0,
     servo_delay: bool = True,
     n_points: int = 8,
+    *,
+    actuator_weight: float | None = None,
+    actuator_rate_weight: float = 0.0,
+    observer_recovery_rad2: float = 0.0,
+    prefilter_rad_s: float = 0.0,
 ) -> Schedule:
     """A discrete LQR gain and observer at each schedule time (default: ``n_points`` over the burn).
 
     ``rocket`` is a Rocket or its :func:`~rocket_env.linear.rocket_model.nominal_model` (converted once
     here and passed to every linear model). ``times_s`` are times since ignition (s).
-    ``integral_weight`` > 0 adds the integral of the attitude error as a state (rejects the
-    constant torque of a motor misalignment).
+
+    Design knobs (the score stays the shared cost; these shape the controller that minimises it):
+
+    * ``actuator_weight`` (1/s): the command weight of the design, in place of the cost's own
+      ``weights.actuator`` (None: the cost's). A larger one asks for smaller moves, which the
+      hobby servo can follow (its large moves are slow, S0-ACT-3).
+    * ``actuator_rate_weight`` (s): a weight on the squared normalised servo rate
+      (delta_dot / delta_max)^2 per second, on the model's servo-rate state.
+    * ``integral_weight`` (1/(rad^2 s^3)) > 0 adds the integral of the attitude error as a state
+      (rejects the constant torque of a motor misalignment).
+    * ``observer_recovery_rad2``: loop transfer recovery of the observer (:func:`kalman_gain`).
+    * ``prefilter_rad_s``: the reference prefilter the controller flies (0: none).
     """
     w = weights or CostWeights()
-    if not np.isfinite(integral_weight) or integral_weight < 0.0:
-        raise ValueError(f"integral_weight = {integral_weight!r}; allowed: a number >= 0")
+    integral_weight = _nonnegative("integral_weight", integral_weight)
+    actuator_rate_weight = _nonnegative("actuator_rate_weight", actuator_rate_weight)
+    observer_recovery_rad2 = _nonnegative("observer_recovery_rad2", observer_recovery_rad2)
+    prefilter_rad_s = _nonnegative("prefilter_rad_s", prefilter_rad_s)
+    if actuator_weight is not None:
+        w_act = float(actuator_weight)
+        if not (np.isfinite(w_act) and w_act > 0.0):
+            raise ValueError(f"actuator_weight = {actuator_weight!r}; allowed: a finite number > 0 (1/s)")
+        w = CostWeights(**{**w.as_dict(), "actuator": w_act})
+    if w.actuator <= 0.0:
+        raise ValueError("the design's actuator weight is 0: the LQR needs a command weight > 0 (actuator_weight)")
     model = nominal_model(rocket)
     rocket = model.rocket
     times = burn_times(rocket, n_points) if times_s is None else np.atleast_1d(np.asarray(times_s, dtype=float))
@@ -124,6 +167,9 @@ def design_lqr(
         ad, bd, c, _ = lm.discrete()
         n = ad.shape[0]
         q, r = lqr_weights(w, n, dt, umax)
+        if actuator_rate_weight > 0.0:
+            i_rate = lm.state_names.index("actuator_rate_rad_s")
+            q[i_rate, i_rate] += dt * actuator_rate_weight / umax**2
         if integral_weight > 0.0:  # z_{k+1} = z_k + dt theta_k
             aa = np.block([[ad, np.zeros((n, 1))], [dt * c[:1], np.ones((1, 1))]])
             ba = np.vstack([bd, np.zeros((1, 1))])
@@ -144,15 +190,17 @@ def design_lqr(
         kis.append(ki)
         ads.append(ad)
         bds.append(bd[:, 0])
-        ls.append(kalman_gain(ad, c, lm.state_names))
+        ls.append(kalman_gain(ad, c, lm.state_names, bd, observer_recovery_rad2))
         models.append(lm)
     return Schedule(
         times_s=times, K=np.array(ks), k_i=np.array(kis), Ad=np.array(ads), Bd=np.array(bds), C=models[0].C,
         L=np.array(ls), max_angle_rad=umax, period_s=dt, ignition_delay_s=rocket.motor.ignition_delay_s,
         state_names=models[0].state_names, models=models, Qd=qd, Rd=rd, P=np.array(ps),
-        integral=integral_weight > 0.0,
+        integral=integral_weight > 0.0, prefilter_rad_s=prefilter_rad_s,
         meta={"method": "discrete LQR on the shared cost's weights", "weights": w.as_dict(),
-              "integral_weight": integral_weight, "servo_delay": servo_delay,
+              "integral_weight": integral_weight, "actuator_rate_weight": actuator_rate_weight,
+              "observer_recovery_rad2": observer_recovery_rad2, "prefilter_rad_s": prefilter_rad_s,
+              "servo_delay": servo_delay,
               "measured": ["theta_rad (attitude estimate)", "q_rad_s (gyro)", "time since ignition"]},
     )
 

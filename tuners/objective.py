@@ -1,13 +1,17 @@
-"""The tuning objective: the shared cost of PID gain sets over a scenario set.
+"""The tuning objective: the shared cost of candidate controllers over a scenario set.
 
-One call flies a whole generation of candidate gain sets on every episode of the scenario set as
-ONE batched simulation (:func:`rocket_env.envs.rollout.rollout` with per-row gains and tasks),
-chunked only to bound memory. A candidate's cost is the scenario-weighted score
+A candidate is a parameter vector of a controller family (:mod:`tuners.families`: PID gains, or
+the LQR / MPC design weights). PID candidates fly as ONE batched simulation per generation
+(:func:`rocket_env.envs.rollout.rollout` with per-row gains and tasks, chunked only to bound
+memory); LQR and MPC candidates are designed one by one and each flies every episode in one
+batch. A candidate's cost is the scenario-weighted score
 (:func:`rocket_env.envs.scenarios.weighted_score`) of the mean episode cost; failures are already
 inside it as the shared cost's bounded penalty, so the landscape stays finite and
-well-conditioned. Optional constraints add a penalty per unit of
-violation: flight figures (overshoot, time in saturation, max deflection) and linear-model margins
-along the burn (phase and gain margin).
+well-conditioned. Optional constraints add a penalty per unit of (relative) violation: flight
+figures (overshoot, time in saturation, max deflection) and the stability margins along the whole
+burn (:mod:`rocket_env.linear.burn_margins`: minimum phase margin, upper gain margin and lower gain
+margin, the loop broken at the plant input, checked every 25 ms and at the thrust peak, the
+steepest thrust change and the start of tail-off).
 """
 
 from __future__ import annotations
@@ -15,25 +19,26 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rocket_env.config import Rocket
 from rocket_env.envs.rollout import Rollout, rollout
 from rocket_env.envs.scenarios import ScenarioSet, scenario_means
-from rocket_env.flight_computer.controllers import SeedPID
+from tuners.families import PID_PARAMS, ControllerFamily, make_family
 
-if TYPE_CHECKING:  # margins() imports the linear layer on first use only, to keep this import light
-    from rocket_env.linear.rocket_model import RocketLinearModel
+if TYPE_CHECKING:  # the linear layer is imported on first use only, to keep this import light
+    from rocket_env.linear.burn_margins import BurnMargins, BurnPlant
 
-PARAMS = ("kp", "ki", "kd", "k_damping")
+PARAMS = PID_PARAMS
 CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad", "min_phase_margin_deg",
                "min_gain_margin_db")
 FLIGHT_CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad")  # read from the flights
 CONSTRAINT_PENALTY = 10.0  # cost units per unit of (relative) violation
 # What a first flight needs from the linear model along the burn (servo and sample delays in):
-# the classical 30 deg / 6 dB. The tuners apply them unless told otherwise.
+# the classical 30 deg / 6 dB, the gain margin both ways (the loop gain may rise by 6 dB and, the
+# open loop being unstable, fall by 6 dB). The tuners apply them unless told otherwise.
 DEFAULT_CONSTRAINTS = {"min_phase_margin_deg": 30.0, "min_gain_margin_db": 6.0}
 
 
@@ -41,7 +46,7 @@ DEFAULT_CONSTRAINTS = {"min_phase_margin_deg": 30.0, "min_gain_margin_db": 6.0}
 class Evaluation:
     """Figures of G candidates: ``cost`` (G,) is what the search minimises."""
 
-    gains: np.ndarray  # (G, d)
+    gains: np.ndarray  # (G, d) the candidate vectors
     cost: np.ndarray  # (G,)
     scenario_cost: np.ndarray  # (G, S) mean episode cost per scenario
     failure_rate: np.ndarray  # (G, S)
@@ -51,36 +56,37 @@ class Evaluation:
 
 
 class Objective:
-    """Cost of PID gain sets on a scenario set (module docstring).
+    """Cost of candidate controllers on a scenario set (module docstring).
 
-    ``names``: the searched gains (a subset of kp, ki, kd, k_damping); ``fixed``: values of the
-    others (default: the rocket file's). The PID's structure (anti-windup, derivative mode, torque
-    controller, k_all and the canard sign flip) is the rocket's, exactly as it will fly.
+    ``family``: a :class:`~tuners.families.ControllerFamily`, or its kind ("pid", "lqr", "mpc")
+    built for ``rocket`` with ``names`` searched (default: the family's own; "pid" searches kp, ki,
+    kd) and ``fixed`` values of the others (PID default: the rocket file's). The PID's structure
+    (anti-windup, derivative mode, torque controller, k_all and the canard sign flip) is the
+    rocket's, exactly as it will fly.
     """
 
     def __init__(
         self,
         rocket: Rocket,
         scenarios: ScenarioSet,
-        names: Sequence[str] = ("kp", "ki", "kd"),
+        names: Sequence[str] | None = None,
         split: str = "tune",
         fixed: dict[str, float] | None = None,
         constraints: dict[str, float] | None = None,
         max_rows: int = 4096,
+        family: str | ControllerFamily = "pid",
     ):
-        bad = [n for n in names if n not in PARAMS]
-        if bad or not names or len(set(names)) != len(names):
-            raise ValueError(f"tuned gains {list(names)}; allowed: distinct names from {', '.join(PARAMS)}")
+        if isinstance(family, str):
+            if family == "pid" and names is None:
+                names = ("kp", "ki", "kd")
+            self.family: ControllerFamily = make_family(family, rocket, names, fixed)
+        else:
+            if names is not None or fixed is not None:
+                raise ValueError("names and fixed belong to the family: give them to it, not to Objective")
+            self.family = family
         self.rocket = rocket
         self.scenarios = scenarios
-        self.names = tuple(names)
         self.split = split
-        cfg = rocket.controller
-        self.fixed = {"kp": cfg.kp, "ki": cfg.ki, "kd": cfg.kd, "k_damping": cfg.k_damping}
-        for key, value in (fixed or {}).items():
-            if key not in PARAMS:
-                raise ValueError(f"fixed gain {key!r}; allowed: {', '.join(PARAMS)}")
-            self.fixed[key] = float(value)
         self.constraints = dict(constraints or {})
         for key, value in self.constraints.items():
             if key not in CONSTRAINTS:
@@ -89,24 +95,27 @@ class Objective:
                 raise ValueError(f"constraint {key} = {value!r}; allowed: a finite number")
         self.max_rows = int(max_rows)
         self.evaluations = 0
-        self._margin_models: list[RocketLinearModel] | None = None  # built on the first margins() call
+        self._plant: BurnPlant | None = None  # built on the first margin check
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.family.names
+
+    @property
+    def fixed(self) -> dict[str, float]:
+        return self.family.fixed
 
     @property
     def dim(self) -> int:
-        return len(self.names)
+        return len(self.family.names)
 
     def gain_dict(self, x: np.ndarray) -> dict[str, float]:
-        out = dict(self.fixed)
-        out.update({n: float(v) for n, v in zip(self.names, x, strict=True)})
-        return out
+        """Every parameter of candidate ``x`` (d,): the fixed ones and the searched ones."""
+        return self.family.values(x)
 
-    def controller(self, gains: np.ndarray) -> SeedPID:
-        """The rocket's PID with per-row gains (rows x d)."""
-        g = np.atleast_2d(gains)
-        kw = {n: np.full(g.shape[0], self.fixed[n]) for n in PARAMS}
-        for j, n in enumerate(self.names):
-            kw[n] = g[:, j]
-        return SeedPID.for_rocket(self.rocket, **kw)
+    def controller(self, gains: np.ndarray):
+        """The controller of candidate(s) ``gains``: PID (G, d) with per-row gains, others one (d,)."""
+        return self.family.controller(gains)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return self.evaluate(x).cost
@@ -124,15 +133,15 @@ class Objective:
             raise ValueError(f"scenario set {self.scenarios.name!r} has no {split or self.split} episodes")
         s = len(self.scenarios.scenarios)
         idx = np.asarray(index)
-        per_chunk = max(1, self.max_rows // n_ep)
+        per_chunk = max(1, self.max_rows // n_ep) if self.family.batched else 1
         costs = np.zeros((x.shape[0], n_ep))
         raw = np.zeros((x.shape[0], n_ep))
         failed = np.zeros((x.shape[0], n_ep), dtype=bool)
         kept = []
         for c0 in range(0, x.shape[0], per_chunk):
             chunk = x[c0 : c0 + per_chunk]
-            rows = np.repeat(chunk, n_ep, axis=0)
-            ro = rollout(tasks[0], self.controller(rows), seeds * chunk.shape[0], tasks=tasks * chunk.shape[0],
+            ctrl = self.family.controller(np.repeat(chunk, n_ep, axis=0) if self.family.batched else chunk[0])
+            ro = rollout(tasks[0], ctrl, seeds * chunk.shape[0], tasks=tasks * chunk.shape[0],
                          logs=keep or self._needs_logs)
             costs[c0 : c0 + chunk.shape[0]] = ro.episode_cost.reshape(chunk.shape[0], n_ep)
             raw[c0 : c0 + chunk.shape[0]] = costs[c0 : c0 + chunk.shape[0]]
@@ -173,46 +182,45 @@ class Objective:
 
     def _margin_penalty(self, x: np.ndarray) -> np.ndarray:
         keys = [k for k in ("min_phase_margin_deg", "min_gain_margin_db") if k in self.constraints]
-        if not keys:
-            return np.zeros(x.shape[0])
         out = np.zeros(x.shape[0])
+        if not keys:
+            return out
         for g in range(x.shape[0]):
-            for row in self.margins(x[g]):
-                for key, field_ in (("min_phase_margin_deg", "phase_margin_deg"),
-                                    ("min_gain_margin_db", "gain_margin_db")):
-                    if key not in keys:
-                        continue
-                    value = row[field_] if row["stable"] else -math.inf
-                    limit = self.constraints[key]
-                    short = limit - value if math.isfinite(value) else abs(limit) + 1.0
-                    out[g] += CONSTRAINT_PENALTY * max(0.0, short) / max(abs(limit), 1.0)
+            out[g] = margin_penalty(self.burn_margins(x[g]), self.constraints)
         return out
 
-    def margins(self, x: np.ndarray, n_times: int = 6) -> list[dict]:
-        """PM / GM of the candidate PID on the rocket's linear models along the burn."""
-        from rocket_env.linear.loops import pid_loop
-        from rocket_env.linear.margins import loop_margins
-        from rocket_env.linear.rocket_model import burn_times, linear_model, nominal_model
+    @property
+    def plant(self) -> BurnPlant:
+        """The rocket's linear models along the burn, built once (:func:`rocket_env.linear.burn_margins.burn_plant`)."""
+        if self._plant is None:
+            from rocket_env.linear.burn_margins import burn_plant
 
-        if self._margin_models is None:
-            model = nominal_model(self.rocket)  # converted once for all the times
-            times = burn_times(model, n_times, margin_s=0.3)
-            self._margin_models = [linear_model(model, float(t), servo_delay=True) for t in times]
-        pid = self.controller(np.asarray(x, dtype=float)[None, :])
-        def first(v) -> float:
-            return float(np.ravel(v)[0])
+            self._plant = burn_plant(self.rocket)
+        return self._plant
 
-        scalar = SeedPID(kp=first(pid.kp), ki=first(pid.ki), kd=first(pid.kd), k_all=first(pid.k_all),
-                         k_damping=first(pid.k_damping), max_angle_rad=pid.max_angle_rad, reduction=pid.reduction,
-                         torque_controller=pid.torque_controller, reference_thrust_n=pid.reference_thrust_n,
-                         thrust_n=pid.thrust_n)
-        rows = []
-        for lm in self._margin_models:
-            m = loop_margins(pid_loop(lm, scalar))
-            rows.append({"t_s": lm.point.t_s, "stable": bool(m.stable), "phase_margin_deg": m.phase_margin_deg,
-                         "gain_margin_db": m.gain_margin_db, "gain_margin_lower_db": m.gain_margin_lower_db,
-                         "crossover_hz": m.crossover_hz})
-        return rows
+    def burn_margins(self, x: np.ndarray) -> BurnMargins:
+        """The margins of candidate ``x`` (d,) along the whole burn (the loop broken at the plant input)."""
+        return self.family.burn_margins(self.plant, np.asarray(x, dtype=float))
 
 
-__all__ = ["CONSTRAINTS", "DEFAULT_CONSTRAINTS", "Evaluation", "Objective", "PARAMS"]
+def margin_penalty(margins: BurnMargins, constraints: dict[str, Any]) -> float:
+    """The constraint penalty of a margin sweep: per unit of relative shortfall of the minimum phase
+    margin, the minimum upper gain margin and the lower gain margin (the loop gain must be able to
+    fall by ``min_gain_margin_db`` too), ``CONSTRAINT_PENALTY`` each; a loop unstable anywhere on the
+    burn costs as a shortfall of the whole limit plus one."""
+    out = 0.0
+    checks = []
+    if "min_phase_margin_deg" in constraints:
+        checks.append((float(constraints["min_phase_margin_deg"]), margins.min_phase_margin_deg))
+    if "min_gain_margin_db" in constraints:
+        limit = float(constraints["min_gain_margin_db"])
+        checks.append((limit, margins.min_gain_margin_db))
+        checks.append((limit, -margins.worst_lower_gain_margin_db))  # -inf (no lower limit) passes
+    for limit, value in checks:
+        value = float(value) if margins.all_stable else -math.inf
+        short = limit - value if math.isfinite(value) else (abs(limit) + 1.0 if value < 0 else 0.0)
+        out += CONSTRAINT_PENALTY * max(0.0, short) / max(abs(limit), 1.0)
+    return out
+
+
+__all__ = ["CONSTRAINTS", "DEFAULT_CONSTRAINTS", "Evaluation", "Objective", "PARAMS", "margin_penalty"]

@@ -13,6 +13,7 @@ import numpy as np
 
 from rocket_env.config import Rocket
 from rocket_env.envs.scenarios import ScenarioSet
+from tuners.families import PIDFamily
 from tuners.objective import DEFAULT_CONSTRAINTS, Objective
 from tuners.search import SearchHistory, bayes_search, grid_search
 
@@ -25,19 +26,8 @@ PD_EXAMPLE = {"kp": 0.5, "ki": 0.0, "kd": 0.05}
 
 
 def default_bounds(rocket: Rocket, names: tuple[str, ...]) -> dict[str, tuple[float, float]]:
-    """Log bounds from the scale of the rocket's own LQR gains at mid-burn: the attitude gain K_theta
-    sets kp and ki, the rate gain K_q sets kd and k_damping (a PID kp of K_theta is the LQR's
-    stiffness); the span is 1/50x to 2x, wide enough to hold the seed's gains."""
-    from tuners.lqr import design_lqr
-
-    m = rocket.motor
-    sched = design_lqr(rocket, times_s=np.array([0.5 * m.motor.burn_time_s]))
-    k_theta, k_q = abs(float(sched.K[0, 0])), abs(float(sched.K[0, 1]))
-    if not (k_theta > 0.0 and k_q > 0.0):
-        raise ValueError(f"the LQR gains of {rocket.name!r} are degenerate; give the bounds yourself (--bounds)")
-    table = {"kp": (k_theta / 50.0, 2.0 * k_theta), "ki": (k_theta / 500.0, k_theta), "kd": (k_q / 50.0, 2.0 * k_q),
-             "k_damping": (k_q / 100.0, k_q)}
-    return {n: table[n] for n in names}
+    """The PID's log bounds (:meth:`tuners.families.PIDFamily.default_bounds`)."""
+    return PIDFamily(rocket, names).default_bounds()
 
 
 def _metric_means(ro, rows: np.ndarray) -> dict[str, float]:
@@ -57,12 +47,14 @@ def score(objective: Objective, gains: dict[str, float], split: str = "validatio
     """A gain set on every episode of ``split``: the shared cost (no constraint penalty; that is
     reported beside it), per-scenario figures, pass rate (episodes without a failure)."""
     x = np.array([[gains[n] for n in objective.names]])
-    saved = dict(objective.fixed)
-    objective.fixed.update({k: v for k, v in gains.items() if k in objective.fixed})
+    fixed = objective.fixed  # the family's own dict: set the other parameters for this score, then restore
+    saved = dict(fixed)
+    fixed.update({k: float(v) for k, v in gains.items() if k in fixed and k not in objective.names})
     try:
         ev = objective.evaluate(x, split=split, keep=True)
     finally:
-        objective.fixed = saved
+        fixed.clear()
+        fixed.update(saved)
     _, ro = ev.rollouts[0]
     _, _, index = objective.scenarios.rows(split)
     idx = np.asarray(index)
@@ -82,30 +74,36 @@ def tune(
     method: str = "bayes",
     budget: int | None = None,
     seed: int = 0,
-    names: tuple[str, ...] = ("kp", "ki", "kd"),
+    names: tuple[str, ...] | None = None,
     bounds: dict[str, tuple[float, float]] | None = None,
     constraints: dict[str, float] | None = DEFAULT_CONSTRAINTS,
     folder: str | Path | None = None,
     q: int = 8,
     progress: bool = True,
     refine: bool = True,
+    family: str = "pid",
 ) -> dict[str, Any]:
     """Tune, validate, compare and summarise (the keys of the JSON result; the rollouts of the
-    tuned and seed gains on the validation set are under ``_rollouts`` for the plots).
+    tuned and the untuned reference on the validation set are under ``_rollouts`` for the plots).
 
-    ``constraints`` default to :data:`DEFAULT_CONSTRAINTS` (phase margin >= 30 deg and gain
-    margin >= 6 dB along the burn); pass ``{}`` or None to tune on the cost alone."""
+    ``family``: what is tuned (:mod:`tuners.families`): "pid" (``names`` default kp, ki, kd; the
+    reference is the seed's example gains), "lqr" or "mpc" (their design weights; the reference is
+    the design on the shared cost's own weights). ``constraints`` default to
+    :data:`DEFAULT_CONSTRAINTS` (phase margin >= 30 deg and gain margin >= 6 dB up and down along the
+    whole burn); pass ``{}`` or None to tune on the cost alone."""
     if method not in METHODS:
         raise ValueError(f"method = {method!r}; allowed: {', '.join(METHODS)}")
     budget = DEFAULT_BUDGET[method] if budget is None else int(budget)
     if budget < 1:
         raise ValueError(f"budget = {budget}; allowed: >= 1 evaluations")
-    b = dict(default_bounds(rocket, names))
+    objective = Objective(rocket, scenarios, names=names, constraints=constraints, family=family)
+    fam = objective.family
+    names = fam.names
+    b = dict(fam.default_bounds())
     for key, value in (bounds or {}).items():
         if key not in names:
             raise ValueError(f"bounds for {key!r}, which is not tuned; tuned: {', '.join(names)}")
         b[key] = (float(value[0]), float(value[1]))
-    objective = Objective(rocket, scenarios, names=names, constraints=constraints)
     t0 = time.perf_counter()
 
     def evaluate(x: np.ndarray) -> dict[str, np.ndarray]:
@@ -115,6 +113,8 @@ def tune(
     meta = {"rocket": rocket.name, "scenarios": scenarios.name, "method": method, "seed": seed, "names": list(names),
             "bounds": {k: list(v) for k, v in b.items()}, "constraints": constraints or {}, "q": q,
             "refine": refine, "budget": budget}
+    if fam.kind != "pid":  # PID searches keep their checkpoint settings as before, so old folders resume
+        meta["family"] = fam.kind
     bounds_list = [b[n] for n in names]
     if method == "grid":
         hist = grid_search(evaluate, bounds_list, budget, names, folder=folder, refine=refine, progress=progress,
@@ -126,41 +126,34 @@ def tune(
     bx, bc = hist.best()
     tuned = objective.gain_dict(bx)
     val = score(objective, tuned)
-    base = score(objective, {**objective.fixed, **SEED_EXAMPLE})
-    pd_base = score(objective, {**objective.fixed, **PD_EXAMPLE})
-    margins = objective.margins(bx)
-    stable = [m for m in margins if m["stable"]]
-    pid = objective.controller(bx[None, :])
+    reference = {**fam.fixed, **SEED_EXAMPLE} if fam.kind == "pid" else fam.baseline()
+    base = score(objective, reference)
+    margins = objective.burn_margins(bx)
     result: dict[str, Any] = {
         "rocket": rocket.name,
         "scenarios": scenarios.name,
         "scenario_list": scenarios.describe(),
+        "family": fam.kind,
         "method": method,
         "seed": seed,
         "budget": budget,
-        "gains": {**{k: float(v) for k, v in tuned.items()}, "k_all": float(np.ravel(pid.k_all)[0]),
-                  "reduction": pid.reduction, "max_angle_rad": pid.max_angle_rad,
-                  "anti_windup": pid.anti_windup, "derivative_on": pid.derivative_on,
-                  "torque_controller": pid.torque_controller, "reference_thrust_n": pid.reference_thrust_n,
-                  "controller_dt_s": pid.period_s,
-                  "convention": "radians in and out; the output is the mount/fin angle before x reduction"},
+        "parameters": {k: float(v) for k, v in tuned.items()},
         "tuned": list(names),
         "bounds": {k: list(v) for k, v in b.items()},
         "cost": float(bc),
         "validation_cost": val["cost"],
         "validation_pass_rate": val["pass_rate"],
         "validation": _strip(val),
-        "baseline_gains": {k: float(v) for k, v in SEED_EXAMPLE.items()},
+        "baseline_gains": {k: float(v) for k, v in reference.items()},
         "baseline_cost": base["cost"],
         "baseline": _strip(base),
-        "pd_example_gains": dict(PD_EXAMPLE),
-        "pd_example_cost": pd_base["cost"],
         "improvement_over_baseline": 1.0 - val["cost"] / base["cost"] if base["cost"] > 0 else math.nan,
-        "margins_across_burn": margins,
-        "phase_margin_deg": min((m["phase_margin_deg"] for m in stable), default=math.nan),
-        "gain_margin_db": min((m["gain_margin_db"] for m in stable), default=math.nan),
-        "gain_margin_lower_db": max((m["gain_margin_lower_db"] for m in stable), default=math.nan),
-        "stable_across_burn": len(stable) == len(margins),
+        "margins_across_burn": margin_rows(margins),
+        "margins_summary": margin_summary(margins),
+        "phase_margin_deg": margins.min_phase_margin_deg,
+        "gain_margin_db": margins.min_gain_margin_db,
+        "gain_margin_lower_db": margins.worst_lower_gain_margin_db,
+        "stable_across_burn": bool(margins.all_stable),
         "evaluations": hist.n,
         "wall_time_s": search_wall,
         "convergence": {"best_cost": hist.best_so_far().tolist(), "wall_s": hist.wall_s},
@@ -169,7 +162,38 @@ def tune(
         "_history": hist,
         "_objective": objective,
     }
+    if fam.kind == "pid":
+        assert isinstance(fam, PIDFamily)
+        result["gains"] = fam.describe(bx)
+        result["baseline_gains"] = {k: float(v) for k, v in SEED_EXAMPLE.items()}
+        pd_base = score(objective, {**fam.fixed, **PD_EXAMPLE})
+        result["pd_example_gains"] = dict(PD_EXAMPLE)
+        result["pd_example_cost"] = pd_base["cost"]
     return result
+
+
+def margin_rows(margins: Any) -> list[dict[str, Any]]:
+    """The margin sweep as one row per check time (t_s, stable, phase / gain / lower gain margin,
+    delay margin, crossover)."""
+    keys = ("stable", "phase_margin_deg", "gain_margin_db", "gain_margin_lower_db", "delay_margin_s", "crossover_hz")
+    cols = {k: np.asarray(getattr(margins, k)) for k in keys}
+    return [{"t_s": float(t), **{k: (bool(cols[k][i]) if k == "stable" else float(cols[k][i])) for k in keys}}
+            for i, t in enumerate(np.asarray(margins.t_s))]
+
+
+def margin_summary(margins: Any) -> dict[str, Any]:
+    """The minima of the sweep with the times where they occur (what every margin claim quotes)."""
+    return {
+        "all_stable": bool(margins.all_stable), "check_times": int(np.asarray(margins.t_s).size),
+        "min_phase_margin_deg": float(margins.min_phase_margin_deg),
+        "min_phase_margin_t_s": float(margins.min_phase_margin_t_s),
+        "min_gain_margin_db": float(margins.min_gain_margin_db),
+        "min_gain_margin_t_s": float(margins.min_gain_margin_t_s),
+        "worst_lower_gain_margin_db": float(margins.worst_lower_gain_margin_db),
+        "worst_lower_gain_margin_t_s": float(margins.worst_lower_gain_margin_t_s),
+        "min_delay_margin_s": float(margins.min_delay_margin_s),
+        "min_delay_margin_t_s": float(margins.min_delay_margin_t_s),
+    }
 
 
 def _strip(scored: dict[str, Any]) -> dict[str, Any]:
@@ -185,5 +209,5 @@ def write_result(result: dict[str, Any], path: str | Path) -> Path:
     return write_json(p, to_json(result, drop_private=True))
 
 
-__all__ = ["DEFAULT_BUDGET", "PD_EXAMPLE", "METHODS", "SEED_EXAMPLE", "SearchHistory", "default_bounds", "score",
-           "tune", "write_result"]
+__all__ = ["DEFAULT_BUDGET", "PD_EXAMPLE", "METHODS", "SEED_EXAMPLE", "SearchHistory", "default_bounds",
+           "margin_rows", "margin_summary", "score", "tune", "write_result"]

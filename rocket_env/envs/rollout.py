@@ -9,7 +9,6 @@ setpoint, the clock, and the env's observation vector (for learned policies).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -39,15 +38,13 @@ from rocket_env.envs.core import (
     OUT_TH,
     RocketBatch,
 )
-from rocket_env.envs.cost import COST_COMPONENTS, N_COST
+from rocket_env.envs.cost import N_COST
+from rocket_env.envs.metrics import episode_metrics, metrics_row, step_response_metrics
 from rocket_env.envs.task import Task
 from rocket_env.physics.params import P_DMAX
 from rocket_env.sim import Controller, SensedState, compiled_law
 from rocket_env.sim.laws import raise_on_bad_commands
 from rocket_env.sim.state import EVENT_NAMES
-
-SATURATION_FRACTION = 0.999  # |a| at or above this fraction of full travel counts as saturated
-SETTLING_BAND = 0.05  # settling: within 5 % of the step (S0 conventions for step metrics)
 
 
 @dataclass
@@ -70,64 +67,39 @@ class Rollout:
     events: np.ndarray  # (N, N_EVENTS) s, -1 = none
     setpoint_program: np.ndarray  # (N, 3): kind code (0 zero, 1 step, 2 ramp), value, input time
     meta: dict = field(default_factory=dict)
+    _metrics_cache: dict[str, np.ndarray] | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def n(self) -> int:
         return self.theta_rad.shape[0]
 
     def metrics(self, i: int) -> dict[str, float | bool]:
-        """The standard figures of row ``i``: cost, failure, attitude RMSE, max deflection, time in
-        saturation and, for a step setpoint, overshoot, 10-90 % rise and 5 % settling time (NaN
-        when they do not apply or the response never gets there)."""
-        if self.t_s.shape[0] == 0:
-            raise ValueError("rollout flown with logs=False: metrics need the per-tick logs (fly it with logs=True)")
-        k = int(self.steps[i])
-        t = self.t_s[: k + 1]
-        theta = self.theta_rad[i, : k + 1]
-        sp = self.setpoint_rad[i, : k + 1]
-        a = self.action[i, 1 : k + 1]
-        dt = self.task.controller_dt_s
-        out: dict[str, float | bool] = {
-            "cost": float(self.episode_cost[i]),
-            "failed": bool(self.failed[i]),
-            "duration_s": float(t[-1]),
-            "attitude_rmse_rad": float(np.sqrt(np.mean((sp[1:] - theta[1:]) ** 2))) if k else 0.0,
-            "max_abs_theta_rad": float(np.max(np.abs(theta))),
-            "max_deflection_rad": float(np.max(np.abs(self.actuator_rad[i, : k + 1]))),
-            "time_in_saturation_s": float(np.sum(np.abs(a) >= SATURATION_FRACTION) * dt),
-        }
-        for j, name in enumerate(COST_COMPONENTS):
-            out["cost_" + name] = float(self.cost_components[i, j])
-        kind, value, t0 = self.setpoint_program[i]
-        out.update(step_response_metrics(t, theta, value, t0) if kind == 1.0 and value != 0.0 else
-                   {"overshoot_pct": math.nan, "rise_time_s": math.nan, "settling_time_s": math.nan})
-        return out
+        """The standard figures of row ``i`` (:func:`rocket_env.envs.metrics.episode_metrics`): cost,
+        failure, attitude RMSE, constraint violations, effort, the burn / post-burnout cost split and,
+        for a step setpoint, overshoot, 10-90 % rise and 5 % settling time (NaN when they do not apply
+        or the response never gets there). Every row's figures are worked out together on the first
+        call and kept (a rollout is a result: its logs are not changed after it is flown)."""
+        if not -self.n <= i < self.n:
+            raise IndexError(f"Rollout.metrics: row {i} of {self.n}")
+        return metrics_row(self.episode_metrics(), i)
 
     def all_metrics(self) -> list[dict[str, float | bool]]:
-        return [self.metrics(i) for i in range(self.n)]
+        """:meth:`metrics` of every row."""
+        figures = self.episode_metrics()
+        return [metrics_row(figures, i) for i in range(self.n)]
+
+    def episode_metrics(self) -> dict[str, np.ndarray]:
+        """:func:`rocket_env.envs.metrics.episode_metrics` of every row, (N,) arrays by name (computed
+        once; the arrays are read-only)."""
+        if self._metrics_cache is None:
+            figures = episode_metrics(self)
+            for v in figures.values():
+                v.flags.writeable = False
+            self._metrics_cache = figures
+        return self._metrics_cache
 
     def event_times(self, i: int) -> dict[str, float]:
         return {name: float(self.events[i, k]) for k, name in enumerate(EVENT_NAMES) if self.events[i, k] >= 0.0}
-
-
-def step_response_metrics(t_s: np.ndarray, theta_rad: np.ndarray, step_rad: float, t0_s: float) -> dict[str, float]:
-    """Overshoot (% of the step), 10-90 % rise time and 5 % settling time (s after the step)."""
-    on = t_s >= t0_s - 1e-9
-    tt, y = t_s[on] - t0_s, theta_rad[on] / step_rad  # normalised: 0 -> 1
-    if y.size < 2:
-        return {"overshoot_pct": math.nan, "rise_time_s": math.nan, "settling_time_s": math.nan}
-    overshoot = max(0.0, float(np.max(y)) - 1.0) * 100.0
-    i10 = np.flatnonzero(y >= 0.1)
-    i90 = np.flatnonzero(y >= 0.9)
-    rise = float(tt[i90[0]] - tt[i10[0]]) if i10.size and i90.size else math.nan
-    outside = np.flatnonzero(np.abs(y - 1.0) > SETTLING_BAND)
-    if outside.size == 0:
-        settling = 0.0
-    elif outside[-1] == y.size - 1:
-        settling = math.nan  # still outside the band at the end
-    else:
-        settling = float(tt[outside[-1] + 1])
-    return {"overshoot_pct": overshoot, "rise_time_s": rise, "settling_time_s": settling}
 
 
 ROLLOUT_CHUNK_ROWS = 4096  # rows flown per compiled call: bounds the memory of a large rollout

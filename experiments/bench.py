@@ -12,47 +12,69 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from experiments.bench_metrics import (
+    STRESS_SCENARIOS,
+    controller_row,
+    margin_table,
+    markdown_table,
+    resolve_scenarios,
+    scenario_table,
+)
 from rocket_env.jsonio import to_json, write_json
 
 
-def _summary(name: str, ro, scen, index: np.ndarray, extra: dict[str, Any]) -> dict[str, Any]:
-    """One table row from a validation rollout: scenario-weighted mean cost with its 95 % CI."""
-    from rocket_env.envs.scenarios import weighted_score_ci95
+TUNED = (  # (family, method, row name, phase key): every tuned row, the same Bayesian budget for all but the grid
+    ("pid", "grid", "grid-tuned PID", "tune_grid_s"),
+    ("pid", "bayes", "Bayesian-tuned PID", "tune_bayes_s"),
+    ("lqr", "bayes", "Bayesian-tuned LQR", "tune_lqr_s"),
+    ("mpc", "bayes", "Bayesian-tuned MPC", "tune_mpc_s"),
+)
 
-    ms = ro.all_metrics()
-    cost = ro.episode_cost
-    s = len(scen.scenarios)
-    means, var = np.zeros(s), np.zeros(s)
-    per = []
-    for k, sc in enumerate(scen.scenarios):
-        c = cost[index == k]
-        means[k] = c.mean()
-        var[k] = c.var(ddof=1) / c.size if c.size > 1 else 0.0
-        rows = np.flatnonzero(index == k)
-        per.append({"name": sc.name, "cost": float(means[k]), "failure_rate": float(np.mean(ro.failed[rows])),
-                    "episodes": int(rows.size)})
-    mean, half = weighted_score_ci95(means, var, scen.weights)
 
-    def avg(key: str) -> float:
-        vals = np.array([m[key] for m in ms], dtype=float)
-        ok = np.isfinite(vals)
-        return float(np.mean(vals[ok])) if np.any(ok) else math.nan
+def _tuned_controller(rocket, scen, family: str, method: str, given: str | None, budget: int, seed: int, out: Path,
+                      progress: bool) -> tuple[Any, dict[str, Any], Any]:
+    """(controller, row info, family) of one tuned row: tuned here on the tuning split, or read from a tune result."""
+    from tuners.families import make_family
+    from tuners.tune import tune, write_result
 
-    return {
-        "name": name, "available": True, "mean_cost": mean, "cost_ci95": [mean - half, mean + half],
-        "failure_rate": float(np.mean(ro.failed)), "attitude_rmse_rad": avg("attitude_rmse_rad"),
-        "max_deflection_rad": avg("max_deflection_rad"), "time_in_saturation_s": avg("time_in_saturation_s"),
-        "overshoot_pct": avg("overshoot_pct"), "settling_time_s": avg("settling_time_s"),
-        "rise_time_s": avg("rise_time_s"), "episodes": int(ro.n), "scenarios": per,
-        "episode_costs": cost.tolist(), **extra,
-    }
+    fam = make_family(family, rocket)
+    if given:
+        doc = json.loads(Path(given).read_text())
+        if doc.get("family", "pid") != family:
+            raise ValueError(f"{given}: a {doc.get('family', 'pid')} tune result; allowed here: a {family} one")
+        values = {k: float(v) for k, v in (doc.get("parameters") or doc["gains"]).items() if k in fam.params}
+        info = {"source": str(given), "tuning_evaluations": doc.get("evaluations"),
+                "tuning_wall_time_s": doc.get("wall_time_s")}
+    else:
+        folder = out / f"tune_{family}_{method}"
+        res = tune(rocket, scen, method=method, budget=budget, seed=seed, folder=folder, progress=progress,
+                   family=family)
+        write_result(res, folder / "result.json")
+        values = res["parameters"]
+        info = {"tuning_evaluations": res["evaluations"], "tuning_wall_time_s": res["wall_time_s"],
+                "source": str(folder / "result.json")}
+    fam.fixed.update({k: v for k, v in values.items() if k not in fam.names})
+    x = fam.vector(values)
+    info["parameters"] = values
+    if family == "pid":
+        info["gains"] = {k: values[k] for k in ("kp", "ki", "kd", "k_damping")}
+    return fam.controller(x[None, :] if fam.batched else x), info, (fam, x)
+
+
+def _margin_fields(bm) -> dict[str, Any]:
+    """The row's margin figures from a whole-burn sweep (:mod:`rocket_env.linear.burn_margins`)."""
+    from tuners.tune import margin_summary
+
+    ms = margin_summary(bm)
+    return {"min_phase_margin_deg": ms["min_phase_margin_deg"], "min_gain_margin_db": ms["min_gain_margin_db"],
+            "worst_lower_gain_margin_db": ms["worst_lower_gain_margin_db"],
+            "min_margin_t_s": ms["min_phase_margin_t_s"], "margins": ms}
 
 
 def run_bench(
@@ -66,98 +88,128 @@ def run_bench(
     out: str | Path = "out/bench",
     seed: int = 0,
     progress: bool = True,
+    lqr_result: str | None = None,
+    mpc_result: str | None = None,
+    stress_file: str | None = None,
+    robustness: bool = False,
 ) -> dict[str, Any]:
+    """Tune, design and fly every controller (module docstring); the bench document (JSON-safe
+    after :func:`rocket_env.jsonio.to_json`). ``stress_file``: a held-out scenario set flown beside
+    the main one (default: ``experiments/scenarios/tvc_stress.toml`` for the built-in TVC rocket,
+    none for others; "none" turns it off). ``robustness``: the robustness curves too."""
     from rocket_env.config import load_rocket
     from rocket_env.envs.rollout import rollout
-    from rocket_env.envs.scenarios import load_scenarios, scenario_path
+    from rocket_env.envs.scenarios import load_scenarios
     from rocket_env.flight_computer.controllers import SeedPID
-    from tuners.lqr import design_lqr
+    from rocket_env.linear.burn_margins import burn_plant, pid_burn_margins, state_feedback_burn_margins
     from tuners.robust import design_robust
-    from tuners.tune import SEED_EXAMPLE, tune, write_result
+    from tuners.tune import SEED_EXAMPLE
 
     t_start = time.perf_counter()
     rocket = load_rocket(rocket_name)
-    scen_path = scenario_path(scenarios_file, rocket)
+    scen_path = resolve_scenarios(scenarios_file, rocket)
     scen = load_scenarios(scen_path, rocket=rocket_name)
+    sets = [("main", scen)]
+    if stress_file is None and rocket_name in (None, "tvc") and scenarios_file is None:
+        stress_file = STRESS_SCENARIOS  # the built-in rocket's held-out set (never tuned on)
+    if stress_file and stress_file != "none":
+        stress_file = str(resolve_scenarios(stress_file, rocket))
+        sets.append(("stress", load_scenarios(stress_file, rocket=rocket_name)))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    tasks, seeds, scenario_of_row = scen.rows("validation")
-    index = np.asarray(scenario_of_row)
-
-    def fly(ctrl):
-        return rollout(tasks[0], ctrl, seeds, tasks=tasks)
 
     controllers: list[tuple[str, Any, dict[str, Any]]] = []
+    linear: dict[str, Any] = {}  # row name -> the linear controller whose loop the margins are taken on
     cfg = rocket.controller
     base = {"kp": SEED_EXAMPLE["kp"], "ki": SEED_EXAMPLE["ki"], "kd": SEED_EXAMPLE["kd"], "k_damping": cfg.k_damping}
-    controllers.append(("seed example PID", SeedPID.for_rocket(rocket, **base), {"gains": base}))
+    seed_pid = SeedPID.for_rocket(rocket, **base)
+    controllers.append(("seed example PID", seed_pid, {"gains": base, "tuning_evaluations": 0}))
+    linear["seed example PID"] = seed_pid
     timings: dict[str, float] = {}
-    for method, given, budget in (("grid", grid_result, grid_budget), ("bayes", bayes_result, bayes_budget)):
+    given = {("pid", "grid"): grid_result, ("pid", "bayes"): bayes_result, ("lqr", "bayes"): lqr_result,
+             ("mpc", "bayes"): mpc_result}
+    for family, method, label, key in TUNED:
         t0 = time.perf_counter()
-        if given:
-            doc = json.loads(Path(given).read_text())
-            gains = {k: float(doc["gains"][k]) for k in ("kp", "ki", "kd", "k_damping")}
-            info = {"gains": gains, "source": str(given), "evaluations": doc.get("evaluations")}
-        else:
-            res = tune(rocket, scen, method=method, budget=budget, seed=seed, folder=out / f"tune_{method}",
-                       progress=progress)
-            write_result(res, out / f"tune_{method}" / "result.json")
-            gains = {k: res["gains"][k] for k in ("kp", "ki", "kd", "k_damping")}
-            info = {"gains": gains, "evaluations": res["evaluations"], "tune_wall_time_s": res["wall_time_s"],
-                    "source": str(out / f"tune_{method}" / "result.json")}
-        timings[f"tune_{method}_s"] = time.perf_counter() - t0
-        label = "grid-tuned PID" if method == "grid" else "Bayesian-tuned PID"
-        controllers.append((label, SeedPID.for_rocket(rocket, **gains), info))
-    t0 = time.perf_counter()
-    sched = design_lqr(rocket)
-    controllers.append(("scheduled LQR", sched.controller(),
-                        {"design": sched.meta, "schedule_points": len(sched.times_s)}))
-    timings["lqr_design_s"] = time.perf_counter() - t0
+        budget = grid_budget if method == "grid" else bayes_budget
+        ctrl, info, (fam, x) = _tuned_controller(rocket, scen, family, method, given[(family, method)], budget,
+                                                 seed, out, progress)
+        timings[key] = time.perf_counter() - t0
+        controllers.append((label, ctrl, info))
+        linear[label] = fam.scalar_controller(x) if family == "pid" else fam.linear_controller(x)
     t0 = time.perf_counter()
     robust = design_robust(rocket)
     timings["robust_design_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    rows: list[dict[str, Any]] = []
-    rollouts: dict[str, Any] = {}
-    for name, ctrl, info in controllers:
-        ro = fly(ctrl)
-        rollouts[name] = ro
-        rows.append(_summary(name, ro, scen, index, info))
     if robust.feasible:
-        ro = fly(robust.controller())
-        rollouts["robust LMI gain"] = ro
-        rows.append(_summary("robust LMI gain", ro, scen, index, {"design": robust.as_dict()}))
-    else:
-        rows.append({"name": "robust LMI gain", "available": False, "why": f"LMIs infeasible ({robust.status})"})
+        rc = robust.controller()
+        controllers.append(("robust LMI gain", rc, {"design": robust.as_dict(), "tuning_evaluations": 0}))
+        linear["robust LMI gain"] = rc
+    t0 = time.perf_counter()
+    plant = burn_plant(rocket)
+    margins = {}
+    for name, lc in linear.items():
+        margins[name] = (pid_burn_margins(plant, lc) if isinstance(lc, SeedPID) else
+                         state_feedback_burn_margins(plant, lc))
+    timings["margins_s"] = time.perf_counter() - t0
     if policy:
         from agents.policy import PolicyController
 
         pc = PolicyController.load(policy)
-        ro = fly(pc)
-        rollouts["RL policy"] = ro
-        rows.append(_summary("RL policy", ro, scen, index, {"source": str(policy), **pc.meta}))
-    else:
-        rows.append({"name": "RL policy", "available": False,
-                     "why": "no trained policy given (train one with rocket-env train, then bench --policy DIR)"})
+        controllers.append(("RL policy", pc, {"source": str(policy), "tuning_evaluations": pc.meta.get("timesteps"),
+                                              **pc.meta}))
+
+    t0 = time.perf_counter()
+    results: dict[str, list[dict[str, Any]]] = {}
+    rollouts: dict[str, Any] = {}
+    for set_name, sset in sets:
+        tasks, seeds, index = sset.rows("validation")
+        rows: list[dict[str, Any]] = []
+        for name, ctrl, info in controllers:
+            ro = rollout(tasks[0], ctrl, seeds, tasks=tasks)
+            extra = dict(info)
+            if name in margins:
+                extra.update(_margin_fields(margins[name]))
+            rows.append(controller_row(name, ro, sset, np.asarray(index), extra))
+            if set_name == "main":
+                rollouts[name] = ro
+        if not robust.feasible:
+            rows.append({"name": "robust LMI gain", "available": False, "why": f"LMIs infeasible ({robust.status})"})
+        if not policy:
+            rows.append({"name": "RL policy", "available": False,
+                         "why": "no trained policy given (train one with rocket-env train, then bench --policy DIR)"})
+        results[set_name] = rows
     timings["validation_flights_s"] = time.perf_counter() - t0  # every controller's flights and their figures
-    doc = {
+    doc: dict[str, Any] = {
         "rocket": rocket.name, "scenarios": scen.name, "scenario_file": str(scen_path),
-        "scenario_list": scen.describe(), "validation_episodes": len(seeds), "controllers": rows,
-        "timings_s": timings,
+        "scenario_list": scen.describe(), "validation_episodes": len(scen.rows("validation")[1]),
+        "controllers": results["main"], "timings_s": timings,
     }
+    if "stress" in results:
+        stress = dict(sets)["stress"]
+        doc["stress"] = {"scenarios": stress.name, "scenario_file": str(stress_file),
+                         "scenario_list": stress.describe(), "validation_episodes": len(stress.rows("validation")[1]),
+                         "controllers": results["stress"]}
+    if robustness:
+        from experiments.robustness import plot_robustness, robustness_curves
+
+        t0 = time.perf_counter()
+        curves = robustness_curves(rocket, [(n, c) for n, c, _ in controllers], seed=seed, progress=progress)
+        doc["robustness"] = curves
+        doc.setdefault("plots", []).append(str(plot_robustness(curves, out / "robustness.png")))
+        timings["robustness_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     from experiments.bench_plots import plot_costs, plot_responses
 
     doc["plots"] = [str(plot_responses(rollouts, scen, out / "responses.png")),
-                    str(plot_costs(rows, out / "costs.png"))]
+                    str(plot_costs(results["main"], out / "costs.png")), *doc.get("plots", [])]
     timings["plots_s"] = time.perf_counter() - t0
-    doc["table_markdown"] = markdown_table(rows)
+    doc["table_markdown"] = markdown_table(results["main"])
     doc["wall_time_s"] = time.perf_counter() - t_start  # the whole run, plots included
     return doc
 
 
-PHASES = (("tune_grid_s", "tuning grid"), ("tune_bayes_s", "tuning Bayesian"), ("lqr_design_s", "LQR design"),
-          ("robust_design_s", "robust design"), ("validation_flights_s", "validation flights"), ("plots_s", "plots"))
+PHASES = (("tune_grid_s", "tuning PID grid"), ("tune_bayes_s", "PID Bayesian"), ("tune_lqr_s", "LQR Bayesian"),
+          ("tune_mpc_s", "MPC Bayesian"), ("robust_design_s", "robust design"), ("margins_s", "margins"),
+          ("validation_flights_s", "validation flights"), ("robustness_s", "robustness curves"), ("plots_s", "plots"))
 
 
 def format_timings(doc: dict[str, Any]) -> str:
@@ -167,43 +219,11 @@ def format_timings(doc: dict[str, Any]) -> str:
     return f"wall time {doc['wall_time_s']:.0f} s: {parts}"
 
 
-def _deg(x: float) -> str:
-    return "-" if not math.isfinite(x) else f"{math.degrees(x):.2f}"
-
-
-def _num(x: float, fmt: str = "{:.2f}") -> str:
-    return "-" if x is None or not math.isfinite(x) else fmt.format(x)
-
-
-def markdown_table(rows: list[dict[str, Any]]) -> str:
-    head = ("| controller | mean cost (95 % CI) | failures | attitude RMSE (deg) | max deflection (deg) | "
-            "saturated (s) | overshoot (%) | settling (s) |")
-    lines = [head, "|" + "---|" * 8]
-    for r in rows:
-        if not r.get("available", True):
-            lines.append(f"| {r['name']} | n/a: {r['why']} | | | | | | |")
-            continue
-        lo, hi = r["cost_ci95"]
-        lines.append(
-            f"| {r['name']} | {r['mean_cost']:.3f} ({lo:.3f}-{hi:.3f}) | {100 * r['failure_rate']:.1f} % | "
-            f"{_deg(r['attitude_rmse_rad'])} | {_deg(r['max_deflection_rad'])} | {_num(r['time_in_saturation_s'])} | "
-            f"{_num(r['overshoot_pct'], '{:.1f}')} | {_num(r['settling_time_s'])} |")
-    return "\n".join(lines)
-
-
-def scenario_table(rows: list[dict[str, Any]]) -> str:
-    avail = [r for r in rows if r.get("available", True)]
-    names = [s["name"] for s in avail[0]["scenarios"]]
-    lines = ["| controller | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
-    for r in avail:
-        lines.append(f"| {r['name']} | " + " | ".join(f"{s['cost']:.3f}" for s in r["scenarios"]) + " |")
-    return "\n".join(lines)
-
-
 def cmd_bench(args: argparse.Namespace) -> int:
     doc = run_bench(args.rocket, args.scenarios, args.grid_result, args.bayes_result, args.policy,
                     grid_budget=args.grid_budget, bayes_budget=args.bayes_budget, out=args.out, seed=args.seed,
-                    progress=not args.quiet)
+                    progress=not args.quiet, lqr_result=args.lqr_result, mpc_result=args.mpc_result,
+                    stress_file=args.stress, robustness=args.robustness)
     rows = doc["controllers"]
     print(f"\n{doc['rocket']} on {doc['scenarios']}: {doc['validation_episodes']} validation episodes "
           "(seeds never used for tuning), same seeds for every controller\n")
@@ -212,12 +232,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
             g = r["gains"]
             print(f"  {r['name']:<20s} kp {g['kp']:.4g}  ki {g['ki']:.4g}  kd {g['kd']:.4g}  (rad in, rad out, "
                   "before the reduction)")
-    print()
-    print(doc["table_markdown"])
-    print("\nper scenario (mean cost):\n")
-    print(scenario_table(rows))
+        elif r.get("available", True) and "parameters" in r:
+            print(f"  {r['name']:<20s} " + "  ".join(f"{k} {v:.4g}" for k, v in r["parameters"].items()))
+    sections = [doc["table_markdown"], "per scenario (mean cost):\n\n" + scenario_table(rows),
+                "stability margins along the whole burn (linear loops broken at the plant input):\n\n"
+                + margin_table(rows)]
+    if "stress" in doc:
+        st = doc["stress"]
+        sections += [f"held-out stress set {st['scenarios']} ({st['validation_episodes']} episodes, never tuned on):"
+                     f"\n\n" + markdown_table(st["controllers"]),
+                     "stress set per scenario (mean cost):\n\n" + scenario_table(st["controllers"])]
+    text = "\n\n".join(sections)
+    print(text)
     out = Path(args.out)
-    (out / "table.md").write_text(doc["table_markdown"] + "\n\n" + scenario_table(rows) + "\n")
+    (out / "table.md").write_text(text + "\n")
     json_path = Path(args.json) if args.json else out / "bench.json"
     json_path.parent.mkdir(parents=True, exist_ok=True)
     write_json(json_path, to_json(doc))
@@ -227,15 +255,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="tune the PID and compare every controller on the same scenarios")
+    p = sub.add_parser("bench", help="tune every controller alike and compare them on the same scenarios")
     p.add_argument("rocket", nargs="?", default=None, help="rocket .toml file or built-in name (default: tvc)")
     p.add_argument("--scenarios", metavar="FILE", help="scenario file or built-in set (default: the rocket's)")
-    p.add_argument("--grid-result", dest="grid_result", metavar="JSON", help="use this grid tune result")
-    p.add_argument("--bayes-result", dest="bayes_result", metavar="JSON", help="use this Bayesian tune result")
-    p.add_argument("--grid-budget", dest="grid_budget", type=int, default=125, help="grid evaluations (default 125)")
+    p.add_argument("--stress", metavar="FILE",
+                   help="a held-out scenario set flown beside it (default: the TVC stress set for the built-in "
+                        "rocket; 'none': off)")
+    p.add_argument("--grid-result", dest="grid_result", metavar="JSON", help="use this grid PID tune result")
+    p.add_argument("--bayes-result", dest="bayes_result", metavar="JSON", help="use this Bayesian PID tune result")
+    p.add_argument("--lqr-result", dest="lqr_result", metavar="JSON", help="use this LQR tune result")
+    p.add_argument("--mpc-result", dest="mpc_result", metavar="JSON", help="use this MPC tune result")
+    p.add_argument("--grid-budget", dest="grid_budget", type=int, default=125,
+                   help="grid PID evaluations (default 125)")
     p.add_argument("--bayes-budget", dest="bayes_budget", type=int, default=48,
-                   help="Bayesian evaluations (default 48)")
+                   help="Bayesian evaluations of each of PID, LQR and MPC (default 48)")
     p.add_argument("--policy", metavar="DIR", help="a trained RL policy (rocket-env train's run folder)")
+    p.add_argument("--robustness", action="store_true",
+                   help="also the robustness curves: cost and failures against wind, misalignment, mass and "
+                        "servo speed")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/bench", help="folder for table.md, bench.json, plots and the tunes")
     p.add_argument("--json", metavar="PATH")

@@ -229,6 +229,28 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def margin_table(rows: list[dict[str, Any]]) -> str:
+    """The linear controllers' stability margins along the whole burn (rows with
+    ``min_phase_margin_deg``, from :func:`rocket_env.linear.burn_margins` sweeps): each minimum with
+    the time it occurs (s since launch)."""
+    lines = ["| controller | min phase margin (deg) | min gain margin up (dB) | gain margin down (dB) | "
+             "min delay margin (ms) | stable all along |", "|" + "---|" * 6]
+    for r in rows:
+        if not r.get("available", True) or "margins" not in r:
+            continue
+        m = r["margins"]
+
+        def at(v: float, t: float, fmt: str = "{:.1f}") -> str:
+            return f"{_num(v, fmt)} at {t:.3f} s" if math.isfinite(v) else _num(v, fmt)
+
+        lines.append(f"| {r['name']} | {at(m['min_phase_margin_deg'], m['min_phase_margin_t_s'])} | "
+                     f"{at(m['min_gain_margin_db'], m['min_gain_margin_t_s'])} | "
+                     f"{at(m['worst_lower_gain_margin_db'], m['worst_lower_gain_margin_t_s'])} | "
+                     f"{at(1000.0 * m['min_delay_margin_s'], m['min_delay_margin_t_s'], '{:.0f}')} | "
+                     f"{'yes' if m['all_stable'] else 'NO'} |")
+    return "\n".join(lines)
+
+
 def scenario_table(rows: list[dict[str, Any]]) -> str:
     """Per scenario (one column each): each controller's mean cost / CVaR(10 %) and, where episodes
     failed, the failure rate (rows of :func:`controller_row`)."""
@@ -250,5 +272,5 @@ def scenario_table(rows: list[dict[str, Any]]) -> str:
 
 
 __all__ = ["CVAR_ALPHA", "EXPERIMENT_SCENARIOS_DIR", "MEAN_FIGURES", "STRESS_SCENARIOS", "TABLE_COLUMNS",
-           "controller_row", "episode_probabilities", "markdown_table", "resolve_scenarios", "scenario_table",
-           "weighted_cvar"]
+           "controller_row", "episode_probabilities", "margin_table", "markdown_table", "resolve_scenarios",
+           "scenario_table", "weighted_cvar"]

@@ -1,5 +1,6 @@
 """Bode, Nyquist and root-locus PNGs of a SISO loop, with the margins of
-:func:`rocket_env.linear.margins.loop_margins` marked on them.
+:func:`rocket_env.linear.margins.loop_margins` marked on them, and the margins along the whole burn
+(:func:`rocket_env.linear.burn_margins.pid_burn_margins` and its state-feedback twin) against time.
 
 The curves come from python-control (``frequency_response``, ``nyquist_response``,
 ``root_locus_map``); the marks and titles (crossovers, gain candidates, the Nyquist counts P, N, Z)
@@ -20,9 +21,10 @@ from typing import Any
 import control
 import numpy as np
 
+from rocket_env.linear.burn_margins import BurnCheckTimes, BurnMargins
 from rocket_env.linear.margins import loop_margins
 
-__all__ = ["plot_bode", "plot_nyquist", "plot_root_locus"]
+__all__ = ["plot_bode", "plot_burn_margins", "plot_nyquist", "plot_root_locus"]
 
 
 def _figure(nrows: int = 1, figsize: tuple[float, float] = (7.0, 5.0)):
@@ -210,4 +212,61 @@ def plot_root_locus(L: Any, path: str | Path, gains: Sequence[float] | np.ndarra
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title(f"root locus of k·L, k = {ks.min():.3g} .. {ks.max():.3g}")
+    return _save(fig, path)
+
+
+def plot_burn_margins(bm: BurnMargins, path: str | Path, *, times: BurnCheckTimes | None = None,
+                      title: str = "") -> Path:
+    """Phase margin (deg), upper and lower gain margins (dB) and delay margin (ms) at every check
+    time of the dense burn sweep as a PNG, each minimum marked and labelled with its time, the
+    unstable times as red crosses and (with ``times``) the thrust peak, the steepest thrust change
+    and the start of tail-off as vertical lines.
+
+    Parameters
+    ----------
+    bm : the sweep's result.
+    path : the PNG to write (folders are created).
+    times : the check times of the sweep (for the special times), e.g. ``plant.times``.
+    title : a line above the panels (the controller, say).
+
+    Returns
+    -------
+    The path written.
+    """
+    def finite(v: np.ndarray) -> np.ndarray:
+        return np.where(np.isfinite(v), v, np.nan)
+
+    t = bm.t_s
+    fig, axes = _figure(3, (7.5, 7.5))
+    panels = [
+        (axes[0], [(bm.phase_margin_deg, "phase margin", "b")], "phase margin (deg)",
+         [(bm.min_phase_margin_deg, bm.min_phase_margin_t_s, "{:.1f}°")]),
+        (axes[1], [(bm.gain_margin_db, "upper", "b"), (bm.gain_margin_lower_db, "lower (gain reduction)", "m")],
+         "gain margin (dB)", [(bm.min_gain_margin_db, bm.min_gain_margin_t_s, "+{:.2f} dB"),
+                              (bm.worst_lower_gain_margin_db, bm.worst_lower_gain_margin_t_s, "{:.2f} dB")]),
+        (axes[2], [(bm.delay_margin_s * 1e3, "delay margin", "b")], "delay margin (ms)",
+         [(bm.min_delay_margin_s * 1e3, bm.min_delay_margin_t_s, "{:.1f} ms")]),
+    ]
+    for ax, curves, label, minima in panels:
+        for values, name, colour in curves:
+            ax.plot(t, finite(values), "-", color=colour, lw=1.2, label=name)
+        for value, at, fmt in minima:
+            if math.isfinite(value) and math.isfinite(at):
+                ax.plot([at], [value], "ro", ms=6)
+                ax.annotate(f"{fmt.format(value)} at {at:.3g} s", (at, value), textcoords="offset points",
+                            xytext=(6, 6), fontsize=8, color="r")
+        if not bm.all_stable:
+            ax.plot(bm.unstable_t_s, np.zeros(bm.unstable_t_s.shape), "rx", ms=7, label="unstable")
+        if times is not None:
+            for at, style in ((times.thrust_peak_s, "--"), (times.steepest_thrust_change_s, ":"),
+                              (times.tail_off_start_s, "-.")):
+                ax.axvline(at, color="0.5", ls=style, lw=0.8)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        if len(curves) > 1 or not bm.all_stable:
+            ax.legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t since launch (s)" + ("; lines: thrust peak --, steepest change :, tail-off -."
+                                                 if times is not None else ""))
+    verdict = "stable at every check time" if bm.all_stable else f"UNSTABLE at {bm.unstable_t_s.size} time(s)"
+    axes[0].set_title((title + "\n" if title else "") + f"{t.size} check times, {verdict}", fontsize=9)
     return _save(fig, path)

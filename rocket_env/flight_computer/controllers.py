@@ -9,7 +9,7 @@ flight code would write, for comparison with the reference vectors.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -268,6 +268,37 @@ class StateFeedbackController:
             return (1.0 - f) * a[j] + f * a[j + 1]
 
         return mix(self.K), mix(self.Ad), mix(self.Bd), mix(self.L), mix(self.k_i)
+
+    class Schedule(NamedTuple):
+        """The scheduled matrices at one time (or stacked along a leading time axis): gain K (n,), observer
+        model Ad (n, n) and Bd (n,), observer gain L (n, 2) and integral gain k_i (a number)."""
+
+        K: np.ndarray
+        Ad: np.ndarray
+        Bd: np.ndarray
+        L: np.ndarray
+        k_i: np.ndarray | float
+
+    def schedule_at(self, t_s: float | np.ndarray) -> StateFeedbackController.Schedule:
+        """The matrices this controller flies with at ``t_s`` (s since launch, a number or an array of
+        times): linear in time since ignition between the schedule points, held outside them (as
+        :meth:`act`). For an array of m times each field gets a leading axis of length m. For linear
+        analysis of the loop as flown (:mod:`rocket_env.linear`)."""
+        t = np.asarray(t_s, dtype=float) - self.ignition_delay_s
+        ts = self.times_s
+        if ts.shape[0] == 1:
+            j, f = np.zeros(t.shape, dtype=int), np.zeros(t.shape)
+        else:
+            j = np.clip(np.searchsorted(ts, t) - 1, 0, ts.shape[0] - 2)
+            f = np.clip((t - ts[j]) / (ts[j + 1] - ts[j]), 0.0, 1.0)
+        j1 = np.minimum(j + 1, ts.shape[0] - 1)
+
+        def mix(a: np.ndarray) -> np.ndarray:
+            w = f.reshape(f.shape + (1,) * (a.ndim - 1))
+            return (1.0 - w) * a[j] + w * a[j1]
+
+        k_i = mix(self.k_i)
+        return self.Schedule(mix(self.K), mix(self.Ad), mix(self.Bd), mix(self.L), float(k_i) if k_i.ndim == 0 else k_i)
 
     def act(self, obs: TrueState | SensedState) -> np.ndarray:
         theta = np.asarray(obs.theta_rad, dtype=float)

@@ -52,7 +52,8 @@ def state_feedback_loop(lm: RocketLinearModel, ctrl: StateFeedbackController, t_
 
     ad, bd, c, d = lm.discrete()
     t = lm.point.t_s if t_s is None else t_s
-    k, ad_c, bd_c, lg, k_i = ctrl._at(t)
+    k, ad_c, bd_c, lg, k_i = ctrl.schedule_at(t)
+    k_i = float(k_i)
     n = ad.shape[0]
     if ad_c.shape[0] != n:
         raise ValueError(f"the controller's model has {ad_c.shape[0]} states, the plant {n} (servo_delay differs?)")

@@ -636,7 +636,7 @@ def _result(plant: BurnPlant, parts: list[tuple[np.ndarray, dict[str, np.ndarray
 
 def _one(name: str, v: Any) -> float:
     a = np.ravel(np.asarray(v, dtype=float))
-    if a.size != 1 and not np.all(a == a[0]):
+    if a.size == 0 or (a.size > 1 and not np.all(a == a[0])):
         raise error(f"SeedPID.{name}", v, "one gain (a number, or the same value for every rocket)", style="colon")
     return float(a[0])
 
@@ -644,7 +644,8 @@ def _one(name: str, v: Any) -> float:
 def pid_burn_margins(plant: BurnPlant, pid: SeedPID) -> BurnMargins:
     """Margins of the seed PID's loop (:func:`rocket_env.linear.loops.pid_loop`: the controller's
     derivative and trapezoidal integral at the controller period, x T_ref/T(t) with the torque
-    controller) at every check time of ``plant``. About 10-20 ms on the default rocket."""
+    controller) at every check time of ``plant``: about 25 ms for the default rocket's 165 times on the
+    2-core machine (loop_margins at every time: about 2 s)."""
     kp, ki, kd = _one("kp", pid.kp), _one("ki", pid.ki), _one("kd", pid.kd)
     k_all, k_damp = _one("k_all", pid.k_all), _one("k_damping", pid.k_damping)
     dt = plant.dt_s
@@ -690,8 +691,8 @@ def state_feedback_burn_margins(plant: BurnPlant, ctrl: StateFeedbackController)
     """Margins of observer-based state feedback (:func:`rocket_env.linear.loops.state_feedback_loop`,
     broken at the plant input) at every check time of ``plant``, with the controller's schedule
     interpolated at each time as it flies (:meth:`StateFeedbackController.schedule_at`). The
-    controller's model must have the plant's states (designed with ``servo_delay=True``). About
-    50 ms on the default rocket."""
+    controller's model must have the plant's states (designed with ``servo_delay=True``): about
+    30-80 ms for the default rocket's 165 times on the 2-core machine."""
     n = plant.n_states
     if ctrl.n_states != n:
         raise ValueError(f"the controller's model has {ctrl.n_states} states, the plant {n} "

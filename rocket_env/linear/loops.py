@@ -47,7 +47,8 @@ def pid_loop(lm: RocketLinearModel, pid: SeedPID, thrust_n: float | None = None)
 
 
 def state_feedback_loop(lm: RocketLinearModel, ctrl: StateFeedbackController, t_s: float | None = None):
-    """L(z) of observer-based state feedback (with its integral state when k_i != 0)."""
+    """L(z) of observer-based state feedback (with its integral state when k_i != 0), the controller's
+    schedule read at ``t_s`` (s since launch, as it flies; default: the model's time)."""
     import control
 
     ad, bd, c, d = lm.discrete()

@@ -47,12 +47,14 @@ def pid_loop(lm: RocketLinearModel, pid: SeedPID, thrust_n: float | None = None)
 
 
 def state_feedback_loop(lm: RocketLinearModel, ctrl: StateFeedbackController, t_s: float | None = None):
-    """L(z) of observer-based state feedback (with its integral state when k_i != 0)."""
+    """L(z) of observer-based state feedback (with its integral state when k_i != 0), the controller's
+    schedule read at ``t_s`` (s since launch, as it flies; default: the model's time)."""
     import control
 
     ad, bd, c, d = lm.discrete()
     t = lm.point.t_s if t_s is None else t_s
-    k, ad_c, bd_c, lg, k_i = ctrl._at(t)
+    k, ad_c, bd_c, lg, k_i = ctrl.schedule_at(t)
+    k_i = float(k_i)
     n = ad.shape[0]
     if ad_c.shape[0] != n:
         raise ValueError(f"the controller's model has {ad_c.shape[0]} states, the plant {n} (servo_delay differs?)")

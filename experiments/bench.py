@@ -28,7 +28,6 @@ from experiments.bench_metrics import (
 )
 from rocket_env.jsonio import to_json, write_json
 
-
 TUNED = (  # (family, method, row name, phase key): every tuned row, the same Bayesian budget for all but the grid
     ("pid", "grid", "grid-tuned PID", "tune_grid_s"),
     ("pid", "bayes", "Bayesian-tuned PID", "tune_bayes_s"),
@@ -135,7 +134,7 @@ def run_bench(
                                                  seed, out, progress)
         timings[key] = time.perf_counter() - t0
         controllers.append((label, ctrl, info))
-        linear[label] = fam.scalar_controller(x) if family == "pid" else fam.linear_controller(x)
+        linear[label] = fam.linear_controller(x)
     t0 = time.perf_counter()
     robust = design_robust(rocket)
     timings["robust_design_s"] = time.perf_counter() - t0

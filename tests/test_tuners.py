@@ -128,7 +128,7 @@ def test_objective_flies_candidates_by_scenarios_in_one_batch_and_matches_single
         assert one.cost[0] == both.cost[g]
         np.testing.assert_array_equal(one.scenario_cost[0], both.scenario_cost[g])
     assert both.scenario_cost.shape == (2, 2) and np.all(both.failure_rate == 0.0)
-    with pytest.raises(ValueError, match="tuned gains"):
+    with pytest.raises(ValueError, match="tuned pid parameters"):
         Objective(rocket, scen, names=("kp", "gain"))
 
 
@@ -198,3 +198,59 @@ def test_cli_tune_end_to_end_and_resume(tmp_path, capsys):
     assert rc == 0 and (out / "evaluations.jsonl").read_text().splitlines() == lines  # nothing re-flown
     assert main(["tune", "--scenarios", "nope", "--quiet"]) == 2
     assert main(["tune", "--bounds", "kp=1", "--scenarios", TINY, "--quiet"]) == 2
+
+
+def _sweep(pm, gm, gm_low, stable=True):
+    from rocket_env.linear.burn_margins import BurnMargins
+
+    n = len(pm)
+    return BurnMargins.from_arrays(np.linspace(0.2, 3.0, n), np.full(n, stable), np.array(pm, float),
+                                   np.array(gm, float), np.array(gm_low, float), np.full(n, 0.05),
+                                   np.full(n, 2.0), np.zeros(n, bool))
+
+
+def test_margin_penalty_bounds_phase_and_gain_margin_both_ways():
+    from tuners.objective import CONSTRAINT_PENALTY, DEFAULT_CONSTRAINTS, margin_penalty
+
+    ok = _sweep([40.0, 35.0], [9.0, 7.0], [-12.0, -7.0])
+    assert margin_penalty(ok, DEFAULT_CONSTRAINTS) == 0.0
+    # each shortfall counts relative to its limit: PM 5 deg short of 30, GM up 1 dB short, GM down 2 dB short of -6
+    bad = _sweep([25.0, 35.0], [9.0, 5.0], [-12.0, -4.0])
+    want = CONSTRAINT_PENALTY * (5.0 / 30.0 + 1.0 / 6.0 + 2.0 / 6.0)
+    assert margin_penalty(bad, DEFAULT_CONSTRAINTS) == pytest.approx(want)
+    # no lower gain limit (a stable open loop) and no upper one pass; unstable anywhere costs the most
+    assert margin_penalty(_sweep([40.0], [np.inf], [-np.inf]), DEFAULT_CONSTRAINTS) == 0.0
+    worst = margin_penalty(_sweep([40.0], [9.0], [-12.0], stable=False), DEFAULT_CONSTRAINTS)
+    assert worst == pytest.approx(CONSTRAINT_PENALTY * (31.0 / 30.0 + 2 * 7.0 / 6.0))
+
+
+def test_the_margin_constraint_checks_the_whole_burn_and_catches_the_thrust_peak(tvc_rocket):
+    from tuners.objective import DEFAULT_CONSTRAINTS, margin_penalty
+
+    ob = Objective(tvc_rocket, load_scenarios(TINY), constraints=DEFAULT_CONSTRAINTS)
+    bm = ob.burn_margins(np.array([0.8534, 0.7299, 0.1564]))  # the old bench's Bayesian gains
+    assert bm.t_s.size > 100 and np.max(np.diff(bm.t_s)) <= 0.025 + 1e-9
+    assert 0.35 <= bm.min_phase_margin_t_s <= 0.575 and bm.min_phase_margin_deg < 30.0
+    assert ob.evaluate(np.array([[0.8534, 0.7299, 0.1564]])).penalty[0] == pytest.approx(
+        margin_penalty(bm, DEFAULT_CONSTRAINTS))
+
+
+def test_lqr_family_candidates_fly_the_design_they_name(tvc_rocket):
+    from rocket_env.envs.rollout import rollout
+    from tuners.families import LQRFamily
+    from tuners.lqr import design_lqr
+
+    scen = load_scenarios(TINY)
+    ob = Objective(tvc_rocket, scen, family="lqr")
+    assert isinstance(ob.family, LQRFamily) and ob.names[0] == "actuator_weight"
+    x = np.array([[5.0, 1e-3, 10.0, 1e-6, 20.0]])
+    ev = ob.evaluate(x)
+    sched = design_lqr(tvc_rocket, actuator_weight=5.0, actuator_rate_weight=1e-3, integral_weight=10.0,
+                       observer_recovery_rad2=1e-6, prefilter_rad_s=20.0)
+    tasks, seeds, index = scen.rows("tune")
+    ro = rollout(tasks[0], sched.controller(), seeds, tasks=tasks)
+    per = [ro.episode_cost[np.asarray(index) == k].mean() for k in range(len(scen.scenarios))]
+    assert ev.shared_cost[0] == pytest.approx(float(scen.score(np.array(per))), rel=1e-12)
+    assert ev.cost[0] >= ev.shared_cost[0]
+    with pytest.raises(ValueError, match="tuned lqr parameters"):
+        Objective(tvc_rocket, scen, family="lqr", names=("kp",))

@@ -50,7 +50,11 @@ class ControllerFamily(Protocol):
 
     def values(self, x: np.ndarray) -> dict[str, float]: ...
 
+    def vector(self, values: Mapping[str, float]) -> np.ndarray: ...
+
     def controller(self, x: np.ndarray) -> Controller: ...
+
+    def linear_controller(self, x: np.ndarray) -> Any: ...
 
     def burn_margins(self, plant: BurnPlant, x: np.ndarray) -> BurnMargins: ...
 
@@ -106,7 +110,7 @@ class PIDFamily(_Family):
     """The rocket's seed PID (structure from its [controller] section) with searched gains."""
 
     kind = "pid"
-    params = PID_PARAMS
+    params: tuple[str, ...] = PID_PARAMS
     batched = True
 
     def __init__(self, rocket: Rocket, names: Sequence[str] = ("kp", "ki", "kd"),
@@ -147,6 +151,10 @@ class PIDFamily(_Family):
 
         return SeedPID.for_rocket(self.rocket, **self.values(x))
 
+    def linear_controller(self, x: np.ndarray):
+        """The controller whose loop the margins are taken on: the scalar PID."""
+        return self.scalar_controller(x)
+
     def burn_margins(self, plant: BurnPlant, x: np.ndarray) -> BurnMargins:
         from rocket_env.linear.burn_margins import pid_burn_margins
 
@@ -176,7 +184,7 @@ class LQRFamily(_Family):
     """The scheduled LQR with observer, by its design weights (:func:`tuners.lqr.design_lqr`)."""
 
     kind = "lqr"
-    params = LQR_PARAMS
+    params: tuple[str, ...] = LQR_PARAMS
 
     def __init__(self, rocket: Rocket, names: Sequence[str] = LQR_SEARCHED, fixed: Mapping[str, float] | None = None,
                  n_points: int = 8):
@@ -222,7 +230,7 @@ class MPCFamily(LQRFamily):
     controller periods (rounded to an integer)."""
 
     kind = "mpc"
-    params = MPC_PARAMS
+    params: tuple[str, ...] = MPC_PARAMS
 
     def __init__(self, rocket: Rocket, names: Sequence[str] = (*LQR_SEARCHED, "horizon"),
                  fixed: Mapping[str, float] | None = None, n_points: int = 8):
@@ -252,7 +260,7 @@ FAMILIES = {"pid": PIDFamily, "lqr": LQRFamily, "mpc": MPCFamily}
 
 
 def make_family(kind: str, rocket: Rocket, names: Sequence[str] | None = None,
-                fixed: Mapping[str, float] | None = None) -> PIDFamily | LQRFamily:
+                fixed: Mapping[str, float] | None = None) -> ControllerFamily:
     """The family ``kind`` (pid, lqr, mpc) of ``rocket``, searching ``names`` (default: the family's)."""
     if kind not in FAMILIES:
         raise ValueError(f"controller family = {kind!r}; allowed: {', '.join(FAMILIES)}")

@@ -157,13 +157,16 @@ def design_lqr(
         raise ValueError("the design's actuator weight is 0: the LQR needs a command weight > 0 (actuator_weight)")
     model = nominal_model(rocket)
     rocket = model.rocket
-    times = burn_times(rocket, n_points) if times_s is None else np.atleast_1d(np.asarray(times_s, dtype=float))
+    ign = rocket.motor.ignition_delay_s
+    # schedule times are since ignition (burn_times gives them since launch)
+    times = (burn_times(rocket, n_points) - ign if times_s is None
+             else np.atleast_1d(np.asarray(times_s, dtype=float)))
     dt = rocket.simulation.controller_dt_s
     umax = rocket.actuator.max_angle_rad
     ks, kis, ads, bds, ls, models, ps = [], [], [], [], [], [], []
     qd = rd = None
     for t in times:
-        lm = linear_model(model, float(t) + rocket.motor.ignition_delay_s, servo_delay=servo_delay)
+        lm = linear_model(model, float(t) + ign, servo_delay=servo_delay)
         ad, bd, c, _ = lm.discrete()
         n = ad.shape[0]
         q, r = lqr_weights(w, n, dt, umax)

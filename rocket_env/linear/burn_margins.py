@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
@@ -325,16 +326,34 @@ class BurnPlant:
         return int(self.modal.a.shape[1])
 
 
+_plants: OrderedDict[tuple[Any, ...], BurnPlant] = OrderedDict()
+PLANT_CACHE_SIZE = 8  # rocket designs (x settings) whose plants are kept
+
+
 def burn_plant(rocket: Rocket | RocketModel, spacing_s: float = DEFAULT_SPACING_S, *,
                through_tail_off: bool = False, servo_delay: bool = True) -> BurnPlant:
     """The plant cache for the dense check: :func:`burn_check_times` (``spacing_s``,
     ``through_tail_off``), the linear model at each (with the servo latch's hold delay, as the tuners
     use, unless ``servo_delay=False``), the ZOH discretisation at the controller period, the
-    pole-residue form and the response on the frequency grid. Build it once per rocket (1-2 s for the
-    default rocket's 165 times on the 2-core machine: a nominal flight and a linearisation per time),
-    then evaluate many controllers on it."""
-    t_start = time.perf_counter()
+    pole-residue form and the response on the frequency grid. Built once per rocket and settings
+    (1-2 s for the default rocket's 165 times on the 2-core machine: a nominal flight and a
+    linearisation per time) and kept (least recently used out beyond ``PLANT_CACHE_SIZE``): the
+    tuners and the bench evaluate many controllers on it, and its arrays are read-only."""
     model = nominal_model(rocket)
+    key = (model.rocket, float(spacing_s), bool(through_tail_off), bool(servo_delay))
+    plant = _plants.get(key)
+    if plant is None:
+        plant = _build_plant(model, spacing_s, through_tail_off, servo_delay)
+        _plants[key] = plant
+        while len(_plants) > PLANT_CACHE_SIZE:
+            _plants.popitem(last=False)
+    else:
+        _plants.move_to_end(key)
+    return plant
+
+
+def _build_plant(model: RocketModel, spacing_s: float, through_tail_off: bool, servo_delay: bool) -> BurnPlant:
+    t_start = time.perf_counter()
     times = burn_check_times(model, spacing_s, through_tail_off=through_tail_off)
     models = tuple(linear_model(model, float(t), servo_delay=servo_delay) for t in times.t_s)
     dt = float(model.rocket.simulation.controller_dt_s)

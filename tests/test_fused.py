@@ -4,7 +4,8 @@ kernels give the same flights and episodes as their numpy twins flown tick by ti
 The per-tick path (``fused=False``) calls the controller's numpy ``act``; the fused path runs the
 compiled law in the kernel. Both fly the seed PID with every option (S0-CTRL-2..7: anti-windup,
 k-damping, torque control, derivative on error or measurement, the reduction ratio, the canard sign
-flip S0-CONV-8), per-row gains, and the state feedback with its schedule, integral and observer.
+flip S0-CONV-8), per-row gains, and the state feedback with its schedule, integral, observer and
+reference prefilter (which also gets its own properties: steps shaped, ramps followed with no lag).
 """
 
 from __future__ import annotations
@@ -92,12 +93,13 @@ def test_fused_flight_stops_like_the_per_tick_flight(tvc_rocket):
     assert len(set(a.n_ticks.tolist())) > 1
 
 
-def _state_feedback(rocket, k_i: float):
+def _state_feedback(rocket, k_i: float, prefilter_rad_s: float = 0.0):
     from tuners.lqr import design_lqr
 
     c = design_lqr(rocket).controller()
     return StateFeedbackController(c.times_s, c.K, c.Ad, c.Bd, c.C, c.L, c.max_angle_rad, c.period_s,
-                                   k_i=np.full(c.times_s.shape[0], k_i), ignition_delay_s=c.ignition_delay_s)
+                                   k_i=np.full(c.times_s.shape[0], k_i), ignition_delay_s=c.ignition_delay_s,
+                                   prefilter_rad_s=prefilter_rad_s)
 
 
 @pytest.mark.parametrize("k_i", [0.0, 0.4])
@@ -161,6 +163,91 @@ def test_fused_state_feedback_rollout_equals_the_per_tick_rollout(track_task):
     ctrl = _state_feedback(track_task.rocket, 0.3)
     a, b = _rollouts(track_task, lambda: ctrl, list(range(8)))
     _assert_same_rollout(a, b)
+
+
+# --- the state feedback's reference prefilter ---------------------------------------------------------
+
+PREFILTER_RAD_S = 8.0
+
+
+def _max_command_change(ro):
+    return float(np.max(np.abs(np.diff(ro.action, axis=1))))
+
+
+@pytest.mark.parametrize("setpoint", ["step:10@0.5", "ramp:8@0.4"])
+def test_fused_state_feedback_with_the_prefilter_equals_the_per_tick_rollout(setpoint):
+    task = make_task(rocket="tvc", task="track", setpoint=setpoint)
+    seeds = list(range(4))
+    ctrl = _state_feedback(task.rocket, 0.3, prefilter_rad_s=PREFILTER_RAD_S)
+    a, b = _rollouts(task, lambda: ctrl, seeds)
+    _assert_same_rollout(a, b)
+    # the filter shapes the setpoint's jump (of the angle or of the rate): no command spike
+    raw = rollout(task, _state_feedback(task.rocket, 0.3), seeds)
+    assert _max_command_change(a) < 0.7 * _max_command_change(raw)
+
+
+def test_a_prefilter_of_zero_or_of_vanishing_time_constant_flies_the_raw_setpoint():
+    # prefilter 0 is the setpoint as is; a filter far faster than the period (w dt = 100) follows it
+    # within e^-100: the same flights
+    task = make_task(rocket="tvc", task="track", setpoint="random")
+    seeds = list(range(6))
+    off = rollout(task, _state_feedback(task.rocket, 0.3), seeds)
+    fast = rollout(task, _state_feedback(task.rocket, 0.3, prefilter_rad_s=1e4), seeds)
+    assert np.max(np.abs(off.theta_rad - fast.theta_rad)) <= TOL_RAD
+    np.testing.assert_array_equal(off.action, fast.action)
+
+
+def _reference_trace(setpoint, w_rad_s, t_end_s=2.0):
+    """The prefilter's reference (t, sp, r, r') fed a setpoint program tick by tick, with its rate
+    as the env's observation carries it (column 3)."""
+    from rocket_env.config import parse_setpoint
+    from rocket_env.sim import SensedState
+
+    ctrl = _state_feedback(make_task(rocket="tvc").rocket, 0.0, prefilter_rad_s=w_rad_s)
+    prog = parse_setpoint(setpoint)
+    dt = ctrl.period_s
+    rows = []
+    for k in range(int(round(t_end_s / dt))):
+        t = k * dt
+        sp = float(prog.at(t))
+        rate = prog.value if prog.kind == "ramp" and t >= prog.t_s else 0.0
+        feats = np.zeros((1, 4))
+        feats[0, 3] = rate
+        ctrl.act(SensedState(t_s=t, theta_rad=np.zeros(1), q_rad_s=np.zeros(1), actuator_rad=np.zeros(1),
+                             active=np.ones(1, bool), setpoint_rad=np.array([sp]), features=feats))
+        rows.append((t, sp, float(ctrl.r[0]), float(ctrl.r_dot[0])))
+    return np.array(rows)
+
+
+def test_the_prefilter_follows_a_ramp_with_no_steady_lag():
+    w = PREFILTER_RAD_S
+    tr = _reference_trace("ramp:8@0.3", w)
+    t, sp, r = tr[:, 0], tr[:, 1], tr[:, 2]
+    rate = np.radians(8.0)
+    lag_without_feedforward = 2.0 * rate / w  # a critically damped filter on sp alone lags a ramp by 2 a / w
+    late = t >= 0.3 + 12.0 / w
+    assert np.max(np.abs(r[late] - sp[late])) < 1e-3 * lag_without_feedforward
+    np.testing.assert_allclose(tr[late, 3], rate, rtol=1e-3)
+    assert np.max(np.abs(r[t < 0.3])) == 0.0  # nothing moves before the program does
+
+
+def test_the_prefilter_shapes_a_step_without_overshoot():
+    w = PREFILTER_RAD_S
+    tr = _reference_trace("step:10@0.5", w)
+    t, sp, r, r_dot = tr.T
+    step = np.radians(10.0)
+    after = t >= 0.5
+    assert np.all(np.diff(r) >= 0.0) and np.all(r <= sp + 1e-15)  # critically damped: monotone, no overshoot
+    assert r[after][0] < 0.01 * step  # the first tick sees the jump shaped, not the jump
+    assert np.max(np.abs(np.diff(r_dot))) < 1.1 * step * w**2 * 0.01  # r'' <= w^2 step: no rate spike
+    assert abs(r[-1] - step) < 1e-4 * step
+
+
+def test_a_negative_prefilter_is_refused(tvc_rocket):
+    c = _state_feedback(tvc_rocket, 0.0)
+    with pytest.raises(ValueError, match="prefilter_rad_s = -1.0"):
+        StateFeedbackController(c.times_s, c.K, c.Ad, c.Bd, c.C, c.L, c.max_angle_rad, c.period_s,
+                                prefilter_rad_s=-1.0)
 
 
 def test_chunked_rollout_equals_one_batch_and_logs_can_be_dropped(track_task):

@@ -58,7 +58,8 @@ class Schedule:
 
     def controller(self, name: str = "LQR (scheduled)") -> StateFeedbackController:
         return StateFeedbackController(self.times_s, self.K, self.Ad, self.Bd, self.C, self.L, self.max_angle_rad,
-                                       self.period_s, k_i=self.k_i, ignition_delay_s=self.ignition_delay_s, name=name)
+                                       self.period_s, k_i=self.k_i, ignition_delay_s=self.ignition_delay_s, name=name,
+                                       prefilter_rad_s=self.prefilter_rad_s)
 
     def as_dict(self) -> dict[str, Any]:
         return {

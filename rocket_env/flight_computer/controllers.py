@@ -32,6 +32,7 @@ from rocket_env.sim.laws import (
     TICK_SETPOINT,
     TICK_THRUST,
     ControlLaw,
+    prefilter_matrix,
     sf_offsets,
 )
 
@@ -199,10 +200,13 @@ class StateFeedbackController:
     linear model's state (airspeed w, servo position and rate, delay states) is estimated by a
     current-estimator observer on the same scheduled discrete model (predict with the command it
     sent, correct with theta and Q). The law is u = -K (x_hat - x_ref) - k_i z, with x_ref =
-    (theta_sp, dtheta_sp/dt, 0, ...) (the rate from the env's observation when flown through the
-    env core, else 0) and z the integral of (theta - theta_sp) (optional, with
-    conditional integration at saturation). Matrices are interpolated linearly in time since
-    ignition between the schedule points and held outside them. Batched over N rockets; radians.
+    (r, r', 0, ...) and z the integral of (theta - r) (optional, with conditional integration at
+    saturation). The reference (r, r') is the setpoint and its rate (the rate from the env's
+    observation when flown through the env core, else 0), or with ``prefilter_rad_s`` = w > 0 the
+    state of the critically damped prefilter r'' = w^2 (sp - r) + 2 w (sp_rate - r') stepped once per
+    period (:mod:`rocket_env.sim.laws`): steps are shaped, ramps fed forward with no lag. Matrices
+    are interpolated linearly in time since ignition between the schedule points and held outside
+    them. Batched over N rockets; radians.
     """
 
     def __init__(
@@ -218,6 +222,7 @@ class StateFeedbackController:
         k_i: np.ndarray | None = None,
         ignition_delay_s: float = 0.0,
         name: str = "state feedback",
+        prefilter_rad_s: float = 0.0,
     ):
         self.times_s = np.atleast_1d(np.asarray(times_s, dtype=float))
         m = self.times_s.shape[0]
@@ -239,6 +244,8 @@ class StateFeedbackController:
         self.period_s = float(period_s)
         self.ignition_delay_s = float(ignition_delay_s)
         self.name = name
+        self.prefilter_rad_s = float(prefilter_rad_s)
+        self.prefilter_phi = prefilter_matrix(self.prefilter_rad_s, self.period_s)  # refuses w < 0
         self.reset(1)
 
     @property
@@ -249,6 +256,8 @@ class StateFeedbackController:
         self.x_hat = np.zeros((n, self.n_states))
         self.z = np.zeros(n)
         self.u_prev = np.zeros(n)
+        self.r = np.zeros(n)  # the prefilter's reference (rad) and its rate (rad/s)
+        self.r_dot = np.zeros(n)
         self.started = False
 
     def _at(self, t_s: float):
@@ -269,12 +278,10 @@ class StateFeedbackController:
 
         return mix(self.K), mix(self.Ad), mix(self.Bd), mix(self.L), mix(self.k_i)
 
-    def act(self, obs: TrueState | SensedState) -> np.ndarray:
+    def _observe(self, obs: TrueState | SensedState, Ad: np.ndarray, Bd: np.ndarray, L: np.ndarray) -> np.ndarray:
+        """Observer update at one tick (x_hat from the command sent last period and the measured
+        theta, Q; the first tick starts from the measurement); returns theta (rad)."""
         theta = np.asarray(obs.theta_rad, dtype=float)
-        if self.x_hat.shape[0] != theta.shape[0]:
-            self.reset(theta.shape[0])
-        sp = np.zeros_like(theta) if obs.setpoint_rad is None else np.asarray(obs.setpoint_rad, dtype=float)
-        K, Ad, Bd, L, k_i = self._at(obs.t_s)
         y = np.stack([theta, np.asarray(obs.q_rad_s, dtype=float)], axis=1)
         if self.started:  # predict with the command sent last period, then correct
             pred = self.x_hat @ Ad.T + self.u_prev[:, None] * Bd[None, :]
@@ -282,16 +289,43 @@ class StateFeedbackController:
             pred = np.zeros_like(self.x_hat)
             pred[:, 0], pred[:, 1] = y[:, 0], y[:, 1]
         self.x_hat = pred + (y - pred @ self.C.T) @ L.T
+        return theta
+
+    def _reference(self, obs: TrueState | SensedState) -> tuple[np.ndarray, np.ndarray]:
+        """The reference (r rad, r' rad/s) at this tick: the setpoint and its rate, or the
+        prefilter's state stepped one period (``compiled_law``'s law, :mod:`rocket_env.sim.laws`)."""
+        theta = np.asarray(obs.theta_rad, dtype=float)
+        sp = np.zeros_like(theta) if obs.setpoint_rad is None else np.asarray(obs.setpoint_rad, dtype=float)
         # the setpoint program's own rate (the env's observation column 3): a finite difference
         # would turn a step into a one-period rate spike; without features, steps are assumed
         feats = getattr(obs, "features", None)
         sp_rate = np.asarray(feats[:, 3], dtype=float) if feats is not None else np.zeros_like(sp)
+        if self.prefilter_rad_s <= 0.0:
+            return sp, sp_rate
+        if not self.started:
+            r, r_dot = sp.copy(), sp_rate.copy()
+        else:
+            (p00, p01), (p10, p11) = self.prefilter_phi
+            e0 = self.r - (sp - sp_rate * self.period_s)
+            e1 = self.r_dot - sp_rate
+            r = sp + (p00 * e0 + p01 * e1)
+            r_dot = sp_rate + (p10 * e0 + p11 * e1)
+        self.r, self.r_dot = r, r_dot
+        return r, r_dot
+
+    def act(self, obs: TrueState | SensedState) -> np.ndarray:
+        theta = np.asarray(obs.theta_rad, dtype=float)
+        if self.x_hat.shape[0] != theta.shape[0]:
+            self.reset(theta.shape[0])
+        K, Ad, Bd, L, k_i = self._at(obs.t_s)
+        theta = self._observe(obs, Ad, Bd, L)
+        r, r_dot = self._reference(obs)
         x_err = self.x_hat.copy()
-        x_err[:, 0] -= sp
-        x_err[:, 1] -= sp_rate
+        x_err[:, 0] -= r
+        x_err[:, 1] -= r_dot
         u_raw = -(x_err @ K) - k_i * self.z
         u = np.clip(u_raw, -self.max_angle_rad, self.max_angle_rad)
-        dz = (theta - sp) * self.period_s
+        dz = (theta - r) * self.period_s
         # conditional integration: hold z while saturated and integrating would push further
         pushing = (np.abs(u_raw) >= self.max_angle_rad) & (np.sign(-k_i * dz) == np.sign(u_raw))
         self.z = np.where(pushing, self.z, self.z + dz)
@@ -306,7 +340,8 @@ class StateFeedbackController:
         m, k = self.K.shape
         o_t, o_k, o_a, o_b, o_c, o_l, o_i, end = sf_offsets(m, k)
         consts = np.zeros(end)
-        consts[:SF_HEADER] = (m, k, self.max_angle_rad, self.period_s, self.ignition_delay_s)
+        consts[:SF_HEADER] = (m, k, self.max_angle_rad, self.period_s, self.ignition_delay_s, self.prefilter_rad_s,
+                              *self.prefilter_phi.ravel())
         consts[o_t:o_k] = self.times_s
         consts[o_k:o_a] = self.K.ravel()
         consts[o_a:o_b] = self.Ad.ravel()

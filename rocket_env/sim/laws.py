@@ -28,7 +28,19 @@ command returned is u_servo / N_red: the mount or fin angle before the reduction
 
 The state feedback: a current-estimator observer on the gain-scheduled discrete model (predict with
 the last command, correct with theta and Q), u = -K (x_hat - x_ref) - k_i z, clipped, with
-conditional integration of z; the schedule interpolated linearly in time since ignition.
+conditional integration of z (the integral of theta - r); the schedule interpolated linearly in time
+since ignition. The reference x_ref = (r, r', 0, ...) is the setpoint and its rate, or with the
+prefilter on (natural frequency w > 0) the state of a critically damped second-order filter with rate
+feed-forward, r'' = w^2 (sp - r) + 2 w (sp_rate - r'), started at the first tick at (sp, sp_rate) and
+stepped once per period exactly (:func:`prefilter_matrix`): over the period ending at the tick the
+setpoint is taken as the line through the tick's (sp, sp_rate), so a ramp is followed with no lag at
+the ticks and a step enters as a jump the filter shapes (no command spike).
+
+State-feedback ``consts``: the header ``SF_*`` (``SF_M`` schedule points, ``SF_N`` model states, travel,
+period, ignition delay, the prefilter's w and its 2x2 transition matrix ``SF_PF00`` ...), then the
+tables of :func:`sf_offsets`: times (m), K (m n), Ad (m n n), Bd (m n), C (2 n), L (m n 2), k_i (m).
+State row: ``SS_STARTED``, ``SS_Z`` (integral, rad s), ``SS_UPREV`` (last command, rad), ``SS_R``,
+``SS_RDOT`` (the prefilter's reference, rad and rad/s), then x_hat (n) from ``SF_STATE0``, then scratch (n).
 """
 
 from __future__ import annotations
@@ -52,10 +64,10 @@ PS_INTEGRAL, PS_EPREV, PS_MEASPREV, PS_HAS_MEAS, PS_TPREV, PS_STARTED = range(6)
 PID_STATE = 6
 
 # State feedback: consts header, then times (m), K (m n), Ad (m n n), Bd (m n), C (2 n), L (m n 2), k_i (m)
-SF_M, SF_N, SF_DMAX, SF_PERIOD, SF_IGN = range(5)
-SF_HEADER = 5
-SS_STARTED, SS_Z, SS_UPREV = range(3)  # then x_hat (n), then scratch (n)
-SF_STATE0 = 3
+SF_M, SF_N, SF_DMAX, SF_PERIOD, SF_IGN, SF_PF_W, SF_PF00, SF_PF01, SF_PF10, SF_PF11 = range(10)
+SF_HEADER = 10
+SS_STARTED, SS_Z, SS_UPREV, SS_R, SS_RDOT = range(5)  # then x_hat (n), then scratch (n)
+SF_STATE0 = 5
 
 
 class ControlLaw(NamedTuple):
@@ -99,6 +111,17 @@ def sf_offsets(m: int, n: int) -> tuple[int, int, int, int, int, int, int, int]:
     o_l = o_c + 2 * n
     o_i = o_l + m * n * 2
     return o_t, o_k, o_a, o_b, o_c, o_l, o_i, o_i + m
+
+
+def prefilter_matrix(omega_rad_s: float, dt_s: float) -> np.ndarray:
+    """Transition matrix over one period ``dt_s`` of the prefilter's tracking error (r - sp, r' - sp_rate)
+    while the setpoint moves on a line: e'' = -w^2 e - 2 w e', exactly e^{-w t} [[1 + w t, t],
+    [-w^2 t, 1 - w t]] (2, 2). ``omega_rad_s`` = 0 is the identity (no filter)."""
+    w, t = float(omega_rad_s), float(dt_s)
+    if not (np.isfinite(w) and w >= 0.0):
+        raise ValueError(f"prefilter_rad_s = {omega_rad_s!r}; allowed: a number >= 0 (0: no prefilter)")
+    e = np.exp(-w * t)
+    return np.array([[e * (1.0 + w * t), e * t], [-e * w * w * t, e * (1.0 - w * t)]])
 
 
 @njit(cache=True)
@@ -152,26 +175,26 @@ def pid_command(g: np.ndarray, c: np.ndarray, s: np.ndarray, t_s: float, theta_r
 
 
 @njit(cache=True, _nrt=False)
-def sf_command(c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad_s: float, sp_rad: float,
-               sp_rate_rad_s: float) -> float:
-    """The scheduled state feedback with its observer at one tick (module docstring): tables in
-    ``c``, state ``s`` (SS_*, x_hat, scratch; updated); returns the actuator angle (rad)."""
-    m, n = int(c[SF_M]), int(c[SF_N])
-    o_t, o_k, o_a, o_b, o_c, o_l, o_i, _ = sf_offsets(m, n)
-    # schedule point j and fraction f (held outside the schedule)
-    t = t_s - c[SF_IGN]
+def schedule_point(c: np.ndarray, o_t: int, m: int, t_s: float) -> tuple[int, float]:
+    """Schedule point j and fraction f of the time ``t_s`` since ignition in the ``m`` times at
+    ``c[o_t:]``: tables are (1 - f) T_j + f T_{j+1}; held outside the schedule."""
+    if m == 1 or t_s <= c[o_t]:
+        return 0, 0.0
+    if t_s >= c[o_t + m - 1]:
+        return m - 2, 1.0
+    j = int(np.searchsorted(c[o_t:o_t + m], t_s)) - 1
+    return j, (t_s - c[o_t + j]) / (c[o_t + j + 1] - c[o_t + j])
+
+
+@njit(cache=True, _nrt=False)
+def observe(c: np.ndarray, o_a: int, o_b: int, o_c: int, o_l: int, m: int, n: int, j: int, f: float, s: np.ndarray,
+            o_x: int, theta_rad: float, q_rad_s: float) -> None:
+    """The current-estimator observer at one tick: predict x_hat (``s[o_x:o_x + n]``) with the
+    command sent last period (``s[SS_UPREV]``; at the first tick start from the measurement), then
+    correct with y = (theta, Q); Ad, Bd, C, L tables at the offsets given; ``s[o_x + n:o_x + 2 n]`` is scratch."""
     single = m == 1
-    j, f = 0, 0.0
-    if not single:
-        if t <= c[o_t]:
-            j, f = 0, 0.0
-        elif t >= c[o_t + m - 1]:
-            j, f = m - 2, 1.0
-        else:
-            j = int(np.searchsorted(c[o_t:o_t + m], t)) - 1
-            f = (t - c[o_t + j]) / (c[o_t + j + 1] - c[o_t + j])
-    x = s[SF_STATE0:SF_STATE0 + n]
-    pred = s[SF_STATE0 + n:SF_STATE0 + 2 * n]
+    x = s[o_x:o_x + n]
+    pred = s[o_x + n:o_x + 2 * n]
     u_prev = s[SS_UPREV]
     if s[SS_STARTED] != 0.0:  # predict with the command sent last period
         for r in range(n):
@@ -206,6 +229,39 @@ def sf_command(c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad
             l0 = (1.0 - f) * l0a + f * c[o_l + ((j + 1) * n + r) * 2]
             l1 = (1.0 - f) * l1a + f * c[o_l + ((j + 1) * n + r) * 2 + 1]
         x[r] = pred[r] + (i0 * l0 + i1 * l1)
+
+
+@njit(cache=True, _nrt=False)
+def prefilter_reference(c: np.ndarray, s: np.ndarray, sp_rad: float, sp_rate_rad_s: float) -> tuple[float, float]:
+    """The reference (r rad, r' rad/s) at this tick (module docstring): the setpoint and its rate
+    with the prefilter off (``c[SF_PF_W]`` = 0), else the filter stepped one period from its last
+    state (``s[SS_R]``, ``s[SS_RDOT]``, updated) or started at (sp, sp_rate) at the first tick."""
+    if c[SF_PF_W] <= 0.0:
+        return sp_rad, sp_rate_rad_s
+    if s[SS_STARTED] == 0.0:
+        r, rd = sp_rad, sp_rate_rad_s
+    else:
+        e0 = s[SS_R] - (sp_rad - sp_rate_rad_s * c[SF_PERIOD])
+        e1 = s[SS_RDOT] - sp_rate_rad_s
+        r = sp_rad + (c[SF_PF00] * e0 + c[SF_PF01] * e1)
+        rd = sp_rate_rad_s + (c[SF_PF10] * e0 + c[SF_PF11] * e1)
+    s[SS_R] = r
+    s[SS_RDOT] = rd
+    return r, rd
+
+
+@njit(cache=True, _nrt=False)
+def sf_command(c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad_s: float, sp_rad: float,
+               sp_rate_rad_s: float) -> float:
+    """The scheduled state feedback with its observer at one tick (module docstring): tables in
+    ``c``, state ``s`` (SS_*, x_hat, scratch; updated); returns the actuator angle (rad)."""
+    m, n = int(c[SF_M]), int(c[SF_N])
+    o_t, o_k, o_a, o_b, o_c, o_l, o_i, _ = sf_offsets(m, n)
+    single = m == 1
+    j, f = schedule_point(c, o_t, m, t_s - c[SF_IGN])
+    observe(c, o_a, o_b, o_c, o_l, m, n, j, f, s, SF_STATE0, theta_rad, q_rad_s)
+    r, rd = prefilter_reference(c, s, sp_rad, sp_rate_rad_s)
+    x = s[SF_STATE0:SF_STATE0 + n]
     # u = -K (x_hat - x_ref) - k_i z
     acc = 0.0
     for k in range(n):
@@ -213,16 +269,16 @@ def sf_command(c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad
         kk = k0 if single else (1.0 - f) * k0 + f * c[o_k + (j + 1) * n + k]
         xe = x[k]
         if k == 0:
-            xe = xe - sp_rad
+            xe = xe - r
         elif k == 1:
-            xe = xe - sp_rate_rad_s
+            xe = xe - rd
         acc += xe * kk
     ki0 = c[o_i + j]
     k_i = ki0 if single else (1.0 - f) * ki0 + f * c[o_i + j + 1]
     u_raw = -acc - k_i * s[SS_Z]
     dmax = c[SF_DMAX]
     u = _clip(u_raw, -dmax, dmax)
-    dz = (theta_rad - sp_rad) * c[SF_PERIOD]
+    dz = (theta_rad - r) * c[SF_PERIOD]
     # conditional integration: hold z while saturated and integrating would push further
     pushing = abs(u_raw) >= dmax and _sign(-k_i * dz) == _sign(u_raw)
     if not pushing:
@@ -253,5 +309,6 @@ def own_setpoint(law: ControlLaw, tick: int) -> float:
     return law.per_tick[min(tick, law.per_tick.shape[0] - 1), TICK_SETPOINT]
 
 
-__all__ = ["LAW_PER_ROW", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "ControlLaw", "law_command",
-           "own_setpoint", "raise_on_bad_commands", "sf_offsets", "zero_law"]
+__all__ = ["LAW_PER_ROW", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "ControlLaw", "law_command", "observe",
+           "own_setpoint", "prefilter_matrix", "prefilter_reference", "raise_on_bad_commands", "schedule_point",
+           "sf_offsets", "zero_law"]

@@ -35,6 +35,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if not args.no_margin_constraints:
         constraints["min_phase_margin_deg"] = args.min_phase_margin
         constraints["min_gain_margin_db"] = args.min_gain_margin
+        constraints["max_final_p2p_deg"] = args.max_final_p2p
     if args.max_overshoot is not None:
         constraints["max_overshoot_pct"] = args.max_overshoot
     folder = Path(args.resume or args.out)
@@ -94,8 +95,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="penalise gains whose phase margin along the burn falls below this (default 30)")
     p.add_argument("--min-gain-margin", dest="min_gain_margin", type=float, metavar="DB", default=6.0,
                    help="penalise gains whose gain margin along the burn, up or down, falls below this (default 6)")
+    p.add_argument("--max-final-p2p", dest="max_final_p2p", type=float, metavar="DEG", default=0.5,
+                   help="penalise a limit cycle: peak-to-peak attitude over the last second of a 10 and a 20 deg "
+                        "step above this (default 0.5)")
     p.add_argument("--no-margin-constraints", dest="no_margin_constraints", action="store_true",
-                   help="tune on the flight cost alone")
+                   help="tune on the flight cost alone (no margin or limit-cycle constraint)")
     p.add_argument("--max-overshoot", dest="max_overshoot", type=float, metavar="PCT")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--q", type=int, default=8, help="candidates per Bayesian round (default 8)")

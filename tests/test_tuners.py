@@ -254,3 +254,25 @@ def test_lqr_family_candidates_fly_the_design_they_name(tvc_rocket):
     assert ev.cost[0] >= ev.shared_cost[0]
     with pytest.raises(ValueError, match="tuned lqr parameters"):
         Objective(tvc_rocket, scen, family="lqr", names=("kp",))
+
+
+def test_limit_cycle_check_flies_10_and_20_deg_steps_on_tuning_seeds_and_penalises_ringing(tvc_rocket):
+    from rocket_env.envs.scenarios import scenario_path
+    from tuners.objective import CONSTRAINT_PENALTY, STEP_CHECK_DEG
+
+    scen = load_scenarios(scenario_path(None, tvc_rocket))
+    ob = Objective(tvc_rocket, scen, constraints={"max_final_p2p_deg": 0.5})
+    tasks, seeds = ob.step_check_rows()
+    sizes = sorted({round(np.degrees(t.setpoint.value)) for t in tasks})
+    assert sizes == sorted(STEP_CHECK_DEG) and set(seeds) <= set(scen.seeds("tune"))
+    x = np.array([[0.6, 0.05, 0.2], [0.8534, 0.7299, 0.1564]])  # the seed's gains ring after the step
+    p2p = ob.final_p2p_deg(x)
+    assert p2p[0] > 2.0 and np.all(np.isfinite(p2p))
+    ev = ob.evaluate(x)
+    np.testing.assert_allclose(ev.penalty, CONSTRAINT_PENALTY * np.maximum(p2p - 0.5, 0.0) / 0.5, rtol=1e-12)
+    from rocket_env.envs.scenarios import scenario_set_from_dict
+
+    hold_only = scenario_set_from_dict({"name": "holds", "scenario": [  # no step: nothing to check
+        {"name": "hold", "env": "RocketEnv/TVCHold-v0", "episodes": 1, "validation_episodes": 1}]})
+    assert Objective(tvc_rocket, hold_only).step_check_rows() is None
+    assert np.all(np.isnan(Objective(tvc_rocket, hold_only).final_p2p_deg(x)))

@@ -33,13 +33,18 @@ if TYPE_CHECKING:  # the linear layer is imported on first use only, to keep thi
 
 PARAMS = PID_PARAMS
 CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad", "min_phase_margin_deg",
-               "min_gain_margin_db")
+               "min_gain_margin_db", "max_final_p2p_deg")
 FLIGHT_CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad")  # read from the flights
 CONSTRAINT_PENALTY = 10.0  # cost units per unit of (relative) violation
 # What a first flight needs from the linear model along the burn (servo and sample delays in):
 # the classical 30 deg / 6 dB, the gain margin both ways (the loop gain may rise by 6 dB and, the
 # open loop being unstable, fall by 6 dB). The tuners apply them unless told otherwise.
-DEFAULT_CONSTRAINTS = {"min_phase_margin_deg": 30.0, "min_gain_margin_db": 6.0}
+# And no limit cycle after a step: the peak-to-peak attitude over the last second of a 10 and a 20
+# deg step (the set's own step scenario with its step resized; tuning seeds) at most 0.5 deg.
+DEFAULT_CONSTRAINTS = {"min_phase_margin_deg": 30.0, "min_gain_margin_db": 6.0, "max_final_p2p_deg": 0.5}
+STEP_CHECK_DEG = (10.0, 20.0)  # step sizes of the limit-cycle check (deg, this edge)
+STEP_CHECK_SEEDS = 2  # tuning seeds flown per step size
+FINAL_WINDOW_S = 1.0  # the limit-cycle check's window at the end of the episode (s)
 
 
 @dataclass
@@ -156,7 +161,7 @@ class Objective:
         fail = scenario_means(failed, idx, s)
         cost = self.scenarios.score(scen)
         shared = np.asarray(self.scenarios.score(scenario_means(raw, idx, s)))  # (G,): the means are (G, S)
-        penalty = self._margin_penalty(x) + (cost - shared)
+        penalty = self._margin_penalty(x) + self._step_penalty(x) + (cost - shared)
         return Evaluation(gains=x, cost=shared + penalty, scenario_cost=scen, failure_rate=fail, penalty=penalty,
                           shared_cost=shared, rollouts=kept)
 
@@ -179,6 +184,57 @@ class Objective:
                     limit = self.constraints[key]
                     out[i] += CONSTRAINT_PENALTY * max(0.0, m[metric] - limit) / max(abs(limit), 1e-9)
         return out
+
+    def step_check_rows(self) -> tuple[list[Any], list[int]] | None:
+        """(tasks, seeds) of the limit-cycle check: the first step scenario of the split with its step
+        resized to each of ``STEP_CHECK_DEG`` (same sign and time), on its first tuning seeds; None
+        when the set flies no step."""
+        import dataclasses
+
+        from rocket_env.config import Setpoint
+
+        tasks, seeds, _ = self.scenarios.rows(self.split)
+        steps = [(t, sd) for t, sd in zip(tasks, seeds, strict=True) if t.setpoint is not None
+                 and t.setpoint.kind == "step" and t.setpoint.value != 0.0]
+        if not steps:
+            return None
+        base = steps[0][0]
+        own = [sd for t, sd in steps if t == base][:STEP_CHECK_SEEDS]
+        out_t, out_s = [], []
+        for deg in STEP_CHECK_DEG:
+            sp = Setpoint("step", math.copysign(math.radians(deg), base.setpoint.value), base.setpoint.t_s)
+            out_t += [dataclasses.replace(base, setpoint=sp)] * len(own)
+            out_s += own
+        return out_t, out_s
+
+    def final_p2p_deg(self, x: np.ndarray) -> np.ndarray:
+        """Per candidate, the largest peak-to-peak attitude (deg) over the last ``FINAL_WINDOW_S`` of the
+        limit-cycle check's step episodes (NaN when the set flies no step)."""
+        rows = self.step_check_rows()
+        out = np.full(x.shape[0], math.nan)
+        if rows is None:
+            return out
+        tasks, seeds = rows
+        n = len(seeds)
+        groups = [x] if self.family.batched else [x[g : g + 1] for g in range(x.shape[0])]
+        g0 = 0
+        for chunk in groups:
+            ctrl = self.family.controller(np.repeat(chunk, n, axis=0) if self.family.batched else chunk[0])
+            ro = rollout(tasks[0], ctrl, seeds * chunk.shape[0], tasks=tasks * chunk.shape[0])
+            window = int(round(FINAL_WINDOW_S / tasks[0].controller_dt_s))
+            p2p = np.array([np.ptp(ro.theta_rad[i, max(0, ro.steps[i] - window) : ro.steps[i] + 1])
+                            for i in range(ro.n)])
+            out[g0 : g0 + chunk.shape[0]] = np.degrees(p2p.reshape(chunk.shape[0], n).max(axis=1))
+            g0 += chunk.shape[0]
+        return out
+
+    def _step_penalty(self, x: np.ndarray) -> np.ndarray:
+        if "max_final_p2p_deg" not in self.constraints:
+            return np.zeros(x.shape[0])
+        limit = float(self.constraints["max_final_p2p_deg"])
+        p2p = self.final_p2p_deg(x)
+        short = np.where(np.isfinite(p2p), np.maximum(p2p - limit, 0.0), 0.0)
+        return CONSTRAINT_PENALTY * short / max(abs(limit), 1e-9)
 
     def _margin_penalty(self, x: np.ndarray) -> np.ndarray:
         keys = [k for k in ("min_phase_margin_deg", "min_gain_margin_db") if k in self.constraints]

@@ -16,8 +16,17 @@ import numpy as np
 from rocket_env.config import ControllerConfig, Rocket, Setpoint, parse_setpoint
 from rocket_env.sim import Controller, SensedState, TrueState
 from rocket_env.sim.laws import (
+    LAW_MPC,
     LAW_PID,
     LAW_STATE_FEEDBACK,
+    MPC_DU,
+    MPC_HORIZON,
+    MPC_NA,
+    MPC_QP,
+    MPC_SAT_TOL,
+    MS_ITERS,
+    MS_POLISHED,
+    MS_SOLVES,
     N_TICK_COLS,
     PID_CONSTS,
     PID_ROW,
@@ -32,9 +41,12 @@ from rocket_env.sim.laws import (
     TICK_SETPOINT,
     TICK_THRUST,
     ControlLaw,
+    mpc_offsets,
+    mpc_state_offsets,
     prefilter_matrix,
     sf_offsets,
 )
+from rocket_env.sim.qp import QP_SETTINGS, QW_POLISHED, QPSettings, qp_first_command, qp_shift, qp_work_size, solve_qp
 
 THRUST_FLOOR_N = 1e-3  # S0-CTRL-7 [CODE]: the torque controller divides by max(thrust, 1 mN)
 
@@ -354,6 +366,167 @@ class StateFeedbackController:
                           per_tick=np.zeros((1, N_TICK_COLS)), state=np.zeros((n, SF_STATE0 + 2 * k)))
 
 
+class MPCController:
+    """Linear model-predictive control on the scheduled model, as a flight computer would run it.
+
+    The observer, the reference prefilter and the integral z (with conditional integration) are
+    those of ``linear``, the :class:`StateFeedbackController` the unconstrained MPC equals; at
+    each tick the condensed QP (``H`` (m, N, N), ``F`` (m, N, n_a) per schedule point, f = F x0 on
+    the design state x0 = (x_hat - x_ref [, z])) is solved under the travel and the rate limit
+    (``rate_limit_rad_s`` of the command, the mount angle before the reduction) and the first
+    command flown; the QP is scaled to the travel and solved by the compiled ADMM of
+    :mod:`rocket_env.sim.qp` (``settings``), warm-started from the last tick. Batched; radians.
+    Built by :func:`tuners.mpc.design_mpc`.
+    """
+
+    def __init__(
+        self,
+        linear: StateFeedbackController,
+        H: np.ndarray,
+        F: np.ndarray,
+        rate_limit_rad_s: float,
+        settings: QPSettings | None = None,
+        name: str = "MPC",
+    ):
+        m = linear.times_s.shape[0]
+        self.H = np.asarray(H, dtype=float)
+        self.F = np.asarray(F, dtype=float)
+        if self.H.ndim != 3 or self.H.shape[0] != m or self.H.shape[1] != self.H.shape[2]:
+            raise ValueError(f"MPCController: H has shape {self.H.shape}; allowed: ({m}, N, N), one per schedule point")
+        hz = self.H.shape[1]
+        n = linear.n_states
+        if self.F.shape not in ((m, hz, n), (m, hz, n + 1)):
+            raise ValueError(f"MPCController: F has shape {self.F.shape}; allowed: ({m}, {hz}, {n}) or "
+                             f"({m}, {hz}, {n + 1}) with the integral")
+        for label, arr in (("H", self.H), ("F", self.F)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"MPCController: {label} holds non-finite values")
+        if not (rate_limit_rad_s > 0.0):
+            raise ValueError(f"MPCController: rate_limit_rad_s = {rate_limit_rad_s!r}; allowed: > 0 (inf: none)")
+        self.linear = linear
+        self.rate_limit_rad_s = float(rate_limit_rad_s)
+        self.settings = settings or QPSettings()
+        self._settings = self.settings.as_array()
+        self.name = name
+        # the QP in units of the travel v = u / u_max, scaled to a unit mean diagonal (one factor for
+        # the whole schedule, so the interpolation in time commutes with it)
+        umax = linear.max_angle_rad
+        scale = float(np.mean(np.einsum("mii->m", self.H))) / hz * umax**2
+        self._h = np.ascontiguousarray(self.H * (umax**2 / scale))
+        self._f = np.ascontiguousarray(self.F * (umax / scale))
+        self._du = min(self.rate_limit_rad_s * linear.period_s / umax, 4.0)  # 2 is already no limit on [-1, 1]
+        self._law: ControlLaw | None = None
+        self.reset(1)
+
+    @property
+    def horizon(self) -> int:
+        return self.H.shape[1]
+
+    @property
+    def integral(self) -> bool:
+        """Whether the design state holds the integral z."""
+        return self.F.shape[2] > self.linear.n_states
+
+    def reset(self, n: int) -> None:
+        self.linear.reset(n)
+        self.work = np.zeros((n, qp_work_size(self.horizon)))
+        self.iterations = 0
+        self.solves = 0
+        self.polished = 0
+        self._law = None
+
+    def _qp_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The scaled H and F at ``t_s`` (interpolated as the law's other tables)."""
+        lin = self.linear
+        t = t_s - lin.ignition_delay_s
+        ts = lin.times_s
+        if ts.shape[0] == 1:
+            return self._h[0], self._f[0]
+        if t <= ts[0]:
+            j, f = 0, 0.0
+        elif t >= ts[-1]:
+            j, f = ts.shape[0] - 2, 1.0
+        else:
+            j = int(np.searchsorted(ts, t) - 1)
+            f = (t - ts[j]) / (ts[j + 1] - ts[j])
+        return (1.0 - f) * self._h[j] + f * self._h[j + 1], (1.0 - f) * self._f[j] + f * self._f[j + 1]
+
+    def act(self, obs: TrueState | SensedState) -> np.ndarray:
+        lin = self.linear
+        theta = np.asarray(obs.theta_rad, dtype=float)
+        if lin.x_hat.shape[0] != theta.shape[0] or self.work.shape[0] != theta.shape[0]:
+            self.reset(theta.shape[0])
+        _, Ad, Bd, L, k_i = lin._at(obs.t_s)
+        theta = lin._observe(obs, Ad, Bd, L)
+        r, r_dot = lin._reference(obs)
+        x0 = lin.x_hat.copy()
+        x0[:, 0] -= r
+        x0[:, 1] -= r_dot
+        if self.integral:
+            x0 = np.concatenate([x0, lin.z[:, None]], axis=1)
+        h, fm = self._qp_at(obs.t_s)
+        h = np.ascontiguousarray(h).reshape(-1)
+        f = x0 @ fm.T
+        umax = lin.max_angle_rad
+        v = np.empty(theta.shape[0])
+        for i in range(theta.shape[0]):
+            w = self.work[i]
+            if lin.started:
+                qp_shift(w, self.horizon)
+            up = lin.u_prev[i] / umax
+            self.iterations += solve_qp(h, np.ascontiguousarray(f[i]), self.horizon, 1.0, self._du, up,
+                                        self._settings, w)
+            self.polished += int(w[QW_POLISHED])
+            v[i] = qp_first_command(w, self.horizon, 1.0, self._du, up)
+        self.solves += theta.shape[0]
+        dz = (theta - r) * lin.period_s
+        # conditional integration: hold z while at the travel limit and integrating would push further
+        pushing = (np.abs(v) >= 1.0 - MPC_SAT_TOL) & (np.sign(-k_i * dz) == np.sign(v))
+        lin.z = np.where(pushing, lin.z, lin.z + dz)
+        u = v * umax
+        lin.u_prev = u
+        lin.started = True
+        return u
+
+    def compiled_law(self, n: int, tick_times_s: np.ndarray) -> ControlLaw:
+        """This controller as the compiled kernels fly it (:mod:`rocket_env.sim.laws`, ``LAW_MPC``)
+        on ``n`` rockets: the schedule, observer and QP tables shared, a fresh state per rocket (this
+        object is reset too, and keeps the law to report its solver statistics)."""
+        lin = self.linear
+        m, k = lin.K.shape
+        hz, na = self.horizon, self.F.shape[2]
+        o_t, o_a, o_b, o_c, o_l, o_i, o_h, o_f, end = mpc_offsets(m, k, hz, na)
+        consts = np.zeros(end)
+        consts[:SF_HEADER] = (m, k, lin.max_angle_rad, lin.period_s, lin.ignition_delay_s, lin.prefilter_rad_s,
+                              *lin.prefilter_phi.ravel())
+        consts[MPC_HORIZON], consts[MPC_NA], consts[MPC_DU] = hz, na, self._du
+        consts[MPC_QP:MPC_QP + QP_SETTINGS] = self._settings
+        consts[o_t:o_a] = lin.times_s
+        consts[o_a:o_b] = lin.Ad.ravel()
+        consts[o_b:o_c] = lin.Bd.ravel()
+        consts[o_c:o_l] = lin.C.ravel()
+        consts[o_l:o_i] = lin.L.ravel()
+        consts[o_i:o_h] = lin.k_i
+        consts[o_h:o_f] = self._h.ravel()
+        consts[o_f:end] = self._f.ravel()
+        self.reset(n)
+        law = ControlLaw(kind=LAW_MPC, row_params=np.zeros((n, 1)), consts=consts,
+                         per_tick=np.zeros((1, N_TICK_COLS)), state=np.zeros((n, mpc_state_offsets(k, hz, na)[-1])))
+        self._law = law
+        return law
+
+    def solver_stats(self) -> dict[str, float]:
+        """The QP solver over the last flight (compiled or tick by tick): solves (rocket-ticks), mean
+        ADMM iterations per solve and the fraction of solves the polish made exact."""
+        if self._law is not None:
+            st = self._law.state
+            iters, solves, polished = (float(np.sum(st[:, c])) for c in (MS_ITERS, MS_SOLVES, MS_POLISHED))
+        else:
+            iters, solves, polished = float(self.iterations), float(self.solves), float(self.polished)
+        return {"solves": solves, "mean_iterations": iters / solves if solves else float("nan"),
+                "polished_fraction": polished / solves if solves else float("nan")}
+
+
 def canards_ahead_of_cg(rocket: Rocket) -> bool:
     """True when the control fins' CP lies ahead of the liftoff CG: the PID gains must flip sign
     (S0-CONV-8) or the loop has positive feedback."""
@@ -367,4 +540,4 @@ def canards_ahead_of_cg(rocket: Rocket) -> bool:
     return g.cp_m < rocket.mass.cg_liftoff_m
 
 
-__all__ = ["Controller", "SeedPID", "StateFeedbackController", "canards_ahead_of_cg"]
+__all__ = ["Controller", "MPCController", "SeedPID", "StateFeedbackController", "canards_ahead_of_cg"]

@@ -6,12 +6,14 @@ A law is a :class:`ControlLaw` bundle (a NamedTuple of arrays, or the plain tupl
 ========== ============ =================================================================================
 field      shape        meaning
 ========== ============ =================================================================================
-kind       int          ``LAW_ZERO`` (no command), ``LAW_PID`` or ``LAW_STATE_FEEDBACK``
+kind       int          ``LAW_ZERO`` (no command), ``LAW_PID``, ``LAW_STATE_FEEDBACK`` or ``LAW_MPC``
 row_params (N, N_ROW)   per-rocket gains (PID: ``R_KP`` ... ``R_KDAMP``); one row per rocket of the batch
-consts     (C,)         shared settings and tables, laid out per kind (``PID_*``; ``SF_*`` + the schedule)
+consts     (C,)         shared settings and tables, laid out per kind (``PID_*``; ``SF_*`` + the schedule;
+                        ``SF_*``, ``MPC_*`` + the schedule and the condensed QPs)
 per_tick   (T, 2)       at flight-computer tick k: the law's own setpoint program (rad, ``TICK_SETPOINT``)
                         and the thrust the flight computer knows, floored (N, ``TICK_THRUST``)
-state      (N, N_STATE) per-rocket law state (``PS_*`` / ``SS_*``), updated in place; starts as built
+state      (N, N_STATE) per-rocket law state (``PS_*`` / ``SS_*`` / ``SS_*`` + ``MS_*``), updated in place;
+                        starts as built
 ========== ============ =================================================================================
 
 :func:`law_command` is the law at one tick of one rocket. The Python classes in
@@ -41,6 +43,21 @@ period, ignition delay, the prefilter's w and its 2x2 transition matrix ``SF_PF0
 tables of :func:`sf_offsets`: times (m), K (m n), Ad (m n n), Bd (m n), C (2 n), L (m n 2), k_i (m).
 State row: ``SS_STARTED``, ``SS_Z`` (integral, rad s), ``SS_UPREV`` (last command, rad), ``SS_R``,
 ``SS_RDOT`` (the prefilter's reference, rad and rad/s), then x_hat (n) from ``SF_STATE0``, then scratch (n).
+
+The model-predictive controller (MPC): the same observer, prefilter and integral, and at each tick
+the condensed QP of the linear MPC on the design state x0 = (x_hat - x_ref [, z]), minimise
+1/2 v' H v + (F x0)' v over the horizon's commands v in units of the travel, subject to |v_k| <= 1
+and |v_k - v_{k-1}| <= du (the rate limit over one period, v_{-1} the command sent last period),
+solved by :func:`rocket_env.sim.qp.solve_qp` warm-started from the last tick's solution; the first
+command is flown. H and F are interpolated in time as the other tables are. z is held while the
+first command is at the travel limit (to ``MPC_SAT_TOL``) and integrating would push further.
+MPC ``consts``: the state-feedback header, then ``MPC_HORIZON``, ``MPC_NA`` (design states: n, +1 with
+the integral), ``MPC_DU``, the QP settings from ``MPC_QP`` (``QP_*``), then the tables of
+:func:`mpc_offsets`: times (m), Ad (m n n), Bd (m n), C (2 n), L (m n 2), k_i (m, the linear
+equivalent's, for the integrator's sign), H (m N N), F (m N n_a). State row: ``SS_*``, then
+``MS_ITERS``, ``MS_SOLVES``, ``MS_POLISHED`` (running totals: ADMM iterations, solves, polished
+solves), then from ``MPC_STATE0`` the parts of :func:`mpc_state_offsets`: x_hat (n), scratch (n), x0
+(n_a), H (N N), f (N), the solver's work row (:func:`rocket_env.sim.qp.qp_work_size`).
 """
 
 from __future__ import annotations
@@ -50,7 +67,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-LAW_ZERO, LAW_PID, LAW_STATE_FEEDBACK = 0, 1, 2
+from rocket_env.sim.qp import QP_SETTINGS, QW_POLISHED, qp_first_command, qp_shift, qp_work_size, solve_qp
+
+LAW_ZERO, LAW_PID, LAW_STATE_FEEDBACK, LAW_MPC = 0, 1, 2, 3
 
 TICK_SETPOINT, TICK_THRUST = 0, 1  # per_tick columns
 N_TICK_COLS = 2
@@ -68,6 +87,14 @@ SF_M, SF_N, SF_DMAX, SF_PERIOD, SF_IGN, SF_PF_W, SF_PF00, SF_PF01, SF_PF10, SF_P
 SF_HEADER = 10
 SS_STARTED, SS_Z, SS_UPREV, SS_R, SS_RDOT = range(5)  # then x_hat (n), then scratch (n)
 SF_STATE0 = 5
+
+# MPC: the state-feedback header, then its own; state: SS_*, then its solver statistics, then MPC_STATE0
+MPC_HORIZON, MPC_NA, MPC_DU = SF_HEADER, SF_HEADER + 1, SF_HEADER + 2
+MPC_QP = SF_HEADER + 3  # QP_SETTINGS values
+MPC_HEADER = MPC_QP + QP_SETTINGS
+MS_ITERS, MS_SOLVES, MS_POLISHED = SF_STATE0, SF_STATE0 + 1, SF_STATE0 + 2
+MPC_STATE0 = SF_STATE0 + 3
+MPC_SAT_TOL = 1e-6  # the first command counts as at the travel limit within this fraction of it
 
 
 class ControlLaw(NamedTuple):
@@ -122,6 +149,33 @@ def prefilter_matrix(omega_rad_s: float, dt_s: float) -> np.ndarray:
         raise ValueError(f"prefilter_rad_s = {omega_rad_s!r}; allowed: a number >= 0 (0: no prefilter)")
     e = np.exp(-w * t)
     return np.array([[e * (1.0 + w * t), e * t], [-e * w * w * t, e * (1.0 - w * t)]])
+
+
+@njit(cache=True)
+def mpc_offsets(m: int, n: int, hz: int, na: int) -> tuple[int, int, int, int, int, int, int, int, int]:
+    """Start of each table in an MPC law's ``consts`` (``m`` points, ``n`` model states, horizon ``hz``,
+    ``na`` design states): times, Ad, Bd, C, L, k_i, H, F, end."""
+    o_t = MPC_HEADER
+    o_a = o_t + m
+    o_b = o_a + m * n * n
+    o_c = o_b + m * n
+    o_l = o_c + 2 * n
+    o_i = o_l + m * n * 2
+    o_h = o_i + m
+    o_f = o_h + m * hz * hz
+    return o_t, o_a, o_b, o_c, o_l, o_i, o_h, o_f, o_f + m * hz * na
+
+
+@njit(cache=True)
+def mpc_state_offsets(n: int, hz: int, na: int) -> tuple[int, int, int, int, int, int]:
+    """Start of each part of an MPC law's state row: x_hat (n; then n scratch), x0 (na), H (hz hz),
+    f (hz), the QP work row, end."""
+    o_x = MPC_STATE0
+    o_x0 = o_x + 2 * n
+    o_h = o_x0 + na
+    o_f = o_h + hz * hz
+    o_w = o_f + hz
+    return o_x, o_x0, o_h, o_f, o_w, o_w + qp_work_size(hz)
 
 
 @njit(cache=True)
@@ -289,6 +343,63 @@ def sf_command(c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad
 
 
 @njit(cache=True, _nrt=False)
+def mpc_command(c: np.ndarray, s: np.ndarray, t_s: float, theta_rad: float, q_rad_s: float, sp_rad: float,
+                sp_rate_rad_s: float) -> float:
+    """The model-predictive controller at one tick (module docstring): tables in ``c``, state
+    ``s`` (updated); returns the actuator angle (rad)."""
+    m, n = int(c[SF_M]), int(c[SF_N])
+    hz, na = int(c[MPC_HORIZON]), int(c[MPC_NA])
+    o_t, o_a, o_b, o_c, o_l, o_i, o_h, o_f, _ = mpc_offsets(m, n, hz, na)
+    o_x, o_x0, o_hb, o_fb, o_w, end = mpc_state_offsets(n, hz, na)
+    single = m == 1
+    j, f = schedule_point(c, o_t, m, t_s - c[SF_IGN])
+    observe(c, o_a, o_b, o_c, o_l, m, n, j, f, s, o_x, theta_rad, q_rad_s)
+    r, rd = prefilter_reference(c, s, sp_rad, sp_rate_rad_s)
+    for k in range(n):  # the design state: deviation from the reference, then the integral
+        xe = s[o_x + k]
+        if k == 0:
+            xe = xe - r
+        elif k == 1:
+            xe = xe - rd
+        s[o_x0 + k] = xe
+    if na > n:
+        s[o_x0 + n] = s[SS_Z]
+    hh = hz * hz
+    for i in range(hh):  # H and f = F x0 at this time
+        h0 = c[o_h + j * hh + i]
+        s[o_hb + i] = h0 if single else (1.0 - f) * h0 + f * c[o_h + (j + 1) * hh + i]
+    for i in range(hz):
+        acc = 0.0
+        for k in range(na):
+            f0 = c[o_f + (j * hz + i) * na + k]
+            fik = f0 if single else (1.0 - f) * f0 + f * c[o_f + ((j + 1) * hz + i) * na + k]
+            acc += fik * s[o_x0 + k]
+        s[o_fb + i] = acc
+    dmax = c[SF_DMAX]
+    du = c[MPC_DU]
+    w = s[o_w:end]
+    if s[SS_STARTED] != 0.0:
+        qp_shift(w, hz)
+    u_prev = s[SS_UPREV] / dmax
+    it = solve_qp(s[o_hb:o_hb + hh], s[o_fb:o_fb + hz], hz, 1.0, du, u_prev, c[MPC_QP:MPC_QP + QP_SETTINGS], w)
+    v = qp_first_command(w, hz, 1.0, du, u_prev)
+    s[MS_ITERS] += it
+    s[MS_SOLVES] += 1.0
+    s[MS_POLISHED] += w[QW_POLISHED]
+    ki0 = c[o_i + j]
+    k_i = ki0 if single else (1.0 - f) * ki0 + f * c[o_i + j + 1]
+    dz = (theta_rad - r) * c[SF_PERIOD]
+    # conditional integration: hold z while at the travel limit and integrating would push further
+    pushing = abs(v) >= 1.0 - MPC_SAT_TOL and _sign(-k_i * dz) == _sign(v)
+    if not pushing:
+        s[SS_Z] = s[SS_Z] + dz
+    u = v * dmax
+    s[SS_UPREV] = u
+    s[SS_STARTED] = 1.0
+    return u
+
+
+@njit(cache=True, _nrt=False)
 def law_command(law: ControlLaw, i: int, tick: int, t_s: float, theta_rad: float, q_rad_s: float, sp_rad: float,
                 sp_rate_rad_s: float) -> float:
     """The command of rocket ``i`` at flight-computer tick ``tick`` (time ``t_s``): the actuator
@@ -300,6 +411,8 @@ def law_command(law: ControlLaw, i: int, tick: int, t_s: float, theta_rad: float
                            law.per_tick[k, TICK_THRUST])
     if law.kind == LAW_STATE_FEEDBACK:
         return sf_command(law.consts, law.state[i], t_s, theta_rad, q_rad_s, sp_rad, sp_rate_rad_s)
+    if law.kind == LAW_MPC:
+        return mpc_command(law.consts, law.state[i], t_s, theta_rad, q_rad_s, sp_rad, sp_rate_rad_s)
     return 0.0
 
 
@@ -309,6 +422,7 @@ def own_setpoint(law: ControlLaw, tick: int) -> float:
     return law.per_tick[min(tick, law.per_tick.shape[0] - 1), TICK_SETPOINT]
 
 
-__all__ = ["LAW_PER_ROW", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "ControlLaw", "law_command", "observe",
-           "own_setpoint", "prefilter_matrix", "prefilter_reference", "raise_on_bad_commands", "schedule_point",
-           "sf_offsets", "zero_law"]
+__all__ = ["LAW_MPC", "LAW_PER_ROW", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "MPC_SAT_TOL", "ControlLaw",
+           "law_command", "mpc_command", "mpc_offsets", "mpc_state_offsets", "observe", "own_setpoint",
+           "prefilter_matrix", "prefilter_reference", "raise_on_bad_commands", "schedule_point", "sf_offsets",
+           "zero_law"]

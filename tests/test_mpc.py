@@ -19,7 +19,7 @@ from rocket_env.envs.rollout import rollout
 from rocket_env.envs.task import make_task
 from rocket_env.sim import simulate
 from rocket_env.sim.laws import LAW_MPC
-from rocket_env.sim.qp import QW_POLISHED, QPSettings, qp_solution, qp_work_size, solve_qp
+from rocket_env.sim.qp import QPSettings
 from tuners.lqr import design_lqr
 from tuners.mpc import design_mpc, servo_slew_rate_rad_s
 
@@ -42,13 +42,8 @@ def design(tvc_rocket):
 
 def _compiled(ctrl, point, x0, u_prev_rad, settings):
     """The compiled solver on schedule point ``point``'s QP: the whole command sequence (rad)."""
-    umax = ctrl.linear.max_angle_rad
-    w = np.zeros(qp_work_size(ctrl.horizon))
-    solve_qp(ctrl._h[point].ravel(), ctrl._f[point] @ x0, ctrl.horizon, 1.0, ctrl._du, u_prev_rad / umax,
-             settings.as_array(), w)
-    out = np.zeros(ctrl.horizon)
-    qp_solution(w, ctrl.horizon, out)
-    return out * umax, bool(w[QW_POLISHED])
+    lin = ctrl.linear
+    return ctrl.solve(lin.times_s[point] + lin.ignition_delay_s, x0, u_prev_rad, settings)
 
 
 def test_compiled_solver_matches_cvxpy_on_random_states(design):

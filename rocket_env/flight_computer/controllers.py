@@ -46,7 +46,16 @@ from rocket_env.sim.laws import (
     prefilter_matrix,
     sf_offsets,
 )
-from rocket_env.sim.qp import QP_SETTINGS, QW_POLISHED, QPSettings, qp_first_command, qp_shift, qp_work_size, solve_qp
+from rocket_env.sim.qp import (
+    QP_SETTINGS,
+    QW_POLISHED,
+    QPSettings,
+    qp_first_command,
+    qp_shift,
+    qp_solution,
+    qp_work_size,
+    solve_qp,
+)
 
 THRUST_FLOOR_N = 1e-3  # S0-CTRL-7 [CODE]: the torque controller divides by max(thrust, 1 mN)
 
@@ -450,6 +459,21 @@ class MPCController:
             j = int(np.searchsorted(ts, t) - 1)
             f = (t - ts[j]) / (ts[j + 1] - ts[j])
         return (1.0 - f) * self._h[j] + f * self._h[j + 1], (1.0 - f) * self._f[j] + f * self._f[j + 1]
+
+    def solve(self, t_s: float, x0: np.ndarray, u_prev_rad: float,
+              settings: QPSettings | None = None) -> tuple[np.ndarray, bool]:
+        """The compiled solver, cold-started, on the QP at time ``t_s`` (s, since launch) for the
+        design state ``x0`` and the last command ``u_prev_rad``: the horizon's commands (rad) and
+        whether the polish made them exact. ``settings`` replaces the controller's."""
+        h, fm = self._qp_at(t_s)
+        umax = self.linear.max_angle_rad
+        w = np.zeros(qp_work_size(self.horizon))
+        st = self._settings if settings is None else settings.as_array()
+        solve_qp(np.ascontiguousarray(h).reshape(-1), np.ascontiguousarray(fm @ np.asarray(x0, dtype=float)),
+                 self.horizon, 1.0, self._du, float(u_prev_rad) / umax, st, w)
+        out = np.zeros(self.horizon)
+        qp_solution(w, self.horizon, out)
+        return out * umax, bool(w[QW_POLISHED])
 
     def act(self, obs: TrueState | SensedState) -> np.ndarray:
         lin = self.linear

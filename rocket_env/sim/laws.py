@@ -19,8 +19,10 @@ state      (N, N_STATE) per-rocket law state (``PS_*`` / ``SS_*`` / ``SS_*`` + `
 :func:`law_command` is the law at one tick of one rocket. The Python classes in
 :mod:`rocket_env.flight_computer.controllers` build these bundles (``compiled_law``) and keep a
 numpy implementation of the same law, flown by the generic path and used as the test oracle: the
-fused and generic flights agree to 1e-12 rad. The laws are here, below the flight-computer layer,
-because the kernels of :mod:`rocket_env.sim` and :mod:`rocket_env.envs` call them.
+fused and generic flights agree to 1e-12 rad (the MPC's while every QP solve is polished, i.e.
+exact; an unpolished answer differs between the paths by up to the solver's tolerance). The laws
+are here, below the flight-computer layer, because the kernels of :mod:`rocket_env.sim` and
+:mod:`rocket_env.envs` call them.
 
 The PID (seed 000 Fig 2.15, S0-CTRL-2..7): e = (theta_sp - theta) k_all; derivative on the error
 with the actual period (or on the measurement -theta k_all); trapezoidal integral with conditional
@@ -47,7 +49,8 @@ State row: ``SS_STARTED``, ``SS_Z`` (integral, rad s), ``SS_UPREV`` (last comman
 The model-predictive controller (MPC): the same observer, prefilter and integral, and at each tick
 the condensed QP of the linear MPC on the design state x0 = (x_hat - x_ref [, z]), minimise
 1/2 v' H v + (F x0)' v over the horizon's commands v in units of the travel, subject to |v_k| <= 1
-and |v_k - v_{k-1}| <= du (the rate limit over one period, v_{-1} the command sent last period),
+and |v_k - v_{k-1}| <= du (the rate limit times the period, over the travel; v_{-1} the command
+sent last period),
 solved by :func:`rocket_env.sim.qp.solve_qp` warm-started from the last tick's solution; the first
 command is flown. H and F are interpolated in time as the other tables are. z is held while the
 first command is at the travel limit (to ``MPC_SAT_TOL``) and integrating would push further.

@@ -174,8 +174,8 @@ class PIDFamily(_Family):
 # tuners.lqr.design_lqr.
 LQR_DEFAULTS = {"actuator_weight": 0.1, "actuator_rate_weight": 0.0, "integral_weight": 0.0,
                 "observer_recovery_rad2": 0.0, "prefilter_rad_s": 0.0}
-LQR_BOUNDS = {"actuator_weight": (0.1, 300.0), "actuator_rate_weight": (1e-6, 1e-1), "integral_weight": (1.0, 3e3),
-              "observer_recovery_rad2": (1e-9, 1.0), "prefilter_rad_s": (3.0, 60.0)}
+LQR_BOUNDS = {"actuator_weight": (1.0, 300.0), "actuator_rate_weight": (1e-6, 1e-1), "integral_weight": (10.0, 1e5),
+              "observer_recovery_rad2": (1e-6, 1e-1), "prefilter_rad_s": (3.0, 60.0)}
 LQR_SEARCHED = ("actuator_weight", "actuator_rate_weight", "integral_weight", "observer_recovery_rad2",
                 "prefilter_rad_s")
 
@@ -246,7 +246,7 @@ class MPCFamily(LQRFamily):
     def design(self, x: np.ndarray):
         from tuners.mpc import design_mpc
 
-        return design_mpc(self.schedule(x), horizon=int(round(self.values(x)["horizon"])))
+        return design_mpc(self.schedule(x), horizon=int(round(self.values(x)["horizon"])), rocket=self.rocket)
 
     def controller(self, x: np.ndarray):
         return self.design(x).controller()

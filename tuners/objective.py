@@ -199,10 +199,12 @@ class Objective:
         if not steps:
             return None
         base = steps[0][0]
+        program = base.setpoint
+        assert program is not None  # steps holds step scenarios only
         own = [sd for t, sd in steps if t == base][:STEP_CHECK_SEEDS]
         out_t, out_s = [], []
         for deg in STEP_CHECK_DEG:
-            sp = Setpoint("step", math.copysign(math.radians(deg), base.setpoint.value), base.setpoint.t_s)
+            sp = Setpoint("step", math.copysign(math.radians(deg), program.value), program.t_s)
             out_t += [dataclasses.replace(base, setpoint=sp)] * len(own)
             out_s += own
         return out_t, out_s

@@ -8,48 +8,65 @@ from pathlib import Path
 
 import pytest
 
-from experiments.bench import markdown_table
+from experiments.bench_metrics import margin_table
 from experiments.cli import main
 
 
 @pytest.mark.slow
 def test_bench_on_a_tiny_set_writes_table_json_and_plots(tmp_path, capsys):
     out = tmp_path / "bench"
-    rc = main(["bench", "--scenarios", "tiny", "--grid-budget", "8", "--bayes-budget", "8", "--out", str(out),
+    rc = main(["bench", "--scenarios", "tiny", "--grid-budget", "8", "--bayes-budget", "4", "--out", str(out),
                "--quiet"])
     text = capsys.readouterr().out
     assert rc == 0
     assert "| controller | mean cost (95 % CI)" in text and "RL policy | n/a" in text
+    assert "min phase margin (deg)" in text
     doc = json.loads((out / "bench.json").read_text())
     names = [r["name"] for r in doc["controllers"]]
-    assert names == ["seed example PID", "grid-tuned PID", "Bayesian-tuned PID", "scheduled LQR", "robust LMI gain",
-                     "RL policy"]
-    for row in doc["controllers"][:5]:
+    assert names == ["seed example PID", "grid-tuned PID", "Bayesian-tuned PID", "Bayesian-tuned LQR",
+                     "Bayesian-tuned MPC", "robust LMI gain", "RL policy"]
+    for row in doc["controllers"][:6]:
         assert row["available"] and row["episodes"] == 6
         lo, hi = row["cost_ci95"]
         assert lo <= row["mean_cost"] <= hi
         assert 0.0 <= row["failure_rate"] <= 1.0 and row["attitude_rmse_rad"] > 0.0
-    assert doc["controllers"][5]["available"] is False
+        assert row["cvar10_cost"] >= row["mean_cost"] - 1e-12 and row["worst_cost"] >= row["cvar10_cost"] - 1e-12
+        assert {"success_rate", "tuning_evaluations", "per_scenario", "min_phase_margin_deg", "min_gain_margin_db",
+                "min_margin_t_s"} <= set(row)
+    for row in doc["controllers"][1:5]:  # the tuned rows: their budgets spent on the tuning split
+        assert row["tuning_evaluations"] == (8 if row["name"] == "grid-tuned PID" else 4)
+    assert set(doc["controllers"][2]["gains"]) == {"kp", "ki", "kd", "k_damping"}
+    assert doc["controllers"][6]["available"] is False
+    assert "stress" not in doc  # a non-default scenario set flies no stress set unless asked
     assert (out / "table.md").read_text().startswith("| controller |")
-    phases = ("tune_grid_s", "tune_bayes_s", "lqr_design_s", "robust_design_s", "validation_flights_s", "plots_s")
+    phases = ("tune_grid_s", "tune_bayes_s", "tune_lqr_s", "tune_mpc_s", "robust_design_s", "margins_s",
+              "validation_flights_s", "plots_s")
     assert all(doc["timings_s"][k] >= 0.0 for k in phases)
-    assert re.search(r"wall time \d+ s: tuning grid [\d.]+ s, .*, plots [\d.]+ s\n", text)
+    assert re.search(r"wall time \d+ s: tuning PID grid [\d.]+ s, .*, plots [\d.]+ s\n", text)
     for p in doc["plots"]:
         assert Path(p).stat().st_size > 1000
     # tuned results can be given instead of tuning again
-    res = out / "tune_grid" / "result.json"
-    rc = main(["bench", "--scenarios", "tiny", "--grid-result", str(res), "--bayes-result", str(res), "--out",
-               str(tmp_path / "b2"), "--quiet"])
+    res = out / "tune_pid_grid" / "result.json"
+    lqr = out / "tune_lqr_bayes" / "result.json"
+    rc = main(["bench", "--scenarios", "tiny", "--grid-result", str(res), "--bayes-result", str(res),
+               "--lqr-result", str(lqr), "--mpc-result", str(out / "tune_mpc_bayes" / "result.json"),
+               "--out", str(tmp_path / "b2"), "--quiet"])
     assert rc == 0
     doc2 = json.loads((tmp_path / "b2" / "bench.json").read_text())
     assert doc2["controllers"][1]["gains"] == doc2["controllers"][2]["gains"]
+    assert doc2["controllers"][3]["parameters"] == doc["controllers"][3]["parameters"]
+    assert doc2["controllers"][3]["mean_cost"] == doc["controllers"][3]["mean_cost"]
+    # a result of another family is refused with a one-line error
+    assert main(["bench", "--scenarios", "tiny", "--lqr-result", str(res), "--out", str(tmp_path / "b3"),
+                 "--quiet"]) == 2
 
 
-def test_markdown_table_marks_missing_controllers():
-    rows = [{"name": "x", "available": True, "mean_cost": 1.0, "cost_ci95": [0.9, 1.1], "failure_rate": 0.0,
-             "attitude_rmse_rad": 0.01, "max_deflection_rad": 0.1, "time_in_saturation_s": 0.0,
-             "overshoot_pct": float("nan"), "settling_time_s": float("nan")},
-            {"name": "RL policy", "available": False, "why": "none trained"}]
-    table = markdown_table(rows)
-    assert "| x | 1.000 (0.900-1.100) | 0.0 % | 0.57 | 5.73 | 0.00 | - | - |" in table
-    assert "| RL policy | n/a: none trained |" in table
+def test_margin_table_quotes_each_minimum_with_its_time():
+    m = {"all_stable": True, "min_phase_margin_deg": 31.25, "min_phase_margin_t_s": 0.42,
+         "min_gain_margin_db": 6.5, "min_gain_margin_t_s": 0.42, "worst_lower_gain_margin_db": -7.1,
+         "worst_lower_gain_margin_t_s": 2.93, "min_delay_margin_s": 0.0213, "min_delay_margin_t_s": 0.4}
+    rows = [{"name": "x", "available": True, "margins": m}, {"name": "RL policy", "available": False, "why": "-"},
+            {"name": "y", "available": True}]
+    table = margin_table(rows)
+    assert "| x | 31.2 at 0.420 s | 6.5 at 0.420 s | -7.1 at 2.930 s | 21 at 0.400 s | yes |" in table
+    assert "RL policy" not in table and "| y |" not in table

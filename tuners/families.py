@@ -193,6 +193,8 @@ class LQRFamily(_Family):
         from rocket_env.linear.rocket_model import nominal_model
 
         self.model = nominal_model(rocket)  # converted once for every candidate's design
+        self._models: list | None = None  # the schedule's linear models: made once, the weights do not move them
+        self._designs: dict[tuple[Any, ...], Any] = {}  # the last candidates' designs (fly, check, margins)
 
     def _defaults(self) -> dict[str, float]:
         return dict(LQR_DEFAULTS)
@@ -201,12 +203,24 @@ class LQRFamily(_Family):
         return {n: LQR_BOUNDS[n] for n in self.names}
 
     def schedule(self, x: np.ndarray):
-        from tuners.lqr import design_lqr
+        """The LQR design of candidate ``x`` (kept for the candidate's flights, checks and margins)."""
+        from tuners.lqr import design_lqr, schedule_models, schedule_times
 
+        key = tuple(float(v) for v in np.ravel(x))
+        if key in self._designs:
+            return self._designs[key]
+        times = schedule_times(self.model, self.n_points)
+        if self._models is None:
+            self._models = schedule_models(self.model, times)
         v = self.values(x)
-        return design_lqr(self.model, n_points=self.n_points, actuator_weight=v["actuator_weight"],
-                          actuator_rate_weight=v["actuator_rate_weight"], integral_weight=v["integral_weight"],
-                          observer_recovery_rad2=v["observer_recovery_rad2"], prefilter_rad_s=v["prefilter_rad_s"])
+        sched = design_lqr(self.model, times_s=times, actuator_weight=v["actuator_weight"],
+                           actuator_rate_weight=v["actuator_rate_weight"], integral_weight=v["integral_weight"],
+                           observer_recovery_rad2=v["observer_recovery_rad2"], prefilter_rad_s=v["prefilter_rad_s"],
+                           models=self._models)
+        if len(self._designs) >= 16:
+            self._designs.pop(next(iter(self._designs)))
+        self._designs[key] = sched
+        return sched
 
     def controller(self, x: np.ndarray):
         return self.schedule(x).controller("tuned LQR")
@@ -244,9 +258,16 @@ class MPCFamily(LQRFamily):
         return {n: table[n] for n in self.names}
 
     def design(self, x: np.ndarray):
+        """The MPC of candidate ``x`` (kept, as the LQR schedules are)."""
         from tuners.mpc import design_mpc
 
-        return design_mpc(self.schedule(x), horizon=int(round(self.values(x)["horizon"])), rocket=self.rocket)
+        key = ("mpc", *(float(v) for v in np.ravel(x)))
+        if key not in self._designs:
+            if len(self._designs) >= 16:
+                self._designs.pop(next(iter(self._designs)))
+            self._designs[key] = design_mpc(self.schedule(x), horizon=int(round(self.values(x)["horizon"])),
+                                            rocket=self.rocket)
+        return self._designs[key]
 
     def controller(self, x: np.ndarray):
         return self.design(x).controller()

@@ -13,6 +13,7 @@ same model (:class:`rocket_env.flight_computer.controllers.StateFeedbackControll
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -107,6 +108,20 @@ def kalman_gain(ad: np.ndarray, c: np.ndarray, state_names: tuple[str, ...], bd:
     return p @ c.T @ np.linalg.inv(c @ p @ c.T + v)
 
 
+def schedule_times(rocket: Rocket | RocketModel, n_points: int = 8) -> np.ndarray:
+    """The default schedule: ``n_points`` times since ignition (s) over the burn."""
+    r = nominal_model(rocket).rocket
+    return burn_times(r, n_points) - r.motor.ignition_delay_s
+
+
+def schedule_models(rocket: Rocket | RocketModel, times_s: np.ndarray,
+                    servo_delay: bool = True) -> list[RocketLinearModel]:
+    """The linear models at schedule times ``times_s`` (s since ignition)."""
+    model = nominal_model(rocket)
+    ign = model.rocket.motor.ignition_delay_s
+    return [linear_model(model, float(t) + ign, servo_delay=servo_delay) for t in np.atleast_1d(times_s)]
+
+
 def _nonnegative(name: str, value: float) -> float:
     v = float(value)
     if not (np.isfinite(v) and v >= 0.0):
@@ -126,6 +141,7 @@ def design_lqr(
     actuator_rate_weight: float = 0.0,
     observer_recovery_rad2: float = 0.0,
     prefilter_rad_s: float = 0.0,
+    models: Sequence[RocketLinearModel] | None = None,
 ) -> Schedule:
     """A discrete LQR gain and observer at each schedule time (default: ``n_points`` over the burn).
 
@@ -143,6 +159,9 @@ def design_lqr(
       (rejects the constant torque of a motor misalignment).
     * ``observer_recovery_rad2``: loop transfer recovery of the observer (:func:`kalman_gain`).
     * ``prefilter_rad_s``: the reference prefilter the controller flies (0: none).
+
+    ``models``: the linear models at the schedule times, if already made (:func:`schedule_models`):
+    they depend on the rocket and the times only, so a search over the weights makes them once.
     """
     w = weights or CostWeights()
     integral_weight = _nonnegative("integral_weight", integral_weight)
@@ -158,16 +177,16 @@ def design_lqr(
         raise ValueError("the design's actuator weight is 0: the LQR needs a command weight > 0 (actuator_weight)")
     model = nominal_model(rocket)
     rocket = model.rocket
-    ign = rocket.motor.ignition_delay_s
-    # schedule times are since ignition (burn_times gives them since launch)
-    times = (burn_times(rocket, n_points) - ign if times_s is None
-             else np.atleast_1d(np.asarray(times_s, dtype=float)))
+    times = schedule_times(model, n_points) if times_s is None else np.atleast_1d(np.asarray(times_s, dtype=float))
     dt = rocket.simulation.controller_dt_s
     umax = rocket.actuator.max_angle_rad
-    ks, kis, ads, bds, ls, models, ps = [], [], [], [], [], [], []
+    if models is None:
+        models = schedule_models(model, times, servo_delay)
+    elif len(models) != times.shape[0]:
+        raise ValueError(f"{len(models)} linear models for {times.shape[0]} schedule times; allowed: one per time")
+    ks, kis, ads, bds, ls, ps = [], [], [], [], [], []
     qd = rd = None
-    for t in times:
-        lm = linear_model(model, float(t) + ign, servo_delay=servo_delay)
+    for lm in models:
         ad, bd, c, _ = lm.discrete()
         n = ad.shape[0]
         q, r = lqr_weights(w, n, dt, umax)
@@ -195,11 +214,10 @@ def design_lqr(
         ads.append(ad)
         bds.append(bd[:, 0])
         ls.append(kalman_gain(ad, c, lm.state_names, bd, observer_recovery_rad2))
-        models.append(lm)
     return Schedule(
         times_s=times, K=np.array(ks), k_i=np.array(kis), Ad=np.array(ads), Bd=np.array(bds), C=models[0].C,
         L=np.array(ls), max_angle_rad=umax, period_s=dt, ignition_delay_s=rocket.motor.ignition_delay_s,
-        state_names=models[0].state_names, models=models, Qd=qd, Rd=rd, P=np.array(ps),
+        state_names=models[0].state_names, models=list(models), Qd=qd, Rd=rd, P=np.array(ps),
         integral=integral_weight > 0.0, prefilter_rad_s=prefilter_rad_s,
         meta={"method": "discrete LQR on the shared cost's weights", "weights": w.as_dict(),
               "integral_weight": integral_weight, "actuator_rate_weight": actuator_rate_weight,
@@ -209,4 +227,4 @@ def design_lqr(
     )
 
 
-__all__ = ["Schedule", "design_lqr", "dlqr", "kalman_gain", "lqr_weights"]
+__all__ = ["Schedule", "design_lqr", "dlqr", "kalman_gain", "lqr_weights", "schedule_models", "schedule_times"]

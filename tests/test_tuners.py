@@ -13,7 +13,7 @@ from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 from experiments.cli import main
 from rocket_env.envs.scenarios import load_scenarios, scenario_path, scenario_set_from_dict, weighted_score
 from tuners.objective import Objective
-from tuners.search import bayes_search, grid_search
+from tuners.search import bayes_search, grid_search, pattern_search
 from tuners.tune import default_bounds
 
 TINY = str(scenario_path("tiny"))
@@ -59,7 +59,7 @@ def test_grid_and_bayes_find_the_lqr_gains_of_a_linear_pitch_plant():
     for x, c in ((gx, gc), (bx, bc)):
         assert c == pytest.approx(best_cost, rel=0.01)
         np.testing.assert_allclose(x, k_opt, rtol=0.1)
-    assert g.n == 400 and b.n == 60
+    assert g.n <= 400 and b.n == 60  # the grid's pattern stops once its span is below the tolerance
 
 
 class Counting:
@@ -76,11 +76,14 @@ class Counting:
         return linear_cost(x)
 
 
-@pytest.mark.parametrize("method", ["grid", pytest.param("bayes", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("method", ["grid", "grid-full", "pattern", pytest.param("bayes", marks=pytest.mark.slow)])
 def test_a_killed_search_resumes_without_reflying_and_ends_the_same(tmp_path, method):
     def run(evaluate, folder):
-        if method == "grid":
-            return grid_search(evaluate, BOUNDS, 60, ("kp", "kd"), folder=folder, progress=False)
+        if method.startswith("grid"):
+            poll = "full" if method == "grid-full" else "compass"
+            return grid_search(evaluate, BOUNDS, 60, ("kp", "kd"), folder=folder, progress=False, poll=poll)
+        if method == "pattern":  # a start far from the optimum: the kill lands while the pattern travels
+            return pattern_search(evaluate, BOUNDS, 60, ("kp", "kd"), (0.6, 4.0), 0.3, folder=folder, progress=False)
         return bayes_search(evaluate, BOUNDS, 40, ("kp", "kd"), seed=3, q=4, folder=folder, progress=False)
 
     whole = run(Counting(), tmp_path / "whole")
@@ -95,6 +98,44 @@ def test_a_killed_search_resumes_without_reflying_and_ends_the_same(tmp_path, me
     again = Counting()
     run(again, tmp_path / "cut")
     assert again.flown == 0  # a finished search re-flies nothing
+
+
+def log_bowl(centre: np.ndarray, weights: np.ndarray):
+    def cost(x: np.ndarray) -> dict[str, np.ndarray]:
+        return {"cost": np.sum(weights * (np.log(np.atleast_2d(x)) - centre) ** 2, axis=1)}
+
+    return cost
+
+
+@pytest.mark.parametrize("poll", ["compass", "full"])
+def test_the_pattern_travels_at_its_span_and_refines_where_it_stops(poll):
+    # an optimum 12 spans from the start on the longest axis: a span shrunk every round (x2) could
+    # travel 2 spans in all, so reaching it needs the span kept while the incumbent moves
+    centre, span = np.array([2.0, -1.0, 0.5]), 0.5
+    start = np.exp([-3.0, 3.0, -3.0])
+    bounds = [(math.exp(-4.0), math.exp(4.0))] * 3
+    h = pattern_search(log_bowl(centre, np.array([1.0, 3.0, 0.5])), bounds, 1000, ("a", "b", "c"), start, span,
+                       progress=False, poll=poll)
+    u = np.log(np.array(h.x))
+    assert np.max(np.abs(u[np.argmin(h.cost)] - centre)) < 2e-3
+    travelled = np.max(np.abs(u - np.log(start)), axis=0)
+    assert np.max(travelled) > 10 * span
+    # the first moves keep the span: the early evaluations lie on the start's lattice of spacing `span`
+    steps = (u[: 6 * len(centre)] - np.log(start)) / span
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
+    assert h.best()[1] < 1e-5 and h.n < 1000  # it stopped at its tolerance, not at the budget
+
+
+def test_the_grid_patterns_poll_is_clipped_to_the_bounds_and_finds_an_optimum_on_one():
+    # the optimum sits on the upper kd bound: the pattern's points never leave the box, and it ends there
+    lo, hi = np.log([b[0] for b in BOUNDS]), np.log([b[1] for b in BOUNDS])
+    centre = np.array([0.3 * lo[0] + 0.7 * hi[0], hi[1] + 1.0])
+    h = grid_search(log_bowl(centre, np.ones(2)), BOUNDS, 200, ("kp", "kd"), progress=False)
+    u = np.log(np.array(h.x))
+    assert np.all(u >= lo - 1e-12) and np.all(u <= hi + 1e-12)
+    np.testing.assert_allclose(np.log(h.best()[0]), [centre[0], hi[1]], atol=2e-3)
+    with pytest.raises(ValueError, match="poll = 'diagonal'"):
+        grid_search(linear_cost, BOUNDS, 20, ("kp", "kd"), progress=False, poll="diagonal")
 
 
 @pytest.mark.slow

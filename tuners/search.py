@@ -5,8 +5,11 @@ objective call. Every evaluated candidate is appended (and flushed) to the check
 the next generation starts; a search started again on the same folder re-flies nothing it finds
 there, so a killed tune resumes where it stopped and ends with the same answer.
 
-* Grid: a full-factorial log grid, then coarse-to-fine: a smaller grid around the best point, the
-  span shrinking each round, until the budget is spent.
+* Grid: a full-factorial log grid over a share of the budget (``FIRST_GRID_SHARE``), then a
+  coarse-to-fine pattern search from its best point: a poll around the incumbent a round (the 2d
+  compass points by default, or the whole 3^d neighbourhood), the span kept while the incumbent
+  moves and halved only when it stays, so the search travels to an optimum between or beyond the
+  first grid's cells (Kolda, Lewis and Torczon 2003, "Optimization by direct search").
 * Bayesian: a Gaussian process (BoTorch ``SingleTaskGP``, inputs scaled to the unit cube, outcome
   log(cost) standardised) with batch acquisition (q-log noisy expected improvement): q candidates a
   round, flown in one batched simulation; a scrambled Sobol design starts it, and the second half
@@ -26,8 +29,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 Evaluate = Callable[[np.ndarray], dict[str, np.ndarray]]
+
+# The grid search's first grid takes at most this share of its budget; the pattern search gets the
+# rest (see first_grid_points).
+FIRST_GRID_SHARE = 0.25
+# The first grid is flown in batches of this many candidates (a checkpoint each).
+GRID_BATCH = 128
+# The pattern search stops below this span (log units: a 0.1 % change of a gain).
+PATTERN_TOL = 1e-3
+# The pattern search's polls: "compass" flies centre +- span along each axis (2d points), "full" the
+# 3^d - 1 points of the neighbourhood (diagonals too). On the default rocket's tuning objective the
+# compass poll comes within 2 % of the refined optimum in about a third of the full poll's
+# evaluations (experiments/tune_benchmark.py), so it is the default.
+POLLS = ("compass", "full")
 
 
 @dataclass
@@ -184,36 +201,119 @@ def _check_bounds(bounds: Sequence[tuple[float, float]], names: Sequence[str]) -
     return np.log(lo), np.log(hi)
 
 
+def first_grid_points(budget: int, d: int, share: float = FIRST_GRID_SHARE) -> int:
+    """Points per axis of the grid search's full-factorial first grid: the most whose grid fits in
+    ``share`` of the budget, at least 2 (the corners) and at most the budget's own grid."""
+    if budget < 1 or d < 1:
+        raise ValueError(f"budget = {budget}, dimensions = {d}; allowed: >= 1 each")
+    fit = int(math.floor((budget * share) ** (1.0 / d) + 1e-9))
+    return max(2, min(fit, int(math.floor(budget ** (1.0 / d) + 1e-9))))
+
+
 def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budget: int, names: Sequence[str],
                 folder: str | Path | None = None, refine: bool = True, points: int | None = None,
-                progress: bool = True, meta: dict[str, Any] | None = None) -> SearchHistory:
-    """Full-factorial log grid (``points`` per axis; default from the budget), then, with
-    ``refine``, grids of 3 per axis around the best, the span shrinking x3 a round."""
+                progress: bool = True, meta: dict[str, Any] | None = None, tol: float = PATTERN_TOL,
+                poll: str = "compass") -> SearchHistory:
+    """Full-factorial log grid (``points`` per axis; default :func:`first_grid_points`), then, with
+    ``refine``, a coarse-to-fine pattern search from its best point (see :func:`pattern_search`),
+    starting at half the grid's spacing, until the budget is spent or the span is below ``tol``
+    (log units; the search may end before its budget)."""
     lo, hi = _check_bounds(bounds, names)
     d = len(names)
     if budget < 1:
         raise ValueError(f"budget = {budget}; allowed: >= 1 evaluations")
-    first = points or max(2, int(math.floor((budget * (0.6 if refine else 1.0)) ** (1.0 / d) + 1e-9)))
+    if not tol > 0.0:
+        raise ValueError(f"tol = {tol}; allowed: > 0 (log units)")
+    first = points or (first_grid_points(budget, d) if refine else max(2, int(math.floor(budget ** (1.0 / d) + 1e-9))))
+    if first < 2:
+        raise ValueError(f"points = {first}; allowed: >= 2 per axis (the grid spans the bounds)")
+    offsets = _poll_offsets(poll, d)
     runner = _Runner(evaluate, Checkpoint(folder, meta), budget, Progress(budget, "tune grid", progress), names)
     axes = [np.linspace(a, b, first) for a, b in zip(lo, hi, strict=True)]
-    grid = np.exp(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, d))
-    runner.run(grid)
-    span = (hi - lo) / max(first - 1, 1)
-    while refine and runner.left > 0:
-        bx, _ = runner.hist.best()
-        c = np.log(bx)
-        span = span / 1.5
-        axes = [np.clip(np.array([ci - s, ci, ci + s]), a, b) for ci, s, a, b in zip(c, span, lo, hi, strict=True)]
-        cand = np.exp(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, d))
-        seen = {Checkpoint.key(x) for x in runner.hist.x}
-        cand = np.array([x for x in cand if Checkpoint.key(x) not in seen])
-        if cand.shape[0] == 0:
-            if np.max(span) < 1e-6:
-                break
-            continue
-        runner.run(cand)
+    u_grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, d)
+    # flown in batches so that a kill during a large grid loses one batch, not the grid
+    cost = np.concatenate([runner.run(np.exp(u_grid[k : k + GRID_BATCH])) for k in range(0, len(u_grid), GRID_BATCH)])
+    if refine and runner.left > 0:
+        k = int(np.argmin(cost))
+        _pattern(runner, lo, hi, u_grid[k], 0.5 * (hi - lo) / (first - 1), tol, offsets)
     runner.progress.close()
     return runner.hist
+
+
+def pattern_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budget: int, names: Sequence[str],
+                   start: ArrayLike, span: ArrayLike, folder: str | Path | None = None,
+                   progress: bool = True, meta: dict[str, Any] | None = None, tol: float = PATTERN_TOL,
+                   label: str = "pattern", poll: str = "compass") -> SearchHistory:
+    """Coarse-to-fine pattern search in log space from ``start`` (gains) with an initial ``span``
+    (log units per axis, e.g. 0.5 for a factor e^0.5 = 1.65).
+
+    Each round flies a poll around the incumbent as one batch: with ``poll="compass"`` the 2d
+    points centre +- span along each axis, with ``"full"`` the 3^d - 1 points of its neighbourhood;
+    clipped to the bounds, points flown before are not flown again. The best poll point better than
+    the centre becomes the centre with the span kept, so the pattern travels as far as the landscape
+    leads it; when the centre stays best the span is halved. It stops when the budget is spent or the
+    largest span is below ``tol``."""
+    lo, hi = _check_bounds(bounds, names)
+    offsets = _poll_offsets(poll, len(names))
+    if budget < 1:
+        raise ValueError(f"budget = {budget}; allowed: >= 1 evaluations")
+    u0 = np.log(np.asarray(start, dtype=float))
+    s0 = np.broadcast_to(np.asarray(span, dtype=float), u0.shape).copy()
+    if u0.shape != lo.shape or not np.all((u0 >= lo) & (u0 <= hi)):
+        raise ValueError(f"start = {np.asarray(start).tolist()}; allowed: {len(names)} gains inside the bounds")
+    if not np.all(np.isfinite(s0) & (s0 > 0.0)):
+        raise ValueError(f"span = {s0.tolist()}; allowed: positive, finite (log units)")
+    if not tol > 0.0:
+        raise ValueError(f"tol = {tol}; allowed: > 0 (log units)")
+    runner = _Runner(evaluate, Checkpoint(folder, meta), budget, Progress(budget, f"tune {label}", progress), names)
+    runner.run(np.exp(u0))
+    if runner.left > 0:
+        _pattern(runner, lo, hi, u0, s0, tol, offsets)
+    runner.progress.close()
+    return runner.hist
+
+
+def _poll_offsets(poll: str, d: int) -> np.ndarray:
+    """The poll's directions in units of the span, (P, d), in a fixed order (ties go to the first)."""
+    if poll == "compass":
+        return np.vstack([np.eye(d), -np.eye(d)])
+    if poll == "full":
+        cube = np.stack(np.meshgrid(*([np.array([-1.0, 0.0, 1.0])] * d), indexing="ij"), axis=-1).reshape(-1, d)
+        return cube[np.any(cube != 0.0, axis=1)]
+    raise ValueError(f"poll = {poll!r}; allowed: {', '.join(POLLS)}")
+
+
+def _pattern(runner: _Runner, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray, span: np.ndarray,
+             tol: float, offsets: np.ndarray) -> None:
+    """The pattern rounds of :func:`pattern_search` on a runner whose history holds ``centre``.
+
+    Every decision reads the history only (never the checkpoint), so a resumed search replays the
+    same rounds and flies only what the killed one had not."""
+    known = {Checkpoint.key(x): c for x, c in zip(runner.hist.x, runner.hist.cost, strict=True)}
+    centre = centre.copy()
+    span = span.copy()
+    c_key = Checkpoint.key(np.exp(centre))
+    while runner.left > 0 and float(np.max(span)) >= tol:
+        u = np.clip(centre + offsets * span, lo, hi)
+        cand_u, cand_keys = [], []
+        for row in u:
+            key = Checkpoint.key(np.exp(row))
+            if key != c_key and key not in cand_keys:
+                cand_u.append(row)
+                cand_keys.append(key)
+        new = [k for k, key in enumerate(cand_keys) if key not in known]
+        if new:
+            costs = runner.run(np.exp(np.array([cand_u[k] for k in new])))
+            for k, c in zip(new, costs, strict=False):  # a budget cut short leaves the rest unknown
+                known[cand_keys[k]] = float(c)
+        best_k, best_c = -1, known[c_key]
+        for k, key in enumerate(cand_keys):
+            if key in known and known[key] < best_c:
+                best_k, best_c = k, known[key]
+        if best_k >= 0:
+            centre, c_key = cand_u[best_k], cand_keys[best_k]
+        else:
+            span = span / 2.0
 
 
 def bayes_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budget: int, names: Sequence[str],
@@ -297,4 +397,5 @@ TR_START = 0.4
 TR_MIN = 0.025
 
 
-__all__ = ["Checkpoint", "SearchHistory", "bayes_search", "grid_search"]
+__all__ = ["FIRST_GRID_SHARE", "GRID_BATCH", "PATTERN_TOL", "POLLS", "Checkpoint", "SearchHistory", "bayes_search",
+           "first_grid_points", "grid_search", "pattern_search"]

@@ -31,7 +31,6 @@ def test_the_cache_is_named_by_rocket_and_scenario_set(tmp_path):
     assert load_optimum("TVC demo (66 mm, Estes F15)", "tvc-default", tmp_path) is None
 
 
-@pytest.mark.slow
 def test_a_fingerprint_tells_a_changed_objective(tvc_rocket):
     scen = load_scenarios(scenario_path("tiny"))
     names = ("kp", "ki", "kd")
@@ -71,7 +70,6 @@ def test_the_benchmark_caches_its_optimum_and_compares_the_searches_with_it(tmp_
     assert again["grid"][0]["best_cost"] == grid["best_cost"]
 
 
-@pytest.mark.slow
 def test_the_cached_optimum_of_the_default_rocket_is_the_current_objectives(tvc_rocket):
     """The cache the README's tuner figures come from: its fingerprint is today's objective's and its
     gains still cost what it says (else rerun the benchmark)."""

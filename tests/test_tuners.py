@@ -317,3 +317,13 @@ def test_limit_cycle_check_flies_10_and_20_deg_steps_on_tuning_seeds_and_penalis
         {"name": "hold", "env": "RocketEnv/TVCHold-v0", "episodes": 1, "validation_episodes": 1}]})
     assert Objective(tvc_rocket, hold_only).step_check_rows() is None
     assert np.all(np.isnan(Objective(tvc_rocket, hold_only).final_p2p_deg(x)))
+
+
+def test_pid_family_keeps_the_rockets_structure_unless_the_torque_controller_is_chosen(tvc_rocket):
+    from tuners.families import PIDFamily
+
+    x = np.array([0.5, 0.2, 0.1])
+    assert PIDFamily(tvc_rocket).scalar_controller(x).torque_controller is tvc_rocket.controller.torque_controller
+    on = PIDFamily(tvc_rocket, torque_controller=True)
+    assert on.scalar_controller(x).torque_controller and on.controller(np.vstack([x, x])).torque_controller
+    assert on.values(x) == {**on.fixed, "kp": 0.5, "ki": 0.2, "kd": 0.1}

@@ -114,10 +114,12 @@ class PIDFamily(_Family):
     batched = True
 
     def __init__(self, rocket: Rocket, names: Sequence[str] = ("kp", "ki", "kd"),
-                 fixed: Mapping[str, float] | None = None):
+                 fixed: Mapping[str, float] | None = None, torque_controller: bool | None = None):
         cfg = rocket.controller
         super().__init__(rocket, names, fixed, {"kp": cfg.kp, "ki": cfg.ki, "kd": cfg.kd,
                                                 "k_damping": cfg.k_damping})
+        # the PID's structure is the rocket's, except the torque controller (S0-CTRL-7) when given
+        self.structure = {} if torque_controller is None else {"torque_controller": bool(torque_controller)}
 
     def default_bounds(self) -> dict[str, tuple[float, float]]:
         """Log bounds from the scale of the rocket's own LQR gains at mid-burn: the attitude gain
@@ -143,13 +145,13 @@ class PIDFamily(_Family):
         kw = {n: np.full(g.shape[0], self.fixed[n]) for n in PID_PARAMS}
         for j, n in enumerate(self.names):
             kw[n] = g[:, j]
-        return SeedPID.for_rocket(self.rocket, **kw)
+        return SeedPID.for_rocket(self.rocket, **kw, **self.structure)
 
     def scalar_controller(self, x: np.ndarray):
         """The PID of one candidate with scalar gains (for the linear loop)."""
         from rocket_env.flight_computer.controllers import SeedPID
 
-        return SeedPID.for_rocket(self.rocket, **self.values(x))
+        return SeedPID.for_rocket(self.rocket, **self.values(x), **self.structure)
 
     def linear_controller(self, x: np.ndarray):
         """The controller whose loop the margins are taken on: the scalar PID."""

@@ -210,6 +210,7 @@ def linear_model(
     cg_offset_m: float = 0.0,
     thrust_scale: float = 1.0,
     speed_scale: float = 1.0,
+    servo_move_rad: float | None = None,
 ) -> RocketLinearModel:
     """The rocket's linear model at time ``t_s`` (s since launch) of the nominal flight (module docstring).
 
@@ -217,6 +218,12 @@ def linear_model(
     (default: :func:`operating_point` at ``t_s``). The scale arguments move the plant inside a
     robustness polytope (mass, inertia, CG, thrust, speed) around the same operating point, for
     robust design and margin checks.
+
+    ``servo_move_rad`` sets the servo's speed: the compensated servo-horn move (rad; compensation x
+    |command - position|, what :func:`~rocket_env.physics.servo.servo_step` takes K and J at, S0-ACT-3/5)
+    the second-order K, J are evaluated at, clamped to the 10-90 deg fit. Larger moves (or a larger
+    compensation) give a slower servo; None (the default) is the small-signal servo, the bottom of
+    the fit, as a move of less than 10 deg / compensation sees it.
     """
     model = nominal_model(rocket)
     nom = model.rocket
@@ -233,7 +240,12 @@ def linear_model(
     rigid = _pitch_rhs(model, p, op, u_body)
     act = nom.actuator
     # small-signal servo: the bottom of the fit (moves below 10 deg / compensation), S0-ACT-3/5
-    k_s, j_s = servo_kj(0.0)  # clamped to the 10 deg end of the fit
+    if servo_move_rad is None:
+        k_s, j_s = servo_kj(0.0)  # clamped to the 10 deg end of the fit
+    elif math.isfinite(servo_move_rad) and servo_move_rad >= 0.0:
+        k_s, j_s = servo_kj(float(servo_move_rad))
+    else:
+        raise ValueError(f"servo_move_rad = {servo_move_rad!r}; allowed: None or a move >= 0 rad")
     delay = 0.5 * (act.servo_period_s + SERVO_LATCH_DESYNC_S) if servo_delay else 0.0
 
     def full(x: np.ndarray, u: np.ndarray) -> np.ndarray:

@@ -1,9 +1,8 @@
-"""Rocket linear models, the loops with the PID and state feedback, LQR and robust design."""
+"""Rocket linear models, the loops with the PID and state feedback, and the LQR (robust design: test_robust.py)."""
 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -19,7 +18,6 @@ from rocket_env.linear.rocket_model import linear_model, nominal_model, tilt_res
 from rocket_env.physics.constants import G0
 from rocket_env.sim import SensedState
 from tuners.lqr import design_lqr, dlqr, lqr_weights
-from tuners.robust import design_robust
 
 
 @pytest.fixture(scope="module")
@@ -179,20 +177,6 @@ def test_scheduled_lqr_loop_has_margins_across_the_burn(tvc_lqr, tvc_rocket, t_s
     lm = linear_model(tvc_rocket, t_s, servo_delay=True)
     m = loop_margins(state_feedback_loop(lm, tvc_lqr.controller(), t_s))
     assert m.stable and m.phase_margin_deg > 15.0 and m.gain_margin_db > 2.0
-
-
-def test_robust_gain_is_certified_on_a_small_polytope_and_checked_inside(tvc_rocket, hold_task):
-    poly = {"mass_scale": (0.95, 1.05), "speed_scale": (0.7, 1.3)}
-    res = design_robust(tvc_rocket, polytope=poly, n_check=6, decay_per_s=0.2)
-    assert res.feasible and res.n_vertices == 4
-    assert res.certified_rho == pytest.approx(math.exp(-0.2 * 0.01))
-    assert res.interior_check["max_vertex_spectral_radius"] <= res.certified_rho + 1e-4
-    assert res.interior_check["all_stable"] == 1.0 and res.interior_check["max_spectral_radius"] < 1.0
-    assert math.isfinite(res.cost_bound) and res.cost_bound > 0.0
-    flown = rollout(hold_task, res.controller(), range(8))
-    assert not flown.failed.any()
-    with pytest.raises(ValueError, match="polytope axes"):
-        design_robust(tvc_rocket, polytope={"colour": (0.0, 1.0)})
 
 
 def test_cli_linearize_writes_json_and_plots(tmp_path, capsys):

@@ -690,7 +690,7 @@ def design_robust(
 
     ``segments_s``: segment end times (s since launch, increasing; default :func:`segment_bounds` with
     ``n_segments``). ``decay_per_s``: the decay (1/s) every segment must certify; each segment's first
-    certificate aims at half its worst vertex's own decay, then ``bisect_steps`` solves bisect above what was
+    certificate aims at 0.3 x its worst vertex's own decay, then ``bisect_steps`` solves bisect above what was
     proved. ``initial_tilt_rad``: the tilt the cost bound starts from (state and estimate tilted alike, as the
     controller's first tick initialises them). ``n_check`` interior models (uniform in every axis and the
     time within each segment) check the certificates (:func:`interior_check`). A request some segment cannot

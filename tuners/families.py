@@ -287,7 +287,7 @@ def make_family(kind: str, rocket: Rocket, names: Sequence[str] | None = None,
     """The family ``kind`` (pid, lqr, mpc) of ``rocket``, searching ``names`` (default: the family's)."""
     if kind not in FAMILIES:
         raise ValueError(f"controller family = {kind!r}; allowed: {', '.join(FAMILIES)}")
-    cls = FAMILIES[kind]
+    cls: Any = FAMILIES[kind]
     if names is None:
         return cls(rocket, fixed=fixed)
     return cls(rocket, names=names, fixed=fixed)

@@ -697,7 +697,7 @@ def design_robust(
     certify gives ``feasible=False`` with the reason in ``status`` and each segment's certificate (no
     controller to fly).
     """
-    from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
+    from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):  # 6x6 to 12x12 matrices: BLAS threads only contend
         return _design(rocket, segments_s, n_segments, polytope, weights, decay_per_s, initial_tilt_rad, gust_m_s,

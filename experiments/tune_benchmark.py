@@ -1,8 +1,8 @@
 """Tuner benchmark: how close do the bench's PID searches get to the best PID there is?
 
 The reference is a refined optimum of the tuning objective (the same one ``tune`` minimises: the
-tuning split of the scenario set, the default margin constraints): a dense full-factorial log grid
-(``--points`` per axis), pattern-search polishes (both polls) from its best few points and
+tuning split of the scenario set, the default constraints): a dense full-factorial log grid
+(``--points`` per axis), pattern-search polishes (every poll) from its best few points and
 Nelder-Mead from the best of their ends, all in log space inside the tuner's bounds (see
 :func:`refined_optimum`). It is cached as JSON
 (``experiments/data/tune_optimum/ROCKET__SCENARIOS.json``, see :func:`optimum_path`) together with
@@ -12,19 +12,19 @@ it, as does ``--refresh``.
 
 Then, at the bench's budgets (grid 125, Bayes 48 over several seeds), each search's best tuning
 cost and the validation-episode cost of its gains (the same objective on the validation episodes:
-the shared cost plus the same margin penalty, so a gain set that breaks the margins does not count
-as close), both as a relative gap to the refined optimum's, and the evaluations until each
-search's incumbent came within 2 % of the optimum on either. The grid search is flown on past its
-bench budget (``--grid-max-budget``; its rounds do not depend on the budget, so its first 125
-evaluations are exactly the bench's run) to find the budget at which it gets there; it stops
-earlier where its pattern has converged.
+the shared cost plus the same constraint penalty, so a gain set that breaks the margins or the
+limit-cycle check does not count as close), both as a relative gap to the refined optimum's, and
+the evaluations until each search's incumbent came within 2 % of the optimum on either. The grid
+search is flown on past its bench budget (``--grid-max-budget``; its rounds do not depend on the
+budget, so its first 125 evaluations are exactly the bench's run) to find the budget at which it
+gets there; it stops earlier where its pattern has converged.
 
 The objective is rugged at the scale of 0.1 % of the gains (the tuning split's few episodes; see
 :func:`roughness`, reported with the optimum): differences on the tuning split below about twice
 that spread are noise, the validation split's larger sample is smoother.
 
     python -m experiments.tune_benchmark [--rocket R] [--scenarios S] [--points 10]
-        [--grid-budget 125] [--grid-max-budget 600] [--grid-poll compass [full]] [--budget 48]
+        [--grid-budget 125] [--grid-max-budget 600] [--grid-poll staged [compass full]] [--budget 48]
         [--seeds 0 1 2] [--refresh] [--json PATH] [--grid-cache DIR] [--quiet]
 """
 
@@ -144,7 +144,7 @@ def refined_optimum(rocket: Rocket, scenarios: ScenarioSet, points: int = 10, st
     """The best PID (kp, ki, kd) on the tuning objective ``tune`` uses by default (module docstring).
 
     The dense grid's best ``starts`` points that cost at most ``start_within`` times its best are
-    each polished by a pattern search with both polls (:data:`tuners.search.POLLS`), then the best
+    each polished by a pattern search with every poll (:data:`tuners.search.POLLS`), then the best
     ``nm_starts`` distinct ends by Nelder-Mead; the optimum is the lowest cost of all of it. (The
     objective is rugged at the 0.1 % scale of the gains, see :func:`roughness`, so local searches
     stop in different dips: several ends and two methods give a reference no single search owns.)
@@ -162,7 +162,7 @@ def refined_optimum(rocket: Rocket, scenarios: ScenarioSet, points: int = 10, st
     bounds = default_bounds(rocket, NAMES)
     objective = Objective(rocket, scenarios, names=NAMES, constraints=DEFAULT_CONSTRAINTS)
     fp = fingerprint(objective, bounds)
-    settings = {"version": 3, "points": points, "starts": starts, "start_within": start_within, "polls": list(POLLS),
+    settings = {"version": 5, "points": points, "starts": starts, "start_within": start_within, "polls": list(POLLS),
                 "polish_budget": polish_budget, "nm_starts": nm_starts, "nm_budget": nm_budget}
     path = None if cache is None else optimum_path(rocket.name, scenarios.name, cache)
     if path is not None and path.is_file() and not refresh:
@@ -217,8 +217,7 @@ def refined_optimum(rocket: Rocket, scenarios: ScenarioSet, points: int = 10, st
     final = objective.evaluate(final_x[None, :])
     gains = dict(zip(NAMES, final_x.tolist(), strict=True))
     val = score(objective, {**objective.fixed, **gains}, split="validation")
-    margins = objective.margins(final_x)
-    stable = [m for m in margins if m["stable"]]
+    margins = objective.burn_margins(final_x)
     gk = int(np.argmin(dense.cost))
     doc = {
         "rocket": rocket.name, "scenarios": scenarios.name, "gains": gains,
@@ -226,9 +225,11 @@ def refined_optimum(rocket: Rocket, scenarios: ScenarioSet, points: int = 10, st
         "constraint_penalty": float(final.penalty[0]),
         "validation_cost": val["cost"] + val["constraint_penalty"], "validation_shared_cost": val["cost"],
         "validation_pass_rate": val["pass_rate"],
-        "phase_margin_deg": min((m["phase_margin_deg"] for m in stable), default=math.nan),
-        "gain_margin_db": min((m["gain_margin_db"] for m in stable), default=math.nan),
-        "stable_across_burn": len(stable) == len(margins),
+        "phase_margin_deg": margins.min_phase_margin_deg, "phase_margin_t_s": margins.min_phase_margin_t_s,
+        "gain_margin_db": margins.min_gain_margin_db, "gain_margin_t_s": margins.min_gain_margin_t_s,
+        "gain_margin_lower_db": margins.worst_lower_gain_margin_db,
+        "gain_margin_lower_t_s": margins.worst_lower_gain_margin_t_s,
+        "stable_across_burn": bool(margins.all_stable), "margin_check_times": int(np.asarray(margins.t_s).size),
         "roughness": roughness(objective, final_x),
         "dense_grid": {"points_per_axis": points, "evaluations": dense.n, "wall_time_s": dense.wall_s[-1],
                        "cost": dense.cost[gk], "gains": dict(zip(NAMES, dense.x[gk], strict=True))},
@@ -274,7 +275,7 @@ def _incumbents(cost: list[float]) -> list[int]:
 
 class _Validation:
     """Validation-split costs of gain sets, memoised (the incumbents of several rows meet): the
-    objective (constraint penalty in: a gain set that breaks the margins is not within 2 % of a
+    objective (constraint penalty in: a gain set that breaks a constraint is not within 2 % of a
     feasible optimum however well it flies) and the shared cost alone (the bench's figure)."""
 
     def __init__(self, objective: Objective):
@@ -311,7 +312,7 @@ def _method_row(objective: Objective, hist: SearchHistory, budget: int, opt: dic
 
 def tuner_benchmark(rocket_name: str | None = None, scenarios: str | None = None, points: int = 10,
                     grid_budget: int = 125, grid_max_budget: int = 600, budget: int = 48,
-                    seeds: tuple[int, ...] = (0, 1, 2), polls: tuple[str, ...] = ("compass",),
+                    seeds: tuple[int, ...] = (0, 1, 2), polls: tuple[str, ...] = ("staged",),
                     refresh: bool = False, work: str | Path = "out/tune_benchmark",
                     cache: str | Path | None = OPTIMUM_DIR, progress: bool = True,
                     optimum_options: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -380,7 +381,7 @@ def format_tuner(res: dict[str, Any]) -> str:
         return str(n) if n is not None else "never"
 
     def row(r: dict[str, Any]) -> str:
-        broken = " [margins broken]" if r["validation_cost"] > r["validation_shared_cost"] else ""
+        broken = " [constraints broken]" if r["validation_cost"] > r["validation_shared_cost"] else ""
         return (f"tuning {r['best_cost']:.4f} ({_pct(r['tune_gap'])}), validation {r['validation_cost']:.4f}{broken} "
                 f"({_pct(r['validation_gap'])}); within 2 % after {to2(r['evaluations_to_2pct'])} (tuning), "
                 f"{to2(r['evaluations_to_2pct_validation'])} (validation)")
@@ -390,6 +391,11 @@ def format_tuner(res: dict[str, Any]) -> str:
         + (", ".join(f"{k} {v:g}" for k, v in res["constraints"].items()) or "none"),
         f"  refined optimum ({opt.get('cached') or 'not cached'}): tuning cost {opt['cost']:.4f}, validation "
         f"{opt['validation_cost']:.4f} at {gains(opt['gains'])}",
+        f"    constraint penalty {opt['constraint_penalty']:.4f} of it"
+        + (" (the best found breaks a constraint)" if opt["constraint_penalty"] > 0 else "")
+        + f"; PM {opt['phase_margin_deg']:.1f} deg at {opt['phase_margin_t_s']:.3g} s, GM "
+        f"{opt['gain_margin_db']:+.1f} dB at {opt['gain_margin_t_s']:.3g} s, lower GM "
+        f"{opt['gain_margin_lower_db']:+.1f} dB at {opt['gain_margin_lower_t_s']:.3g} s",
         f"    dense grid {dg['points_per_axis']}^3 best {dg['cost']:.4f} ({_pct(dg['cost'] / opt['cost'] - 1)}); "
         f"pattern polish {polish}; Nelder-Mead {nms}; {opt['evaluations']} evaluations",
         f"    roughness (neighbours at +-{rough['span_log']:g} in log gain): tuning sd "
@@ -411,6 +417,8 @@ def format_tuner(res: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from tuners.search import POLLS
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rocket", help="rocket file or built-in name (default: the default TVC rocket)")
     ap.add_argument("--scenarios", help="scenario set (default: the rocket's default set)")
@@ -420,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="fly the grid search on to this many evaluations to find where it comes within 2 %%")
     ap.add_argument("--budget", type=int, default=48, help="the bench's Bayesian budget")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--grid-poll", dest="grid_poll", nargs="+", default=["compass"], choices=["compass", "full"],
+    ap.add_argument("--grid-poll", dest="grid_poll", nargs="+", default=["staged"], choices=list(POLLS),
                     help="the grid search's pattern polls to compare (one row each)")
     ap.add_argument("--refresh", action="store_true", help="recompute the refined optimum even if its cache matches")
     ap.add_argument("--json", help="write the figures here")

@@ -76,11 +76,12 @@ class Counting:
         return linear_cost(x)
 
 
-@pytest.mark.parametrize("method", ["grid", "grid-full", "pattern", pytest.param("bayes", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("method", ["grid", "grid-compass", "grid-full", "pattern",
+                                    pytest.param("bayes", marks=pytest.mark.slow)])
 def test_a_killed_search_resumes_without_reflying_and_ends_the_same(tmp_path, method):
     def run(evaluate, folder):
         if method.startswith("grid"):
-            poll = "full" if method == "grid-full" else "compass"
+            poll = method.removeprefix("grid-") if "-" in method else "staged"
             return grid_search(evaluate, BOUNDS, 60, ("kp", "kd"), folder=folder, progress=False, poll=poll)
         if method == "pattern":  # a start far from the optimum: the kill lands while the pattern travels
             return pattern_search(evaluate, BOUNDS, 60, ("kp", "kd"), (0.6, 4.0), 0.3, folder=folder, progress=False)
@@ -107,7 +108,7 @@ def log_bowl(centre: np.ndarray, weights: np.ndarray):
     return cost
 
 
-@pytest.mark.parametrize("poll", ["compass", "full"])
+@pytest.mark.parametrize("poll", ["staged", "compass", "full"])
 def test_the_pattern_travels_at_its_span_and_refines_where_it_stops(poll):
     # an optimum 12 spans from the start on the longest axis: a span shrunk every round (x2) could
     # travel 2 spans in all, so reaching it needs the span kept while the incumbent moves

@@ -6,10 +6,11 @@ the next generation starts; a search started again on the same folder re-flies n
 there, so a killed tune resumes where it stopped and ends with the same answer.
 
 * Grid: a full-factorial log grid over a share of the budget (``FIRST_GRID_SHARE``), then a
-  coarse-to-fine pattern search from its best point: a poll around the incumbent a round (the 2d
-  compass points by default, or the whole 3^d neighbourhood), the span kept while the incumbent
-  moves and halved only when it stays, so the search travels to an optimum between or beyond the
-  first grid's cells (Kolda, Lewis and Torczon 2003, "Optimization by direct search").
+  coarse-to-fine pattern search from its best point: a poll of the incumbent's 3^d neighbourhood a
+  round (by default the 2d compass points first and the diagonals only when those find nothing),
+  the span kept while the incumbent moves and halved only when no neighbour is better, so the
+  search travels to an optimum between or beyond the first grid's cells (Kolda, Lewis and Torczon
+  2003, "Optimization by direct search").
 * Bayesian: a Gaussian process (BoTorch ``SingleTaskGP``, inputs scaled to the unit cube, outcome
   log(cost) standardised) with batch acquisition (q-log noisy expected improvement): q candidates a
   round, flown in one batched simulation; a scrambled Sobol design starts it, and the second half
@@ -40,11 +41,13 @@ FIRST_GRID_SHARE = 0.25
 GRID_BATCH = 128
 # The pattern search stops below this span (log units: a 0.1 % change of a gain).
 PATTERN_TOL = 1e-3
-# The pattern search's polls: "compass" flies centre +- span along each axis (2d points), "full" the
-# 3^d - 1 points of the neighbourhood (diagonals too). On the default rocket's tuning objective the
-# compass poll comes within 2 % of the refined optimum in about a third of the full poll's
-# evaluations (experiments/tune_benchmark.py), so it is the default.
-POLLS = ("compass", "full")
+# The pattern search's polls (experiments/tune_benchmark.py compares them on the default rocket):
+# "compass" flies centre +- span along each axis (2d points) and halves the span when none is
+# better: cheapest, but it stalls at kinks whose descent is diagonal (the margin penalty's, where
+# the worst time along the burn switches); "full" flies all 3^d - 1 points of the neighbourhood at
+# once; "staged" (the default) flies the compass points and, only when none is better, the rest of
+# the neighbourhood, so a move costs 2d flights and the span halves on the full poll's evidence.
+POLLS = ("staged", "compass", "full")
 
 
 @dataclass
@@ -213,7 +216,7 @@ def first_grid_points(budget: int, d: int, share: float = FIRST_GRID_SHARE) -> i
 def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budget: int, names: Sequence[str],
                 folder: str | Path | None = None, refine: bool = True, points: int | None = None,
                 progress: bool = True, meta: dict[str, Any] | None = None, tol: float = PATTERN_TOL,
-                poll: str = "compass") -> SearchHistory:
+                poll: str = "staged") -> SearchHistory:
     """Full-factorial log grid (``points`` per axis; default :func:`first_grid_points`), then, with
     ``refine``, a coarse-to-fine pattern search from its best point (see :func:`pattern_search`),
     starting at half the grid's spacing, until the budget is spent or the span is below ``tol``
@@ -227,7 +230,7 @@ def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budge
     first = points or (first_grid_points(budget, d) if refine else max(2, int(math.floor(budget ** (1.0 / d) + 1e-9))))
     if first < 2:
         raise ValueError(f"points = {first}; allowed: >= 2 per axis (the grid spans the bounds)")
-    offsets = _poll_offsets(poll, d)
+    stages = _poll_offsets(poll, d)
     runner = _Runner(evaluate, Checkpoint(folder, meta), budget, Progress(budget, "tune grid", progress), names)
     axes = [np.linspace(a, b, first) for a, b in zip(lo, hi, strict=True)]
     u_grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, d)
@@ -235,7 +238,7 @@ def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budge
     cost = np.concatenate([runner.run(np.exp(u_grid[k : k + GRID_BATCH])) for k in range(0, len(u_grid), GRID_BATCH)])
     if refine and runner.left > 0:
         k = int(np.argmin(cost))
-        _pattern(runner, lo, hi, u_grid[k], 0.5 * (hi - lo) / (first - 1), tol, offsets)
+        _pattern(runner, lo, hi, u_grid[k], 0.5 * (hi - lo) / (first - 1), tol, stages)
     runner.progress.close()
     return runner.hist
 
@@ -243,18 +246,20 @@ def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budge
 def pattern_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budget: int, names: Sequence[str],
                    start: ArrayLike, span: ArrayLike, folder: str | Path | None = None,
                    progress: bool = True, meta: dict[str, Any] | None = None, tol: float = PATTERN_TOL,
-                   label: str = "pattern", poll: str = "compass") -> SearchHistory:
+                   label: str = "pattern", poll: str = "staged") -> SearchHistory:
     """Coarse-to-fine pattern search in log space from ``start`` (gains) with an initial ``span``
     (log units per axis, e.g. 0.5 for a factor e^0.5 = 1.65).
 
-    Each round flies a poll around the incumbent as one batch: with ``poll="compass"`` the 2d
-    points centre +- span along each axis, with ``"full"`` the 3^d - 1 points of its neighbourhood;
-    clipped to the bounds, points flown before are not flown again. The best poll point better than
-    the centre becomes the centre with the span kept, so the pattern travels as far as the landscape
-    leads it; when the centre stays best the span is halved. It stops when the budget is spent or the
-    largest span is below ``tol``."""
+    Each round polls the incumbent's neighbourhood, each stage of the poll one batch: with
+    ``poll="compass"`` the 2d points centre +- span along each axis, with ``"full"`` the 3^d - 1
+    points of the neighbourhood, with ``"staged"`` the compass points and then, if none is better,
+    the rest of the neighbourhood (see :data:`POLLS`); clipped to the bounds, points flown before are
+    not flown again. The best point of a stage better than the centre becomes the centre with the
+    span kept, so the pattern travels as far as the landscape leads it; when the whole poll finds
+    nothing better the span is halved. It stops when the budget is spent or the largest span is
+    below ``tol``."""
     lo, hi = _check_bounds(bounds, names)
-    offsets = _poll_offsets(poll, len(names))
+    stages = _poll_offsets(poll, len(names))
     if budget < 1:
         raise ValueError(f"budget = {budget}; allowed: >= 1 evaluations")
     u0 = np.log(np.asarray(start, dtype=float))
@@ -268,23 +273,27 @@ def pattern_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], bu
     runner = _Runner(evaluate, Checkpoint(folder, meta), budget, Progress(budget, f"tune {label}", progress), names)
     runner.run(np.exp(u0))
     if runner.left > 0:
-        _pattern(runner, lo, hi, u0, s0, tol, offsets)
+        _pattern(runner, lo, hi, u0, s0, tol, stages)
     runner.progress.close()
     return runner.hist
 
 
-def _poll_offsets(poll: str, d: int) -> np.ndarray:
-    """The poll's directions in units of the span, (P, d), in a fixed order (ties go to the first)."""
+def _poll_offsets(poll: str, d: int) -> list[np.ndarray]:
+    """The poll's stages, each its directions in units of the span, (P, d), in a fixed order (ties go
+    to the first)."""
+    compass = np.vstack([np.eye(d), -np.eye(d)])
+    cube = np.stack(np.meshgrid(*([np.array([-1.0, 0.0, 1.0])] * d), indexing="ij"), axis=-1).reshape(-1, d)
     if poll == "compass":
-        return np.vstack([np.eye(d), -np.eye(d)])
+        return [compass]
     if poll == "full":
-        cube = np.stack(np.meshgrid(*([np.array([-1.0, 0.0, 1.0])] * d), indexing="ij"), axis=-1).reshape(-1, d)
-        return cube[np.any(cube != 0.0, axis=1)]
+        return [cube[np.any(cube != 0.0, axis=1)]]
+    if poll == "staged":
+        return [compass, cube[np.sum(np.abs(cube), axis=1) > 1]] if d > 1 else [compass]
     raise ValueError(f"poll = {poll!r}; allowed: {', '.join(POLLS)}")
 
 
 def _pattern(runner: _Runner, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray, span: np.ndarray,
-             tol: float, offsets: np.ndarray) -> None:
+             tol: float, stages: list[np.ndarray]) -> None:
     """The pattern rounds of :func:`pattern_search` on a runner whose history holds ``centre``.
 
     Every decision reads the history only (never the checkpoint), so a resumed search replays the
@@ -294,25 +303,29 @@ def _pattern(runner: _Runner, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray
     span = span.copy()
     c_key = Checkpoint.key(np.exp(centre))
     while runner.left > 0 and float(np.max(span)) >= tol:
-        u = np.clip(centre + offsets * span, lo, hi)
-        cand_u, cand_keys = [], []
-        for row in u:
-            key = Checkpoint.key(np.exp(row))
-            if key != c_key and key not in cand_keys:
-                cand_u.append(row)
-                cand_keys.append(key)
-        new = [k for k, key in enumerate(cand_keys) if key not in known]
-        if new:
-            costs = runner.run(np.exp(np.array([cand_u[k] for k in new])))
-            for k, c in zip(new, costs, strict=False):  # a budget cut short leaves the rest unknown
-                known[cand_keys[k]] = float(c)
-        best_k, best_c = -1, known[c_key]
-        for k, key in enumerate(cand_keys):
-            if key in known and known[key] < best_c:
-                best_k, best_c = k, known[key]
-        if best_k >= 0:
-            centre, c_key = cand_u[best_k], cand_keys[best_k]
-        else:
+        moved = False
+        for offsets in stages:
+            u = np.clip(centre + offsets * span, lo, hi)
+            cand_u, cand_keys = [], []
+            for row in u:
+                key = Checkpoint.key(np.exp(row))
+                if key != c_key and key not in cand_keys:
+                    cand_u.append(row)
+                    cand_keys.append(key)
+            new = [k for k, key in enumerate(cand_keys) if key not in known]
+            if new:
+                costs = runner.run(np.exp(np.array([cand_u[k] for k in new])))
+                for k, c in zip(new, costs, strict=False):  # a budget cut short leaves the rest unknown
+                    known[cand_keys[k]] = float(c)
+            best_k, best_c = -1, known[c_key]
+            for k, key in enumerate(cand_keys):
+                if key in known and known[key] < best_c:
+                    best_k, best_c = k, known[key]
+            if best_k >= 0:
+                centre, c_key = cand_u[best_k], cand_keys[best_k]
+                moved = True
+                break
+        if not moved:
             span = span / 2.0
 
 

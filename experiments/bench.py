@@ -82,7 +82,7 @@ def run_bench(
     grid_result: str | None = None,
     bayes_result: str | None = None,
     policy: str | None = None,
-    grid_budget: int = 125,
+    grid_budget: int = 200,
     bayes_budget: int = 48,
     out: str | Path = "out/bench",
     seed: int = 0,
@@ -264,8 +264,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bayes-result", dest="bayes_result", metavar="JSON", help="use this Bayesian PID tune result")
     p.add_argument("--lqr-result", dest="lqr_result", metavar="JSON", help="use this LQR tune result")
     p.add_argument("--mpc-result", dest="mpc_result", metavar="JSON", help="use this MPC tune result")
-    p.add_argument("--grid-budget", dest="grid_budget", type=int, default=125,
-                   help="grid PID evaluations (default 125)")
+    p.add_argument("--grid-budget", dest="grid_budget", type=int, default=200,
+                   help="grid PID evaluations (default 200: within 2 %% of the refined optimum)")
     p.add_argument("--bayes-budget", dest="bayes_budget", type=int, default=48,
                    help="Bayesian evaluations of each of PID, LQR and MPC (default 48)")
     p.add_argument("--policy", metavar="DIR", help="a trained RL policy (rocket-env train's run folder)")

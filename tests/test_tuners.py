@@ -267,14 +267,15 @@ def test_margin_penalty_bounds_phase_and_gain_margin_both_ways():
 
 
 def test_the_margin_constraint_checks_the_whole_burn_and_catches_the_thrust_peak(tvc_rocket):
-    from tuners.objective import DEFAULT_CONSTRAINTS, margin_penalty
+    from tuners.objective import margin_penalty
 
-    ob = Objective(tvc_rocket, load_scenarios(TINY), constraints=DEFAULT_CONSTRAINTS)
+    margins_only = {"min_phase_margin_deg": 30.0, "min_gain_margin_db": 6.0}
+    ob = Objective(tvc_rocket, load_scenarios(TINY), constraints=margins_only)
     bm = ob.burn_margins(np.array([0.8534, 0.7299, 0.1564]))  # the old bench's Bayesian gains
     assert bm.t_s.size > 100 and np.max(np.diff(bm.t_s)) <= 0.025 + 1e-9
     assert 0.35 <= bm.min_phase_margin_t_s <= 0.575 and bm.min_phase_margin_deg < 30.0
     assert ob.evaluate(np.array([[0.8534, 0.7299, 0.1564]])).penalty[0] == pytest.approx(
-        margin_penalty(bm, DEFAULT_CONSTRAINTS))
+        margin_penalty(bm, margins_only))
 
 
 def test_lqr_family_candidates_fly_the_design_they_name(tvc_rocket):

@@ -53,7 +53,7 @@ def _tuned_controller(rocket, scen, family: str, method: str, given: str | None,
     else:
         folder = out / f"tune_{family}_{method}"
         res = tune(rocket, scen, method=method, budget=budget, seed=seed, folder=folder, progress=progress,
-                   family=family)
+                   family=family, validate=False)  # the bench flies every row's validation episodes itself
         write_result(res, folder / "result.json")
         values = res["parameters"]
         info = {"tuning_evaluations": res["evaluations"], "tuning_wall_time_s": res["wall_time_s"],

@@ -65,6 +65,18 @@ def cmd_tune(args: argparse.Namespace) -> int:
           f"(at {ms['min_phase_margin_t_s']:.3f} s), gain +{ms['min_gain_margin_db']:.1f} dB (at "
           f"{ms['min_gain_margin_t_s']:.3f} s) / {ms['worst_lower_gain_margin_db']:.1f} dB (at "
           f"{ms['worst_lower_gain_margin_t_s']:.3f} s), stable throughout: {ms['all_stable']}")
+    pm_min, gm_min = constraints.get("min_phase_margin_deg"), constraints.get("min_gain_margin_db")
+    short = []
+    if not ms["all_stable"]:
+        short.append("the loop is unstable somewhere on the burn")
+    if pm_min is not None and ms["min_phase_margin_deg"] < pm_min:
+        short.append(f"phase margin {ms['min_phase_margin_deg']:.1f} < {pm_min:g} deg")
+    if gm_min is not None and min(ms["min_gain_margin_db"], -ms["worst_lower_gain_margin_db"]) < gm_min:
+        short.append(f"gain margin below {gm_min:g} dB up or down")
+    if short:
+        print("warning: the best gains found do not meet the margin constraints (" + "; ".join(short) + "): no "
+              f"{args.controller} of this structure found meets them; the result trades flight cost against "
+              "the shortfall (a scheduled LQR, --controller lqr, or the torque controller may meet them)")
     print(f"{res['evaluations']} evaluations, {res['wall_time_s']:.1f} s of search")
     for sc, sb in zip(res["validation"]["scenarios"], res["baseline"]["scenarios"], strict=True):
         print(f"  {sc['name']:<28s} cost {sc['cost']:8.3f} (reference {sb['cost']:8.3f})  failures "

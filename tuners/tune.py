@@ -82,6 +82,7 @@ def tune(
     progress: bool = True,
     refine: bool = True,
     family: str = "pid",
+    validate: bool = True,
 ) -> dict[str, Any]:
     """Tune, validate, compare and summarise (the keys of the JSON result; the rollouts of the
     tuned and the untuned reference on the validation set are under ``_rollouts`` for the plots).
@@ -90,7 +91,8 @@ def tune(
     reference is the seed's example gains), "lqr" or "mpc" (their design weights; the reference is
     the design on the shared cost's own weights). ``constraints`` default to
     :data:`DEFAULT_CONSTRAINTS` (phase margin >= 30 deg and gain margin >= 6 dB up and down along the
-    whole burn); pass ``{}`` or None to tune on the cost alone."""
+    whole burn); pass ``{}`` or None to tune on the cost alone. ``validate=False`` skips the
+    validation flights of the tuned and the reference controllers (the bench flies its own)."""
     if method not in METHODS:
         raise ValueError(f"method = {method!r}; allowed: {', '.join(METHODS)}")
     budget = DEFAULT_BUDGET[method] if budget is None else int(budget)
@@ -125,9 +127,7 @@ def tune(
     search_wall = time.perf_counter() - t0
     bx, bc = hist.best()
     tuned = objective.gain_dict(bx)
-    val = score(objective, tuned)
     reference = {**fam.fixed, **SEED_EXAMPLE} if fam.kind == "pid" else fam.baseline()
-    base = score(objective, reference)
     margins = objective.burn_margins(bx)
     result: dict[str, Any] = {
         "rocket": rocket.name,
@@ -141,13 +141,7 @@ def tune(
         "tuned": list(names),
         "bounds": {k: list(v) for k, v in b.items()},
         "cost": float(bc),
-        "validation_cost": val["cost"],
-        "validation_pass_rate": val["pass_rate"],
-        "validation": _strip(val),
         "baseline_gains": {k: float(v) for k, v in reference.items()},
-        "baseline_cost": base["cost"],
-        "baseline": _strip(base),
-        "improvement_over_baseline": 1.0 - val["cost"] / base["cost"] if base["cost"] > 0 else math.nan,
         "margins_across_burn": margin_rows(margins),
         "margins_summary": margin_summary(margins),
         "phase_margin_deg": margins.min_phase_margin_deg,
@@ -158,17 +152,25 @@ def tune(
         "wall_time_s": search_wall,
         "convergence": {"best_cost": hist.best_so_far().tolist(), "wall_s": hist.wall_s},
         "constraints": constraints or {},
-        "_rollouts": {"tuned": val["rollout"], "baseline": base["rollout"]},
         "_history": hist,
         "_objective": objective,
     }
+    if validate:
+        val = score(objective, tuned)
+        base = score(objective, reference)
+        result.update({
+            "validation_cost": val["cost"], "validation_pass_rate": val["pass_rate"], "validation": _strip(val),
+            "baseline_cost": base["cost"], "baseline": _strip(base),
+            "improvement_over_baseline": 1.0 - val["cost"] / base["cost"] if base["cost"] > 0 else math.nan,
+            "_rollouts": {"tuned": val["rollout"], "baseline": base["rollout"]},
+        })
     if fam.kind == "pid":
         assert isinstance(fam, PIDFamily)
         result["gains"] = fam.describe(bx)
         result["baseline_gains"] = {k: float(v) for k, v in SEED_EXAMPLE.items()}
-        pd_base = score(objective, {**fam.fixed, **PD_EXAMPLE})
-        result["pd_example_gains"] = dict(PD_EXAMPLE)
-        result["pd_example_cost"] = pd_base["cost"]
+        if validate:
+            result["pd_example_gains"] = dict(PD_EXAMPLE)
+            result["pd_example_cost"] = score(objective, {**fam.fixed, **PD_EXAMPLE})["cost"]
     return result
 
 

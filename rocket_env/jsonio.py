@@ -10,10 +10,14 @@ import json
 import math
 import os
 from collections.abc import Callable, Mapping
+from dataclasses import fields
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+
+if TYPE_CHECKING:  # typing-only name from the standard library's stubs
+    from _typeshed import DataclassInstance
 
 NonFinite = Literal["null", "string", "keep"]
 NON_FINITE = ("null", "string", "keep")
@@ -87,6 +91,14 @@ def to_json(obj: Any, *, nonfinite: NonFinite = "null", drop_private: bool = Fal
     return conv(obj)
 
 
+class JsonFields:
+    """Mixin for result dataclasses: ``as_dict()`` gives every field JSON-safe (:func:`to_json` with
+    +-inf written as the strings "inf"/"-inf", NaN as None, a complex as [re, im])."""
+
+    def as_dict(self: DataclassInstance) -> dict[str, Any]:
+        return to_json({f.name: getattr(self, f.name) for f in fields(self)}, nonfinite="string")
+
+
 def dumps(obj: Any, *, indent: int | None = 1, end: str = "", default: Callable[[Any], Any] | None = None) -> str:
     """``json.dumps(obj, indent=indent, default=default) + end``: the text :func:`write_json` writes."""
     return json.dumps(obj, indent=indent, default=default) + end
@@ -134,4 +146,4 @@ def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 1
     return p
 
 
-__all__ = ["NON_FINITE", "NonFinite", "dumps", "to_json", "write_json"]
+__all__ = ["JsonFields", "NON_FINITE", "NonFinite", "dumps", "to_json", "write_json"]

@@ -365,16 +365,21 @@ class StateFeedbackController:
         self.r, self.r_dot = r, r_dot
         return r, r_dot
 
-    def act(self, obs: TrueState | SensedState) -> np.ndarray:
-        theta = np.asarray(obs.theta_rad, dtype=float)
-        if self.x_hat.shape[0] != theta.shape[0]:
-            self.reset(theta.shape[0])
+    def _tracking_error(self, obs: TrueState | SensedState):
+        """One tick's observer update and reference: (K, k_i, theta, r, x_hat - x_ref), shared with
+        :class:`MPCController`, which flies the same observer and reference."""
         K, Ad, Bd, L, k_i = self._at(obs.t_s)
         theta = self._observe(obs, Ad, Bd, L)
         r, r_dot = self._reference(obs)
         x_err = self.x_hat.copy()
         x_err[:, 0] -= r
         x_err[:, 1] -= r_dot
+        return K, k_i, theta, r, x_err
+
+    def act(self, obs: TrueState | SensedState) -> np.ndarray:
+        if self.x_hat.shape[0] != np.shape(obs.theta_rad)[0]:
+            self.reset(np.shape(obs.theta_rad)[0])
+        K, k_i, theta, r, x_err = self._tracking_error(obs)
         u_raw = -(x_err @ K) - k_i * self.z
         u = np.clip(u_raw, -self.max_angle_rad, self.max_angle_rad)
         dz = (theta - r) * self.period_s
@@ -508,15 +513,10 @@ class MPCController:
 
     def act(self, obs: TrueState | SensedState) -> np.ndarray:
         lin = self.linear
-        theta = np.asarray(obs.theta_rad, dtype=float)
-        if lin.x_hat.shape[0] != theta.shape[0] or self.work.shape[0] != theta.shape[0]:
-            self.reset(theta.shape[0])
-        _, Ad, Bd, L, k_i = lin._at(obs.t_s)
-        theta = lin._observe(obs, Ad, Bd, L)
-        r, r_dot = lin._reference(obs)
-        x0 = lin.x_hat.copy()
-        x0[:, 0] -= r
-        x0[:, 1] -= r_dot
+        n = np.shape(obs.theta_rad)[0]
+        if lin.x_hat.shape[0] != n or self.work.shape[0] != n:
+            self.reset(n)
+        _, k_i, theta, r, x0 = lin._tracking_error(obs)
         if self.integral:
             x0 = np.concatenate([x0, lin.z[:, None]], axis=1)
         h, fm = self._qp_at(obs.t_s)

@@ -41,14 +41,14 @@ import math
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from rocket_env.config import Rocket
 from rocket_env.flight_computer.controllers import THRUST_FLOOR_N, SeedPID, StateFeedbackController
-from rocket_env.jsonio import to_json
+from rocket_env.jsonio import JsonFields
 from rocket_env.linear.loops import pid_loop, state_feedback_loop
 from rocket_env.linear.margins import Margins, loop_margins
 from rocket_env.linear.rocket_model import RocketLinearModel, linear_model, nominal_model
@@ -90,7 +90,7 @@ _MODAL_RTOL = 1e-7  # a time whose pole-residue form is off by more than this is
 
 
 @dataclass(frozen=True)
-class BurnCheckTimes:
+class BurnCheckTimes(JsonFields):
     """The times of the dense margin check (s since launch), all at controller ticks (the linear
     models are taken there, as the flight computer acts there), sorted: a regular grid every
     ``spacing_s`` from ``start_s`` to ``end_s`` plus the special times, each the tick nearest to its
@@ -104,9 +104,6 @@ class BurnCheckTimes:
     steepest_thrust_change_s: float
     tail_off_start_s: float
     through_tail_off: bool
-
-    def as_dict(self) -> dict[str, Any]:
-        return to_json({f.name: getattr(self, f.name) for f in fields(self)}, nonfinite="string")
 
 
 def _motor_features(rocket: Rocket, window: tuple[float, float] | None) -> tuple[float, float, float]:
@@ -386,7 +383,7 @@ def _build_plant(model: RocketModel, spacing_s: float, through_tail_off: bool, s
 
 
 @dataclass(frozen=True, eq=False)
-class BurnMargins:
+class BurnMargins(JsonFields):
     """Margins of one controller's loop at every check time (module docstring), with the minima.
 
     Per-time arrays (K,): ``t_s`` (s since launch), ``stable``, ``phase_margin_deg``,
@@ -418,9 +415,6 @@ class BurnMargins:
     worst_lower_gain_margin_t_s: float
     min_delay_margin_s: float
     min_delay_margin_t_s: float
-
-    def as_dict(self) -> dict[str, Any]:
-        return to_json({f.name: getattr(self, f.name) for f in fields(self)}, nonfinite="string")
 
     def at(self, t_s: float) -> dict[str, Any]:
         """The margins at the check time nearest ``t_s`` (s), as a dict of numbers."""

@@ -53,17 +53,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import control
 import numpy as np
 import scipy.optimize
 
-from rocket_env.jsonio import to_json
+from rocket_env.jsonio import JsonFields, to_json
 
 if TYPE_CHECKING:  # typing-only name from the standard library's stubs
-    from _typeshed import DataclassInstance
+    pass
 
 __all__ = [
     "Crossover",
@@ -317,16 +317,8 @@ def _dphase(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 
-class _JsonFields:
-    """``as_dict()`` for the result dataclasses: every field, JSON-safe (``rocket_env.jsonio.to_json``
-    with +-inf written as the strings "inf"/"-inf", NaN as None, a complex as [re, im])."""
-
-    def as_dict(self: DataclassInstance) -> dict[str, Any]:
-        return to_json({f.name: getattr(self, f.name) for f in fields(self)}, nonfinite="string")
-
-
 @dataclass(frozen=True)
-class Crossover(_JsonFields):
+class Crossover(JsonFields):
     """One gain crossover |L(jω)| = 1: ∠L in (-180°, 180°], the phase margin 180° - |∠L| and the delay
     that would put L on -1 there, ((∠L + 180°) mod 360°)/ω."""
 
@@ -338,7 +330,7 @@ class Crossover(_JsonFields):
 
 
 @dataclass(frozen=True)
-class GainCandidate(_JsonFields):
+class GainCandidate(JsonFields):
     """A point where the Nyquist curve meets the negative real axis, L = -1/k (k > 0): at that loop-gain
     multiplier a closed-loop pole sits on the boundary. omega = 0 and π/dt (real L) and inf (L → D < 0)
     are included."""
@@ -350,7 +342,7 @@ class GainCandidate(_JsonFields):
 
 
 @dataclass(frozen=True)
-class Margins(_JsonFields):
+class Margins(JsonFields):
     """Stability margins of one loop (see :func:`loop_margins`). Poles are in the loop's own plane (s, or
     z for a discrete loop); ω_n (rad/s) and ζ come from s, or s = ln(z)/dt. ``as_dict`` is JSON-safe:
     floats stay floats, +-inf become the strings "inf"/"-inf", NaN becomes None, a complex becomes

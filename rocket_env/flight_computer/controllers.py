@@ -281,16 +281,20 @@ class StateFeedbackController:
         self.r_dot = np.zeros(n)
         self.started = False
 
-    def _at(self, t_s: float):
+    def _schedule_point(self, t_s: float) -> tuple[int, float]:
+        """(j, f): the schedule interval and fraction at ``t_s`` (s since launch); held outside it."""
         t = t_s - self.ignition_delay_s
         ts = self.times_s
         if ts.shape[0] == 1 or t <= ts[0]:
-            j, f = 0, 0.0
-        elif t >= ts[-1]:
-            j, f = ts.shape[0] - 2, 1.0
-        else:
-            j = int(np.searchsorted(ts, t) - 1)
-            f = (t - ts[j]) / (ts[j + 1] - ts[j])
+            return 0, 0.0
+        if t >= ts[-1]:
+            return ts.shape[0] - 2, 1.0
+        j = int(np.searchsorted(ts, t) - 1)
+        return j, float((t - ts[j]) / (ts[j + 1] - ts[j]))
+
+    def _at(self, t_s: float):
+        ts = self.times_s
+        j, f = self._schedule_point(t_s)
         if ts.shape[0] == 1:
             return self.K[0], self.Ad[0], self.Bd[0], self.L[0], self.k_i[0]
 
@@ -482,18 +486,9 @@ class MPCController:
 
     def _qp_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """The scaled H and F at ``t_s`` (interpolated as the law's other tables)."""
-        lin = self.linear
-        t = t_s - lin.ignition_delay_s
-        ts = lin.times_s
-        if ts.shape[0] == 1:
+        if self.linear.times_s.shape[0] == 1:
             return self._h[0], self._f[0]
-        if t <= ts[0]:
-            j, f = 0, 0.0
-        elif t >= ts[-1]:
-            j, f = ts.shape[0] - 2, 1.0
-        else:
-            j = int(np.searchsorted(ts, t) - 1)
-            f = (t - ts[j]) / (ts[j + 1] - ts[j])
+        j, f = self.linear._schedule_point(t_s)
         return (1.0 - f) * self._h[j] + f * self._h[j + 1], (1.0 - f) * self._f[j] + f * self._f[j + 1]
 
     def solve(self, t_s: float, x0: np.ndarray, u_prev_rad: float,

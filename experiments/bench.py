@@ -1,11 +1,14 @@
-"""``rocket-env bench``: every controller on the same scenarios, seeds and cost.
+"""``rocket-env bench``: every controller tuned alike and flown on the same scenarios, seeds and cost.
 
-Flies, on the validation episodes of one scenario set: the seed's example PID gains, the
-grid-tuned PID, the Bayesian-tuned PID (both tuned here on the tuning episodes, or read from tune
-results), the scheduled LQR, the robust LMI gain and, when one is given, a trained RL policy.
-Prints a markdown table (mean cost with a 95 % confidence interval, failure rate, attitude RMSE,
-max deflection, time in saturation, overshoot, settling time), writes it with a JSON of the same
-figures, and plots the responses per scenario and the cost distributions.
+Tunes on the tuning episodes of one scenario set, with the same constraints for all (margins along
+the burn, no limit cycle): the PID by grid and by Bayesian search, the scheduled LQR's and the
+MPC's design weights by the same Bayesian search and budget (or reads tune results); designs the
+certified robust gain; and flies these and the seed's example gains (and a trained RL policy when
+one is given) on the validation episodes of the set and of a held-out stress set. Prints and
+writes the tables (:mod:`experiments.bench_metrics`: mean, CVaR and worst cost, success,
+violations, tracking, effort, burn and after-burnout cost, tuning effort; the margins along the
+burn per linear controller), a JSON of every figure, the plots, and with ``--robustness`` the
+robustness curves (:mod:`experiments.robustness`).
 """
 
 from __future__ import annotations
@@ -36,19 +39,50 @@ TUNED = (  # (family, method, row name, phase key): every tuned row, the same Ba
 )
 
 
-def _tuned_controller(rocket, scen, family: str, method: str, given: str | None, budget: int, seed: int, out: Path,
-                      progress: bool) -> tuple[Any, dict[str, Any], Any]:
-    """(controller, row info, family) of one tuned row: tuned here on the tuning split, or read from a tune result."""
+def read_tune_result(path: str, rocket, family: str, method: str) -> dict[str, Any]:
+    """A tune result given to the bench for one row, checked before anything is flown: it must be a
+    readable JSON tune result of this family and method, for this rocket, with every parameter of
+    the family, tuned with this rocket file's PID structure. One-line errors name the file."""
+    from tuners.families import make_family
+
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read a tune result ({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: not a tune result (a JSON object from rocket-env tune)")
+    fam = make_family(family, rocket)
+    got = (doc.get("family", "pid"), doc.get("method"))
+    if got[0] != family or (got[1] is not None and got[1] != method):
+        raise ValueError(f"{path}: a {got[0]} {got[1]} tune result; allowed here: a {family} {method} one")
+    if doc.get("rocket") not in (None, rocket.name):
+        raise ValueError(f"{path}: tuned for rocket {doc.get('rocket')!r}; allowed here: {rocket.name!r}")
+    raw = doc.get("parameters") or doc.get("gains") or {}
+    missing = [k for k in fam.params if k not in raw]
+    if missing:
+        raise ValueError(f"{path}: parameters {missing} missing; a {family} result needs {list(fam.params)}")
+    if family == "pid" and "gains" in doc:
+        for key in ("torque_controller", "anti_windup", "derivative_on"):
+            mine = getattr(rocket.controller, key)
+            if key in doc["gains"] and doc["gains"][key] != mine:
+                raise ValueError(f"{path}: tuned with {key} = {doc['gains'][key]!r}; this rocket file flies "
+                                 f"{mine!r} (tune it with the same [controller] section)")
+    return doc
+
+
+def _tuned_controller(rocket, scen, family: str, method: str, given: dict[str, Any] | None, budget: int, seed: int,
+                      out: Path, progress: bool) -> tuple[Any, dict[str, Any], Any]:
+    """(controller, row info, family) of one tuned row: tuned here on the tuning split, or from a tune
+    result already read by :func:`read_tune_result` (``given``: its path under "_path")."""
     from tuners.families import make_family
     from tuners.tune import tune, write_result
 
     fam = make_family(family, rocket)
     if given:
-        doc = json.loads(Path(given).read_text())
-        if doc.get("family", "pid") != family:
-            raise ValueError(f"{given}: a {doc.get('family', 'pid')} tune result; allowed here: a {family} one")
+        doc = given
         values = {k: float(v) for k, v in (doc.get("parameters") or doc["gains"]).items() if k in fam.params}
-        info = {"source": str(given), "tuning_evaluations": doc.get("evaluations"),
+        info = {"source": doc["_path"], "tuning_evaluations": doc.get("evaluations"),
                 "tuning_wall_time_s": doc.get("wall_time_s")}
     else:
         folder = out / f"tune_{family}_{method}"
@@ -67,7 +101,7 @@ def _tuned_controller(rocket, scen, family: str, method: str, given: str | None,
 
 
 def _margin_fields(bm) -> dict[str, Any]:
-    """The row's margin figures from a whole-burn sweep (:mod:`rocket_env.linear.burn_margins`)."""
+    """The row's margin figures from the sweep along the burn (:mod:`rocket_env.linear.burn_margins`)."""
     from tuners.tune import margin_summary
 
     ms = margin_summary(bm)
@@ -125,8 +159,10 @@ def run_bench(
     controllers.append(("seed example PID", seed_pid, {"gains": base, "tuning_evaluations": 0}))
     linear["seed example PID"] = seed_pid
     timings: dict[str, float] = {}
-    given = {("pid", "grid"): grid_result, ("pid", "bayes"): bayes_result, ("lqr", "bayes"): lqr_result,
+    paths = {("pid", "grid"): grid_result, ("pid", "bayes"): bayes_result, ("lqr", "bayes"): lqr_result,
              ("mpc", "bayes"): mpc_result}
+    given = {key: ({**read_tune_result(path, rocket, *key), "_path": str(path)} if path else None)
+             for key, path in paths.items()}  # every given file checked before anything is tuned
     for family, method, label, key in TUNED:
         t0 = time.perf_counter()
         budget = grid_budget if method == "grid" else bayes_budget
@@ -234,7 +270,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         elif r.get("available", True) and "parameters" in r:
             print(f"  {r['name']:<20s} " + "  ".join(f"{k} {v:.4g}" for k, v in r["parameters"].items()))
     sections = [doc["table_markdown"], "per scenario (mean cost):\n\n" + scenario_table(rows),
-                "stability margins along the whole burn (linear loops broken at the plant input):\n\n"
+                "stability margins from lift-off to the start of tail-off (linear loops broken at the plant input; "
+                "MPC: its unconstrained linear equivalent):\n\n"
                 + margin_table(rows)]
     if "stress" in doc:
         st = doc["stress"]

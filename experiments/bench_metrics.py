@@ -12,7 +12,7 @@ of the per-scenario means): episode i of scenario k carries the probability
 p_i = (w_k / sum_j w_j) / n_k, so ``mean_cost`` = sum_i p_i c_i, and ``burn_cost`` + ``post_burnout_cost``
 = ``mean_cost``. ``cvar10_cost`` is the CVaR of that distribution (:func:`weighted_cvar`). Rates
 (``failure_rate``, ``success_rate``, violation rates) and the other figures are plain means over the
-episodes where they apply, as ``rocket-env bench`` has always reported them. Degrees in the tables only.
+episodes where they apply, as episode means. Degrees in the tables only.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ CVAR_ALPHA = 0.1  # CVaR(10 %): the mean of the worst 10 % of the episode-cost d
 EXPERIMENT_SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"  # sets of the experiments (held out)
 STRESS_SCENARIOS = "tvc_stress"  # the held-out stress set: never tuned on (0 tuning episodes)
 
-# figures averaged over the episodes where they are finite (the bench's long-standing columns first)
+# figures averaged over the episodes where they are finite
 MEAN_FIGURES = (
     "attitude_rmse_rad", "max_deflection_rad", "time_in_saturation_s", "overshoot_pct", "rise_time_s",
     "max_abs_attitude_error_rad", "time_attitude_error_over_limit_s", "max_actuator_rate_rad_s",
@@ -230,7 +230,7 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
 
 
 def margin_table(rows: list[dict[str, Any]]) -> str:
-    """The linear controllers' stability margins along the whole burn (rows with
+    """The linear controllers' stability margins along the burn (rows with
     ``min_phase_margin_deg``, from :func:`rocket_env.linear.burn_margins` sweeps): each minimum with
     the time it occurs (s since launch)."""
     lines = ["| controller | min phase margin (deg) | min gain margin up (dB) | gain margin down (dB) | "

@@ -196,9 +196,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-servo-delay", dest="no_servo_delay", action="store_true",
                    help="leave the servo latch's hold delay out of the model")
     p.add_argument("--across-burn", dest="across_burn", type=int, nargs="?", const=0, default=None, metavar="N",
-                   help="also check the margins along the whole burn (every <= 25 ms, the thrust peak, the steepest "
-                        "thrust change, the tail-off start) and print the minima with their times; N: list N of "
-                        "the check times as a table (default: the times of the minima)")
+                   help="also check the margins along the burn, lift-off to the start of tail-off (every <= 25 "
+                        "ms, the thrust peak, the steepest thrust change, the tail-off start) and print the "
+                        "minima with their times; N: list N of the check times as a table (default: the times "
+                        "of the minima)")
     p.add_argument("--burn-spacing", dest="burn_spacing", type=float, default=0.025, metavar="S",
                    help="largest gap between the burn check times, s (default 0.025)")
     p.add_argument("--through-tail-off", dest="through_tail_off", action="store_true",

@@ -41,7 +41,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     folder = Path(args.resume or args.out)
     if args.resume and not (folder / "evaluations.jsonl").is_file():
         raise ValueError(f"--resume {folder}: no evaluations.jsonl there to resume from")
-    what = ", ".join(names) if names else f"the {args.controller} design weights"
+    what = ", ".join(names) if names else ("kp, ki, kd" if args.controller == "pid"
+                                           else f"the {args.controller} design weights")
     print(f"tuning {what} of {rocket.name} by {args.method} search on {scenarios.name} "
           f"({scen_file}); checkpoint in {folder}")
     res = tune(rocket, scenarios, method=args.method, budget=args.budget, seed=args.seed, names=names,
@@ -74,9 +75,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if gm_min is not None and min(ms["min_gain_margin_db"], -ms["worst_lower_gain_margin_db"]) < gm_min:
         short.append(f"gain margin below {gm_min:g} dB up or down")
     if short:
-        print("warning: the best gains found do not meet the margin constraints (" + "; ".join(short) + "): no "
-              f"{args.controller} of this structure found meets them; the result trades flight cost against "
-              "the shortfall (a scheduled LQR, --controller lqr, or the torque controller may meet them)")
+        hint = (" Fixed PID gains may not reach them when the thrust, and so the authority, varies along the burn:"
+                " try the torque controller (controller.torque_controller = true) or a scheduled LQR"
+                " (--controller lqr)." if args.controller == "pid" else "")
+        print(f"warning: the best candidate of {res['evaluations']} evaluations misses the margin constraints ("
+              + "; ".join(short) + "): the result trades flight cost against the shortfall." + hint)
     print(f"{res['evaluations']} evaluations, {res['wall_time_s']:.1f} s of search")
     for sc, sb in zip(res["validation"]["scenarios"], res["baseline"]["scenarios"], strict=True):
         print(f"  {sc['name']:<28s} cost {sc['cost']:8.3f} (reference {sb['cost']:8.3f})  failures "

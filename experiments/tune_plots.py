@@ -58,7 +58,7 @@ def plot_convergence(result: dict[str, Any], path: Path) -> Path:
         ax.set_ylabel("best cost")
         ax.set_yscale("log")
         ax.grid(alpha=0.3, which="both")
-        ax.axhline(result["baseline_cost"], color="r", ls="--", lw=0.8, label="seed gains (validation)")
+        ax.axhline(result["baseline_cost"], color="r", ls="--", lw=0.8, label="untuned reference (validation)")
         ax.legend(fontsize=8)
     fig.suptitle(f"{result['method']} search on {result['scenarios']}", fontsize=10)
     fig.savefig(path, dpi=90)

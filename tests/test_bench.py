@@ -48,17 +48,25 @@ def test_bench_on_a_tiny_set_writes_table_json_and_plots(tmp_path, capsys):
     # tuned results can be given instead of tuning again
     res = out / "tune_pid_grid" / "result.json"
     lqr = out / "tune_lqr_bayes" / "result.json"
-    rc = main(["bench", "--scenarios", "tiny", "--grid-result", str(res), "--bayes-result", str(res),
-               "--lqr-result", str(lqr), "--mpc-result", str(out / "tune_mpc_bayes" / "result.json"),
-               "--out", str(tmp_path / "b2"), "--quiet"])
+    given = ["--grid-result", str(res), "--bayes-result", str(out / "tune_pid_bayes" / "result.json"),
+             "--lqr-result", str(lqr), "--mpc-result", str(out / "tune_mpc_bayes" / "result.json")]
+    rc = main(["bench", "--scenarios", "tiny", *given, "--out", str(tmp_path / "b2"), "--quiet"])
     assert rc == 0
     doc2 = json.loads((tmp_path / "b2" / "bench.json").read_text())
-    assert doc2["controllers"][1]["gains"] == doc2["controllers"][2]["gains"]
-    assert doc2["controllers"][3]["parameters"] == doc["controllers"][3]["parameters"]
-    assert doc2["controllers"][3]["mean_cost"] == doc["controllers"][3]["mean_cost"]
-    # a result of another family is refused with a one-line error
-    assert main(["bench", "--scenarios", "tiny", "--lqr-result", str(res), "--out", str(tmp_path / "b3"),
-                 "--quiet"]) == 2
+    for k in (1, 2, 3, 4):
+        assert doc2["controllers"][k]["parameters"] == doc["controllers"][k]["parameters"]
+        assert doc2["controllers"][k]["mean_cost"] == doc["controllers"][k]["mean_cost"]
+    capsys.readouterr()
+    # a result of another family or method, a missing or partial file: one-line errors before any tuning
+    bad = tmp_path / "partial.json"
+    bad.write_text(json.dumps({"family": "lqr", "method": "bayes", "parameters": {"actuator_weight": 3.0}}))
+    for args, why in (([*given[:2], "--bayes-result", str(res)], "a pid grid tune result"),
+                      (["--lqr-result", str(res)], "a pid grid tune result"),
+                      (["--lqr-result", str(tmp_path / "nope.json")], "cannot read a tune result"),
+                      (["--lqr-result", str(bad)], "missing")):
+        assert main(["bench", "--scenarios", "tiny", *args, "--out", str(tmp_path / "b3"), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert why in err and err.count("\n") == 1 and not (tmp_path / "b3" / "tune_pid_grid").exists()
 
 
 def test_margin_table_quotes_each_minimum_with_its_time():

@@ -266,12 +266,12 @@ def test_margin_penalty_bounds_phase_and_gain_margin_both_ways():
     assert worst == pytest.approx(CONSTRAINT_PENALTY * (31.0 / 30.0 + 2 * 7.0 / 6.0))
 
 
-def test_the_margin_constraint_checks_the_whole_burn_and_catches_the_thrust_peak(tvc_rocket):
+def test_the_margin_constraint_checks_the_burn_densely_and_catches_the_thrust_peak(tvc_rocket):
     from tuners.objective import margin_penalty
 
     margins_only = {"min_phase_margin_deg": 30.0, "min_gain_margin_db": 6.0}
     ob = Objective(tvc_rocket, load_scenarios(TINY), constraints=margins_only)
-    bm = ob.burn_margins(np.array([0.8534, 0.7299, 0.1564]))  # the old bench's Bayesian gains
+    bm = ob.burn_margins(np.array([0.8534, 0.7299, 0.1564]))  # gains tuned with margins at six burn times only
     assert bm.t_s.size > 100 and np.max(np.diff(bm.t_s)) <= 0.025 + 1e-9
     assert 0.35 <= bm.min_phase_margin_t_s <= 0.575 and bm.min_phase_margin_deg < 30.0
     assert ob.evaluate(np.array([[0.8534, 0.7299, 0.1564]])).penalty[0] == pytest.approx(
@@ -329,3 +329,22 @@ def test_pid_family_keeps_the_rockets_structure_unless_the_torque_controller_is_
     on = PIDFamily(tvc_rocket, torque_controller=True)
     assert on.scalar_controller(x).torque_controller and on.controller(np.vstack([x, x])).torque_controller
     assert on.values(x) == {**on.fixed, "kp": 0.5, "ki": 0.2, "kd": 0.1}
+
+
+def test_a_nan_margin_is_not_a_margin_met():
+    from tuners.objective import DEFAULT_CONSTRAINTS, margin_penalty
+
+    assert margin_penalty(_sweep([np.nan, 40.0], [9.0, 9.0], [-9.0, -9.0]), DEFAULT_CONSTRAINTS) > 0.0
+    assert margin_penalty(_sweep([40.0, 40.0], [9.0, np.nan], [-9.0, -9.0]), DEFAULT_CONSTRAINTS) > 0.0
+
+
+def test_lqr_designs_are_kept_per_full_parameter_set_not_per_searched_vector(tvc_rocket):
+    from tuners.families import LQRFamily
+
+    fam = LQRFamily(tvc_rocket, names=("actuator_weight",))
+    x = np.array([3.0])
+    a = fam.schedule(x)
+    assert fam.schedule(x) is a  # kept for the candidate's flights, checks and margins
+    fam.fixed["integral_weight"] = 500.0  # as tune.score() sets the unsearched parameters
+    b = fam.schedule(x)
+    assert b is not a and b.integral and not a.integral

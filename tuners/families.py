@@ -208,7 +208,7 @@ class LQRFamily(_Family):
         """The LQR design of candidate ``x`` (kept for the candidate's flights, checks and margins)."""
         from tuners.lqr import design_lqr, schedule_models, schedule_times
 
-        key = tuple(float(v) for v in np.ravel(x))
+        key = tuple(sorted(self.values(x).items()))  # fixed values too: score() may change them
         if key in self._designs:
             return self._designs[key]
         times = schedule_times(self.model, self.n_points)
@@ -263,7 +263,7 @@ class MPCFamily(LQRFamily):
         """The MPC of candidate ``x`` (kept, as the LQR schedules are)."""
         from tuners.mpc import design_mpc
 
-        key = ("mpc", *(float(v) for v in np.ravel(x)))
+        key = ("mpc", *sorted(self.values(x).items()))
         if key not in self._designs:
             if len(self._designs) >= 16:
                 self._designs.pop(next(iter(self._designs)))

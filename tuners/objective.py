@@ -37,8 +37,9 @@ CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad", "m
 FLIGHT_CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad")  # read from the flights
 CONSTRAINT_PENALTY = 10.0  # cost units per unit of (relative) violation
 # What a first flight needs from the linear model along the burn (servo and sample delays in):
-# the classical 30 deg / 6 dB, the gain margin both ways (the loop gain may rise by 6 dB and, the
-# open loop being unstable, fall by 6 dB). The tuners apply them unless told otherwise.
+# the classical 30 deg / 6 dB (from lift-off to the start of tail-off), the gain margin both ways
+# (the loop gain may rise by 6 dB and, the open loop being unstable, fall by 6 dB). The tuners
+# apply them unless told otherwise.
 # And no limit cycle after a step: the peak-to-peak attitude over the last second of a 10 and a 20
 # deg step (the set's own step scenario with its step resized; tuning seeds) at most 0.5 deg.
 DEFAULT_CONSTRAINTS = {"min_phase_margin_deg": 30.0, "min_gain_margin_db": 6.0, "max_final_p2p_deg": 0.5}
@@ -257,7 +258,8 @@ class Objective:
         return self._plant
 
     def burn_margins(self, x: np.ndarray) -> BurnMargins:
-        """The margins of candidate ``x`` (d,) along the whole burn (the loop broken at the plant input)."""
+        """The margins of candidate ``x`` (d,) along the burn, lift-off to the start of tail-off (the loop
+        broken at the plant input)."""
         return self.family.burn_margins(self.plant, np.asarray(x, dtype=float))
 
 
@@ -265,7 +267,7 @@ def margin_penalty(margins: BurnMargins, constraints: dict[str, Any]) -> float:
     """The constraint penalty of a margin sweep: per unit of relative shortfall of the minimum phase
     margin, the minimum upper gain margin and the lower gain margin (the loop gain must be able to
     fall by ``min_gain_margin_db`` too), ``CONSTRAINT_PENALTY`` each; a loop unstable anywhere on the
-    burn costs as a shortfall of the whole limit plus one."""
+    checked stretch of the burn, or a margin that is NaN, costs as a shortfall of the whole limit plus one."""
     out = 0.0
     checks = []
     if "min_phase_margin_deg" in constraints:
@@ -276,6 +278,8 @@ def margin_penalty(margins: BurnMargins, constraints: dict[str, Any]) -> float:
         checks.append((limit, -margins.worst_lower_gain_margin_db))  # -inf (no lower limit) passes
     for limit, value in checks:
         value = float(value) if margins.all_stable else -math.inf
+        if math.isnan(value):  # a margin that could not be found is not a margin met
+            value = -math.inf
         short = limit - value if math.isfinite(value) else (abs(limit) + 1.0 if value < 0 else 0.0)
         out += CONSTRAINT_PENALTY * max(0.0, short) / max(abs(limit), 1.0)
     return out

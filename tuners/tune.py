@@ -90,8 +90,8 @@ def tune(
     ``family``: what is tuned (:mod:`tuners.families`): "pid" (``names`` default kp, ki, kd; the
     reference is the seed's example gains), "lqr" or "mpc" (their design weights; the reference is
     the design on the shared cost's own weights). ``constraints`` default to
-    :data:`DEFAULT_CONSTRAINTS` (phase margin >= 30 deg and gain margin >= 6 dB up and down along the
-    whole burn); pass ``{}`` or None to tune on the cost alone. ``validate=False`` skips the
+    :data:`DEFAULT_CONSTRAINTS` (phase margin >= 30 deg and gain margin >= 6 dB up and down from lift-off
+    to the start of tail-off); pass ``{}`` or None to tune on the cost alone. ``validate=False`` skips the
     validation flights of the tuned and the reference controllers (the bench flies its own)."""
     if method not in METHODS:
         raise ValueError(f"method = {method!r}; allowed: {', '.join(METHODS)}")
@@ -106,6 +106,8 @@ def tune(
         if key not in names:
             raise ValueError(f"bounds for {key!r}, which is not tuned; tuned: {', '.join(names)}")
         b[key] = (float(value[0]), float(value[1]))
+    if "horizon" in b and not b["horizon"][0] >= 1.0:
+        raise ValueError(f"bounds for horizon = {b['horizon']}; allowed: low >= 1 (controller periods)")
     t0 = time.perf_counter()
 
     def evaluate(x: np.ndarray) -> dict[str, np.ndarray]:
@@ -115,7 +117,7 @@ def tune(
     meta = {"rocket": rocket.name, "scenarios": scenarios.name, "method": method, "seed": seed, "names": list(names),
             "bounds": {k: list(v) for k, v in b.items()}, "constraints": constraints or {}, "q": q,
             "refine": refine, "budget": budget}
-    if fam.kind != "pid":  # PID searches keep their checkpoint settings as before, so old folders resume
+    if fam.kind != "pid":  # a PID search's settings carry no family key (the default)
         meta["family"] = fam.kind
     bounds_list = [b[n] for n in names]
     if method == "grid":
@@ -124,7 +126,8 @@ def tune(
     else:
         hist = bayes_search(evaluate, bounds_list, budget, names, seed=seed, q=q, folder=folder, progress=progress,
                             meta=meta)
-    search_wall = time.perf_counter() - t0
+    # the search's own wall time: a resumed search keeps the time its checkpointed evaluations took
+    search_wall = max(hist.wall_s) if hist.wall_s else time.perf_counter() - t0
     bx, bc = hist.best()
     tuned = objective.gain_dict(bx)
     reference = {**fam.fixed, **SEED_EXAMPLE} if fam.kind == "pid" else fam.baseline()

@@ -37,9 +37,9 @@ python-control loop of :mod:`~rocket_env.linear.loops`, and ``BurnMargins.fallba
 
 from __future__ import annotations
 
+import functools
 import math
 import time
-from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -323,7 +323,6 @@ class BurnPlant:
         return int(self.modal.a.shape[1])
 
 
-_plants: OrderedDict[tuple[Any, ...], BurnPlant] = OrderedDict()
 PLANT_CACHE_SIZE = 8  # rocket designs (x settings) whose plants are kept
 
 
@@ -336,21 +335,14 @@ def burn_plant(rocket: Rocket | RocketModel, spacing_s: float = DEFAULT_SPACING_
     (1-2 s for the default rocket's 165 times on the 2-core machine: a nominal flight and a
     linearisation per time) and kept (least recently used out beyond ``PLANT_CACHE_SIZE``): the
     tuners and the bench evaluate many controllers on it, and its arrays are read-only."""
-    model = nominal_model(rocket)
-    key = (model.rocket, float(spacing_s), bool(through_tail_off), bool(servo_delay))
-    plant = _plants.get(key)
-    if plant is None:
-        plant = _build_plant(model, spacing_s, through_tail_off, servo_delay)
-        _plants[key] = plant
-        while len(_plants) > PLANT_CACHE_SIZE:
-            _plants.popitem(last=False)
-    else:
-        _plants.move_to_end(key)
-    return plant
+    nominal = nominal_model(rocket).rocket  # the key: a Rocket is a frozen, hashable value
+    return _cached_plant(nominal, float(spacing_s), bool(through_tail_off), bool(servo_delay))
 
 
-def _build_plant(model: RocketModel, spacing_s: float, through_tail_off: bool, servo_delay: bool) -> BurnPlant:
+@functools.lru_cache(maxsize=PLANT_CACHE_SIZE)
+def _cached_plant(nominal: Rocket, spacing_s: float, through_tail_off: bool, servo_delay: bool) -> BurnPlant:
     t_start = time.perf_counter()
+    model = nominal_model(nominal)
     times = burn_check_times(model, spacing_s, through_tail_off=through_tail_off)
     models = tuple(linear_model(model, float(t), servo_delay=servo_delay) for t in times.t_s)
     dt = float(model.rocket.simulation.controller_dt_s)

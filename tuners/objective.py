@@ -26,12 +26,11 @@ import numpy as np
 from rocket_env.config import Rocket
 from rocket_env.envs.rollout import Rollout, rollout
 from rocket_env.envs.scenarios import ScenarioSet, scenario_means
-from tuners.families import PID_PARAMS, ControllerFamily, make_family
+from tuners.families import ControllerFamily, make_family
 
 if TYPE_CHECKING:  # the linear layer is imported on first use only, to keep this import light
     from rocket_env.linear.burn_margins import BurnMargins, BurnPlant
 
-PARAMS = PID_PARAMS
 CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad", "min_phase_margin_deg",
                "min_gain_margin_db", "max_final_p2p_deg")
 FLIGHT_CONSTRAINTS = ("max_overshoot_pct", "max_saturation_s", "max_deflection_rad")  # read from the flights
@@ -285,4 +284,4 @@ def margin_penalty(margins: BurnMargins, constraints: dict[str, Any]) -> float:
     return out
 
 
-__all__ = ["CONSTRAINTS", "DEFAULT_CONSTRAINTS", "Evaluation", "Objective", "PARAMS", "margin_penalty"]
+__all__ = ["CONSTRAINTS", "DEFAULT_CONSTRAINTS", "Evaluation", "Objective", "margin_penalty"]

@@ -64,6 +64,11 @@ OBS_NAMES = (
     "accel_z_g",  # sensed specific force along body z (g)
 )
 OBS_DIM = len(OBS_NAMES)
+# The pitch plane's mirror symmetry: reflecting a flight about the vertical (attitude, rate, setpoint,
+# wind, misalignment, command -> their negatives) flips the sign of these features (-1) and keeps the
+# others (+1: time, thrust, axial acceleration). A controller that is odd in the -1 features flies the
+# mirrored flight with the mirrored commands, and commands nothing when they are all zero.
+OBS_MIRROR_SIGNS = (-1.0, -1.0, -1.0, -1.0, -1.0, -1.0, 1.0, 1.0, 1.0, -1.0)
 (O_ERR, O_GYRO, O_SP, O_SPRATE, O_INT, O_LAST, O_TIME, O_THRUST, O_AX, O_AZ) = range(OBS_DIM)
 ERROR_INTEGRAL_LIMIT = 1.0  # rad s
 
@@ -268,6 +273,47 @@ def step_parallel(rows: EnvRows | tuple, actions: np.ndarray, opts: EnvOptions |
     run_rows(lambda a, b: step_serial(rows_of(cut, a, b), actions[a:b], opts, consts, tables), cut[0].shape[0])
 
 
+@njit(cache=True, nogil=True)
+def step_residual_serial(rows: EnvRows, actions: np.ndarray, base: ControlLaw, scale: float, bad_command_s: np.ndarray,
+                         opts: EnvOptions, consts: EnvConstants, tables: AeroTables) -> None:
+    """Step every row by one flight-computer period under the compiled ``base`` law's command plus
+    ``scale`` x ``actions`` (N,) (residual control): the action of row i is cmd_i / delta_max +
+    scale a_i, clipped to [-1, 1]. The base law sees what it sees in :func:`fly_episodes_serial`
+    at the same tick, so zero actions fly exactly the base controller's episodes. A non-finite
+    base command is recorded in ``bad_command_s`` (time, s) and replaced by 0. Bundles as for
+    :func:`step_serial`."""
+    rows, base = EnvRows(*rows), ControlLaw(*base)
+    opts, consts, tables = EnvOptions(*opts), EnvConstants(*consts), AeroTables(*tables)
+    y = np.empty(6)
+    prev = np.empty(3)
+    h = np.empty(4)
+    for i in range(rows.states.shape[0]):
+        ep, obs = rows.ep[i], rows.obs[i]
+        if ep[EP_DONE] > 0.0:
+            continue
+        tick = int(ep[EP_TICK])
+        t = tick * opts.controller_dt_s
+        sp = obs[O_SP]
+        cmd = law_command(base, i, tick, t, sp - obs[O_ERR], obs[O_GYRO], sp, float(np.float32(obs[O_SPRATE])))
+        if not math.isfinite(cmd):
+            bad_command_s[i] = t
+            cmd = 0.0
+        _step_row(rows, i, cmd / rows.params[i, P_DMAX] + scale * actions[i], opts, consts, tables, y, prev, h)
+
+
+def step_residual_parallel(rows: EnvRows | tuple, actions: np.ndarray, base: ControlLaw | tuple, scale: float,
+                           bad_command_s: np.ndarray, opts: EnvOptions | tuple, consts: EnvConstants | tuple,
+                           tables: AeroTables | tuple) -> None:
+    """As :func:`step_residual_serial`, rows shared over all cores (:func:`rocket_env.threads.run_rows`)."""
+    cut, law = tuple(rows), tuple(base)
+
+    def run(a: int, b: int) -> None:
+        step_residual_serial(rows_of(cut, a, b), actions[a:b], rows_of(law, a, b, LAW_PER_ROW), scale,
+                             bad_command_s[a:b], opts, consts, tables)
+
+    run_rows(run, cut[0].shape[0])
+
+
 @njit(cache=True)
 def reset_rows_kernel(reset: np.ndarray, rows: EnvRows, opts: EnvOptions, consts: EnvConstants,
                       tables: AeroTables) -> None:
@@ -429,6 +475,10 @@ class RocketBatch:
         self.out = np.zeros((n, N_OUT))
         parallel = self.n >= PARALLEL_MIN_BATCH if parallel is None else parallel
         self._kernel = step_parallel if parallel else step_serial
+        self._residual_kernel = step_residual_parallel if parallel else step_residual_serial
+        self.base_law: ControlLaw | None = None  # residual control: see set_base_law
+        self.residual_scale = 0.0
+        self._bad_command_s = np.full(n, -1.0)
         self._sampler = EpisodeSampler(task)  # the batch's own task is drawn at every reset: worked out once
         self.consts = EnvConstants(
             p_nom=self.p_nom, noise_sd=self.sd, est_params=self.est_p, cost_weights=self.w,
@@ -483,8 +533,25 @@ class RocketBatch:
             ep[:, EP_SPK:EP_SPT + 1] = d.setpoints
             ep[:, EP_BIAS] = d.gyro_bias_rad_s
             self.ep[idx] = ep
+        if self.base_law is not None:
+            self.base_law.state[rows] = 0.0  # a fresh controller state for each new episode
         reset_rows_kernel(rows, self._rows, self._opts, self._consts, self._tables)
         self.obs[rows] = self.obs64[rows]
+
+    def set_base_law(self, law: ControlLaw | None, residual_scale: float = 0.0) -> None:
+        """Residual control: from now on :meth:`step` flies the compiled ``law`` (one state row per
+        env row, reset with each row) and adds ``residual_scale`` x the action, the action of row i
+        being cmd_i / delta_max + residual_scale a_i (:func:`step_residual_serial`). None: plain
+        actions again."""
+        if law is not None:
+            if law.state.shape[0] != self.n or law.row_params.shape[0] != self.n:
+                raise ValueError(f"base law has {law.state.shape[0]} state rows for {self.n} env rows; allowed: one "
+                                 "per row")
+            if not (math.isfinite(residual_scale) and residual_scale >= 0.0):
+                raise ValueError(f"residual_scale = {residual_scale!r}; allowed: a finite number >= 0 (a fraction of "
+                                 "full travel)")
+        self.base_law = law
+        self.residual_scale = float(residual_scale)
 
     def _sampler_for(self, task: Task) -> EpisodeSampler:
         return self._sampler if task is self.task else EpisodeSampler(task)
@@ -544,7 +611,18 @@ class RocketBatch:
 
     def step_rows(self, actions: np.ndarray) -> None:
         """:meth:`step` without refreshing the float32 ``obs`` (``obs64`` holds the result)."""
-        self._kernel(self._rows, actions, self._opts, self._consts, self._tables)
+        if self.base_law is None:
+            self._kernel(self._rows, actions, self._opts, self._consts, self._tables)
+            return
+        bad = self._bad_command_s
+        self._residual_kernel(self._rows, actions, tuple(self.base_law), self.residual_scale, bad, self._opts,
+                              self._consts, self._tables)
+        if np.any(bad >= 0.0):
+            rows = np.flatnonzero(bad >= 0.0)
+            t = float(bad[rows[0]])
+            bad[:] = -1.0
+            raise ValueError(f"the base controller gave non-finite commands for rows {rows[:10].tolist()} at "
+                             f"t={t:g} s; commands must be finite angles in rad")
 
     # -- views ------------------------------------------------------------------------------------
     @property
@@ -591,5 +669,5 @@ def info_dict(batch: RocketBatch, i: int) -> dict[str, float | bool]:
     return info
 
 
-__all__ = ["LOG_ROWS", "OBS_DIM", "OBS_NAMES", "OUT_NAMES", "EpisodeLog", "RocketBatch", "check_actions", "info_dict",
-           "setpoint_at"]
+__all__ = ["LOG_ROWS", "OBS_DIM", "OBS_MIRROR_SIGNS", "OBS_NAMES", "OUT_NAMES", "EpisodeLog", "RocketBatch",
+           "check_actions", "info_dict", "setpoint_at"]

@@ -40,7 +40,7 @@ from rocket_env.envs.core import (
 )
 from rocket_env.envs.cost import N_COST
 from rocket_env.envs.metrics import episode_metrics, metrics_row, step_response_metrics
-from rocket_env.envs.task import Task
+from rocket_env.envs.task import Task, check_compatible
 from rocket_env.physics.params import P_DMAX
 from rocket_env.sim import Controller, SensedState, compiled_law
 from rocket_env.sim.laws import raise_on_bad_commands
@@ -150,7 +150,7 @@ def rollout(
     if not isinstance(chunk_rows, (int, np.integer)) or chunk_rows < 1:
         raise ValueError(f"rollout: chunk_rows = {chunk_rows!r}; allowed: an integer >= 1")
     for tk in {id(tk): tk for tk in row_tasks}.values():  # each distinct task once
-        _check_compatible(task, tk)
+        check_compatible(task, tk)
     max_ticks = int(max(tk.episode_ticks for tk in row_tasks))
     dt = task.controller_dt_s
     law = compiled_law(controller, n, np.arange(max_ticks) * dt, fused)
@@ -241,19 +241,6 @@ def _rollout_per_tick(task: Task, controller: Controller, row_tasks: list[Task],
 def _snapshot(batch: RocketBatch) -> np.ndarray:
     out = batch.out
     return np.stack([out[:, OUT_TH], out[:, OUT_Q], out[:, OUT_SP], out[:, OUT_ACT], np.zeros(batch.n)])
-
-
-def _check_compatible(base: Task, other: Task) -> None:
-    same = (
-        other.rocket == base.rocket and other.episode_end == base.episode_end
-        and np.array_equal(other.noise_sd, base.noise_sd) and other.gyro_bias_sd_rad_s == base.gyro_bias_sd_rad_s
-        and other.sensor_latency_steps == base.sensor_latency_steps and other.cost_weights == base.cost_weights
-        and other.gust_period_s == base.gust_period_s and other.estimator == base.estimator
-        and np.array_equal(other.estimator_params, base.estimator_params)
-    )
-    if not same:
-        raise ValueError(f"rollout: task {other.name!r} differs from {base.name!r} in the rocket, clock, episode end, "
-                         "sensors or cost weights; fly it in a rollout of its own")
 
 
 __all__ = ["N_COST", "Rollout", "rollout", "step_response_metrics"]

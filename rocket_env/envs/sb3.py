@@ -1,6 +1,18 @@
 """A stable-baselines3 ``VecEnv`` over the batched core: PPO and SAC train on N rockets at once,
 without sub-processes or N Python env objects.
 
+Two training set-ups beyond one task (``rocket-env train --scenarios``, ``--residual``):
+
+- **A scenario mixture** (``scenarios``): every episode is drawn from a scenario set
+  (:class:`rocket_env.envs.scenarios.TrainingMixture`: scenario k with probability w_k / sum w,
+  a fresh seed that is never a validation seed), so a policy trains on what it is scored on.
+  The ended episode's ``info`` names its ``scenario`` (index into the set) and ``episode_seed``.
+- **Residual control** (``base_controller``, ``residual_scale``): a built-in controller (the seed
+  PID, or any controller with a compiled law) flies every row inside the compiled step and the
+  action adds ``residual_scale`` x a bounded correction (a fraction of full travel): the row's
+  command / delta_max is cmd_base / delta_max + residual_scale a, clipped to [-1, 1]. Zero actions
+  fly the base controller's own episodes.
+
 SB3 semantics: episodes reset within the step; the last observation of an ended episode is in
 ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]`` is True when it
 ended by the time limit. ``seed(s)`` seeds sub-env i with ``s + i`` at the next ``reset()``,
@@ -20,10 +32,12 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from rocket_env.envs.core import EP_COST, EP_FAILED, EP_TICK, OBS_DIM, OUT_NAMES, RocketBatch, check_actions
-from rocket_env.envs.task import make_task
+from rocket_env.envs.scenarios import ScenarioSet, TrainingMixture
+from rocket_env.envs.task import check_compatible, make_task
 
 if TYPE_CHECKING:  # the renderer is imported only when frames are asked for (keeps env start-up light)
     from rocket_env.envs.rendering import BatchRenderer
+    from rocket_env.sim import CompiledController
 
 
 class RocketSB3VecEnv(VecEnv):
@@ -36,11 +50,38 @@ class RocketSB3VecEnv(VecEnv):
     """
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, render_size: tuple[int, int] = (400, 400),
-                 parallel: bool | None = None, info_keys: Sequence[str] | str = (), **task_kwargs: Any):
+                 parallel: bool | None = None, info_keys: Sequence[str] | str = (),
+                 scenarios: ScenarioSet | None = None, base_controller: CompiledController | None = None,
+                 residual_scale: float = 0.0, **task_kwargs: Any):
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode = {render_mode!r}; allowed for the SB3 adapter: None, 'rgb_array'")
-        self.task = make_task(task_kwargs.pop("name", "custom"), **task_kwargs)
+        self.mixture: TrainingMixture | None = None
+        if scenarios is not None:
+            if task_kwargs:
+                raise ValueError(f"scenarios and task kwargs {sorted(task_kwargs)}: a scenario set names its own "
+                                 "tasks; give one or the other")
+            self.mixture = TrainingMixture(scenarios)
+            tasks = self.mixture.tasks
+            self.task = max(tasks, key=lambda tk: tk.episode_ticks)  # the observation bounds cover every task
+            for tk in tasks:
+                check_compatible(self.task, tk)
+        else:
+            self.task = make_task(task_kwargs.pop("name", "custom"), **task_kwargs)
         self.batch = RocketBatch(self.task, num_envs, parallel=parallel)
+        self.base_controller = base_controller
+        if base_controller is not None:
+            ticks = max(tk.episode_ticks for tk in (self.mixture.tasks if self.mixture else [self.task]))
+            law = base_controller.compiled_law(num_envs, np.arange(ticks + 1) * self.task.controller_dt_s)
+            if law is None:
+                raise ValueError(f"base_controller {type(base_controller).__name__}: no compiled law in this "
+                                 "configuration; allowed: a built-in controller the kernels fly (the seed PID, "
+                                 "state feedback, MPC)")
+            self.batch.set_base_law(law, residual_scale)
+        elif residual_scale:
+            raise ValueError(f"residual_scale = {residual_scale!r} without a base_controller; allowed: 0")
+        self._mix_rng: np.random.Generator | None = None
+        self.row_scenario = np.full(num_envs, -1, dtype=np.int64)  # each row's scenario (mixture), -1 none
+        self.row_seed = np.full(num_envs, -1, dtype=np.int64)  # each row's episode seed (mixture)
         keys = list(OUT_NAMES) if info_keys == "all" else list(info_keys)
         unknown = [k for k in keys if k not in OUT_NAMES]
         if unknown:
@@ -60,14 +101,19 @@ class RocketSB3VecEnv(VecEnv):
     # -- the VecEnv interface -------------------------------------------------------------------------
     def reset(self):
         n = self.num_envs
-        if self._rngs is None:
+        if self.mixture is not None:
+            given = [int(s) for s in self._seeds if s is not None]
+            if self._mix_rng is None or given:  # seed(s): one stream for the whole mixture
+                self._mix_rng = np.random.default_rng(given or None)
+            self._rngs = [self._mix_rng] * n  # placeholders: every reset draws fresh episode Generators
+        elif self._rngs is None:
             self._rngs = [seeding.np_random(s)[0] for s in self._seeds]
         else:
             for i, s in enumerate(self._seeds):
                 if s is not None:
                     self._rngs[i] = seeding.np_random(s)[0]
         rows = np.arange(n)
-        self.batch.reset_rows(rows, self._rngs)
+        self._reset_rows(rows)
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [{} for _ in range(n)]
@@ -107,8 +153,24 @@ class RocketSB3VecEnv(VecEnv):
                 info["episode_cost"] = costs[j]
                 info["episode_steps"] = int(ticks[j])
                 info["failure"] = failed[j]
-            b.reset_rows(rows, [self._rngs[i] for i in ended])
+                if self.mixture is not None:
+                    info["scenario"] = int(self.row_scenario[row])
+                    info["episode_seed"] = int(self.row_seed[row])
+            self._reset_rows(rows)
         return b.obs.copy(), rewards, dones, infos
+
+    def _reset_rows(self, rows: np.ndarray) -> None:
+        """New episodes in ``rows``: each row's own Generator, or drawn from the scenario mixture (a
+        scenario and a fresh seed per episode, reset exactly as a scalar env of that task and seed)."""
+        if self.mixture is None:
+            assert self._rngs is not None
+            self.batch.reset_rows(rows, [self._rngs[i] for i in rows.tolist()])
+            return
+        assert self._mix_rng is not None
+        which, seeds = self.mixture.draw(self._mix_rng, rows.shape[0])
+        self.row_scenario[rows], self.row_seed[rows] = which, seeds
+        self.batch.reset_rows(rows, [seeding.np_random(int(s))[0] for s in seeds.tolist()],
+                              [self.mixture.task(k) for k in which.tolist()])
 
     def close(self) -> None:
         if self._renderer is not None:

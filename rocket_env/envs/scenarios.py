@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -116,6 +116,49 @@ class ScenarioSet:
         """Name, env, episode counts and weight of every scenario (for reports)."""
         return [{"name": sc.name, "env": sc.env_id, "episodes": len(sc.tune_seeds),
                  "validation_episodes": len(sc.validation_seeds), "weight": sc.weight} for sc in self.scenarios]
+
+
+class TrainingMixture:
+    """Training episodes drawn from a scenario set, for learning controllers (``rocket-env train --scenarios``).
+
+    Only scenarios with tuning episodes take part (a scenario with ``episodes = 0`` is held out),
+    scenario k with probability w_k / sum w (the set's weights, as the score weighs them). Each
+    episode gets a fresh seed from the caller's Generator, never one of the set's validation seeds
+    (nor any seed in ``exclude``): the episodes are the scenario's own distribution (its task's
+    randomisation), as many as training needs, and never the episodes a controller is scored on.
+
+    Parameters
+    ----------
+    scenarios : the set
+    exclude : further seeds never drawn (e.g. a held-out set's validation seeds)
+    """
+
+    SEED_HIGH = 2**31 - 1  # seeds are drawn from [0, SEED_HIGH)
+
+    def __init__(self, scenarios: ScenarioSet, exclude: Sequence[int] = ()):
+        keep = [k for k, sc in enumerate(scenarios.scenarios) if sc.tune_seeds]
+        if not keep:
+            raise ValueError(f"{scenarios.source}: no scenario has tuning episodes (episodes > 0), so there is nothing "
+                             "to train on (a held-out set: train on its own tuning set instead)")
+        self.scenarios = scenarios
+        self.index = np.array(keep, dtype=np.int64)  # scenario index of each entry
+        self.tasks = [scenarios.scenarios[k].task for k in keep]
+        w = np.array([scenarios.scenarios[k].weight for k in keep])
+        self.probabilities = w / w.sum()
+        self._excluded = {int(s) for s in scenarios.seeds("validation")} | {int(s) for s in exclude}
+
+    def draw(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(scenario index into the set, episode seed) of ``n`` new episodes, each (N,) int64."""
+        which = rng.choice(self.index.shape[0], size=n, p=self.probabilities)
+        seeds = rng.integers(0, self.SEED_HIGH, size=n)
+        for j in range(n):
+            while int(seeds[j]) in self._excluded:
+                seeds[j] = rng.integers(0, self.SEED_HIGH)
+        return self.index[which], seeds
+
+    def task(self, scenario: int) -> Task:
+        """The task of scenario ``scenario`` (an index into the set)."""
+        return self.scenarios.scenarios[int(scenario)].task
 
 
 def scenario_means(values: np.ndarray, index: np.ndarray, n_scenarios: int) -> np.ndarray:
@@ -295,10 +338,15 @@ def scenario_set_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
 
 
 def load_scenarios(path: str | Path, rocket: str | Path | Rocket | None = None) -> ScenarioSet:
-    """Read a scenario file (module docstring); ``rocket`` as in :func:`scenario_set_from_dict`."""
+    """Read a scenario file, or a built-in set by name (``tvc_default``: :func:`scenario_path`);
+    ``rocket`` as in :func:`scenario_set_from_dict`."""
     p = Path(path)
     if not p.is_file():
-        raise ValueError(f"{path}: scenario file not found")
+        try:
+            p = scenario_path(path)
+        except ValueError:
+            known = ", ".join(sorted(q.stem for q in SCENARIOS_DIR.glob("*.toml")))
+            raise ValueError(f"{path}: scenario file not found (nor a built-in set: {known})") from None
     try:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
@@ -306,6 +354,6 @@ def load_scenarios(path: str | Path, rocket: str | Path | Rocket | None = None) 
     return scenario_set_from_dict(raw, source=str(p), rocket=rocket)
 
 
-__all__ = ["DEFAULT_SCENARIOS", "SCENARIOS_DIR", "SEED_STRIDE", "Z95", "Scenario", "ScenarioSet", "edge_to_si",
-           "load_scenarios", "scenario_means", "scenario_path", "scenario_set_from_dict", "weighted_score",
-           "weighted_score_ci95"]
+__all__ = ["DEFAULT_SCENARIOS", "SCENARIOS_DIR", "SEED_STRIDE", "Z95", "Scenario", "ScenarioSet", "TrainingMixture",
+           "edge_to_si", "load_scenarios", "scenario_means", "scenario_path", "scenario_set_from_dict",
+           "weighted_score", "weighted_score_ci95"]

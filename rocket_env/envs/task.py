@@ -415,7 +415,23 @@ def draw_episode(rng: np.random.Generator, task: Task) -> EpisodeDraw:
                        gyro_bias_rad_s=float(d.gyro_bias_rad_s[0]), noise=None if d.noise is None else d.noise[0])
 
 
+def check_compatible(base: Task, other: Task) -> None:
+    """Whether ``other``'s episodes can share a batch with ``base``'s (the same rocket, clock, episode end,
+    sensors, estimator and cost weights: what every row of a :class:`~rocket_env.envs.core.RocketBatch`
+    shares); a ValueError says what differs."""
+    same = (
+        other.rocket == base.rocket and other.episode_end == base.episode_end
+        and np.array_equal(other.noise_sd, base.noise_sd) and other.gyro_bias_sd_rad_s == base.gyro_bias_sd_rad_s
+        and other.sensor_latency_steps == base.sensor_latency_steps and other.cost_weights == base.cost_weights
+        and other.gust_period_s == base.gust_period_s and other.estimator == base.estimator
+        and np.array_equal(other.estimator_params, base.estimator_params)
+    )
+    if not same:
+        raise ValueError(f"task {other.name!r} differs from {base.name!r} in the rocket, clock, episode end, "
+                         "sensors or cost weights; fly it in a rollout of its own")
+
+
 __all__ = [
     "EPISODE_ENDS", "EpisodeDraw", "EpisodeDraws", "EpisodeSampler", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS",
-    "Task", "draw_episode", "make_task",
+    "Task", "check_compatible", "draw_episode", "make_task",
 ]

@@ -419,6 +419,15 @@ def law_command(law: ControlLaw, i: int, tick: int, t_s: float, theta_rad: float
     return 0.0
 
 
+@njit(cache=True)
+def law_commands(law: ControlLaw, tick: int, t_s: float, theta_rad: np.ndarray, q_rad_s: np.ndarray,
+                 sp_rad: np.ndarray, sp_rate_rad_s: np.ndarray, out: np.ndarray) -> None:
+    """:func:`law_command` of every rocket at one tick, into ``out`` (N,): the law flown tick by
+    tick from Python (a residual policy's base controller) with the compiled code itself."""
+    for i in range(out.shape[0]):
+        out[i] = law_command(law, i, tick, t_s, theta_rad[i], q_rad_s[i], sp_rad[i], sp_rate_rad_s[i])
+
+
 @njit(cache=True, _nrt=False)
 def own_setpoint(law: ControlLaw, tick: int) -> float:
     """The law's own setpoint program at tick ``tick`` (rad): what it flies when nobody gives it one."""
@@ -426,6 +435,6 @@ def own_setpoint(law: ControlLaw, tick: int) -> float:
 
 
 __all__ = ["LAW_MPC", "LAW_PER_ROW", "LAW_PID", "LAW_STATE_FEEDBACK", "LAW_ZERO", "MPC_SAT_TOL", "ControlLaw",
-           "law_command", "mpc_command", "mpc_offsets", "mpc_state_offsets", "observe", "own_setpoint",
+           "law_command", "law_commands", "mpc_command", "mpc_offsets", "mpc_state_offsets", "observe", "own_setpoint",
            "prefilter_matrix", "prefilter_reference", "raise_on_bad_commands", "schedule_point", "sf_offsets",
            "zero_law"]

@@ -71,18 +71,25 @@ class PolicyCheckpointCallback(BaseCallback):
 
 class CostEvalCallback(EventCallback):
     """Fly the policy deterministically on ``eval_task`` x ``eval_seeds`` (the rollout harness and
-    the shared cost) at the first rollout start ``every_steps`` env steps or more after the
-    previous evaluation; log ``eval/mean_cost`` and ``eval/failure_rate``, append a row to
-    ``eval_csv`` and, when the mean cost is below ``best_mean_cost``, trigger
-    ``callback_on_new_best`` (``self.best_eval`` then holds num_timesteps, mean_cost, failure_rate).
+    the shared cost), or on the tuning episodes of the scenario set ``scenarios`` (their weighted
+    score: the tuners' objective, never a validation episode), at the first rollout start
+    ``every_steps`` env steps or more after the previous evaluation; log ``eval/mean_cost`` and
+    ``eval/failure_rate``, append a row to ``eval_csv`` and, when the mean cost is below
+    ``best_mean_cost``, trigger ``callback_on_new_best`` (``self.best_eval`` then holds
+    num_timesteps, mean_cost, failure_rate).
+
+    ``policy_factory(model, meta)`` makes the flown controller (default: :class:`agents.policy.PolicyController`).
     """
 
     def __init__(self, eval_task: Any, eval_seeds: Sequence[int], every_steps: int, eval_csv: Path,
                  policy_meta: PolicyMeta, callback_on_new_best: BaseCallback | None = None,
-                 best_mean_cost: float = float("inf")):
+                 best_mean_cost: float = float("inf"), scenarios: Any = None,
+                 policy_factory: Callable[[Any, dict[str, Any]], Any] | None = None):
         super().__init__(callback_on_new_best)
         self.eval_task = eval_task
-        self.eval_seeds = list(eval_seeds)
+        self.scenarios = scenarios
+        self.policy_factory = policy_factory
+        self.eval_seeds = list(eval_seeds) if scenarios is None else scenarios.seeds("tune")
         self.every_steps = int(every_steps)
         self.eval_csv = Path(eval_csv)
         self.policy_meta = policy_meta
@@ -105,10 +112,19 @@ class CostEvalCallback(EventCallback):
 
         n = self.model.num_timesteps
         meta = self.policy_meta(self.model)
-        pc = PolicyController(self.model, self.model.get_vec_normalize_env(), meta["max_angle_rad"], meta)
-        ro = rollout(self.eval_task, pc, self.eval_seeds)
-        mean_cost = float(ro.episode_cost.mean())
-        fail = float(ro.failed.mean())
+        if self.policy_factory is not None:
+            pc = self.policy_factory(self.model, meta)
+        else:
+            pc = PolicyController(self.model, self.model.get_vec_normalize_env(), meta["max_angle_rad"], meta)
+        if self.scenarios is not None:
+            from agents.evaluate import evaluate_controller
+
+            res = evaluate_controller(pc, self.scenarios, split="tune")
+            mean_cost, fail = float(res["mean_cost"]), float(res["failure_rate"])
+        else:
+            ro = rollout(self.eval_task, pc, self.eval_seeds)
+            mean_cost = float(ro.episode_cost.mean())
+            fail = float(ro.failed.mean())
         self.logger.record("eval/mean_cost", mean_cost)
         self.logger.record("eval/failure_rate", fail)
         new = not self.eval_csv.is_file()

@@ -1,7 +1,7 @@
 """Training configurations: one TOML file per (algorithm, env) in ``agents/configs/``, merged with a
 user's ``--config FILE`` and the command-line flags, validated key by key, and saved with every run.
 
-A config has five tables::
+A config has five tables, and a sixth for residual policies::
 
     [run]        what to train and how long: algo, env, timesteps, n_envs, seed, checkpoint_every,
                  eval_every, eval_episodes, eval_seed0, lr_schedule, torch_threads, device
@@ -9,7 +9,15 @@ A config has five tables::
     [normalize]  VecNormalize: obs, reward, clip_obs, clip_reward, window (0: SB3's statistics over
                  the whole run; N: statistics that forget with a time constant of about N samples)
     [algo]       keyword arguments of the SB3 algorithm (PPO or SAC)
-    [policy]     policy_kwargs: net_arch, activation, log_std_init, ortho_init (PPO), n_critics (SAC)
+    [policy]     policy_kwargs: net_arch, activation, log_std_init, ortho_init (PPO), n_critics (SAC);
+                 mirror (PPO): a mirror-symmetric policy (:mod:`agents.mirror`)
+    [residual]   the base controller a residual policy corrects (:mod:`agents.residual`): base, scale,
+                 kp, ki, kd, k_damping, source
+
+``[run] scenarios`` (a scenario file or built-in set) trains on a mixture of the set's scenarios
+(:class:`rocket_env.envs.scenarios.TrainingMixture`) instead of one env; its defaults are
+``agents/configs/{algo}_scenarios.toml``. A residual run merges ``agents/configs/{algo}_residual.toml``
+over the defaults.
 
 Every unknown table or key, and every value of the wrong type or out of range, is an error naming
 the file, the key, the value and what is allowed. This module imports neither torch nor SB3.
@@ -28,7 +36,7 @@ from typing import Any
 
 ALGOS = ("ppo", "sac")
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
-SECTIONS = ("run", "env", "normalize", "algo", "policy")
+SECTIONS = ("run", "env", "normalize", "algo", "policy", "residual")
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 LR_SCHEDULES = ("constant", "linear")
 
@@ -141,6 +149,7 @@ _RUN = {
     "lr_schedule": _choice(LR_SCHEDULES),
     "torch_threads": _int(0, 256),
     "device": _str(),
+    "scenarios": _str(),
 }
 _NORMALIZE = {
     "obs": _bool(),
@@ -186,9 +195,18 @@ _ALGO = {
         "stats_window_size": _int(1),
     },
 }
+_RESIDUAL = {
+    "base": _choice(("pid",)),
+    "scale": _float(0.0, 1.0, lo_open=True),
+    "kp": _float(),
+    "ki": _float(),
+    "kd": _float(),
+    "k_damping": _float(),
+    "source": _str(),
+}
 _POLICY = {
     "ppo": {"net_arch": _net_arch(("pi", "vf")), "activation": _choice(ACTIVATIONS), "log_std_init": _float(),
-            "ortho_init": _bool()},
+            "ortho_init": _bool(), "mirror": _bool()},
     "sac": {"net_arch": _net_arch(("pi", "qf")), "activation": _choice(ACTIVATIONS), "log_std_init": _float(),
             "n_critics": _int(1, 10)},
 }
@@ -228,14 +246,36 @@ def registered_env_kwargs(name: str) -> dict[str, Any]:
 # --- loading, merging, validating ------------------------------------------------------------------
 
 
-def default_config_path(algo: str, env: str) -> Path:
-    """``agents/configs/{algo}_{env-name}.toml``."""
+def default_config_path(algo: str, env: str | None, scenarios: bool = False) -> Path:
+    """``agents/configs/{algo}_{env-name}.toml``, or ``{algo}_scenarios.toml`` for a scenario mixture."""
     if algo not in ALGOS:
         raise ConfigError(f"algo = {algo!r}; allowed: {', '.join(ALGOS)}")
-    path = CONFIG_DIR / f"{algo}_{env_short(env)}.toml"
+    if scenarios:
+        path = CONFIG_DIR / f"{algo}_scenarios.toml"
+        if not path.is_file():
+            raise ConfigError(f"no default config for algo {algo!r} on a scenario mixture ({path} is missing)")
+        return path
+    path = CONFIG_DIR / f"{algo}_{env_short(env or 'TVCHold-v0')}.toml"
     if not path.is_file():
-        raise ConfigError(f"no default config for algo {algo!r} on {env_id(env)!r} ({path} is missing)")
+        raise ConfigError(f"no default config for algo {algo!r} on {env_id(env or 'TVCHold-v0')!r} ({path} is missing)")
     return path
+
+
+def residual_overlay_path(algo: str) -> Path | None:
+    """``agents/configs/{algo}_residual.toml`` (merged over a residual run's defaults), if there is one."""
+    path = CONFIG_DIR / f"{algo}_residual.toml"
+    return path if path.is_file() else None
+
+
+def check_residual(table: Mapping[str, Any], where: str = "config") -> None:
+    """Check a ``[residual]`` table key by key (errors name ``where``, key, value, allowed)."""
+    for key, value in table.items():
+        if key not in _RESIDUAL:
+            raise ConfigError(f"{where}: unknown key [residual] {key!r}; allowed: {', '.join(sorted(_RESIDUAL))}")
+        try:
+            _RESIDUAL[key](f"{where}: [residual] {key}", value)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
 
 
 def read_config_file(path: str | Path) -> dict[str, Any]:
@@ -285,10 +325,14 @@ def validate(cfg: Mapping[str, Any], where: str = "config") -> None:
                 schema[key](f"{where}: [{section}] {key}", value)
             except ValueError as exc:
                 raise ConfigError(str(exc)) from None
+    check_residual(cfg.get("residual", {}), where)
     for key in ("env", "timesteps", "n_envs", "seed"):
         if key not in run:
             raise ConfigError(f"{where}: [run] {key} is missing")
     env_id(run["env"])
+    if run.get("scenarios") and cfg.get("env"):
+        raise ConfigError(f"{where}: [env] kwargs {sorted(cfg['env'])} with [run] scenarios = {run['scenarios']!r}: a "
+                          "scenario set names its own tasks; allowed: an empty [env] table with scenarios")
     names = _env_kwarg_names()
     for key in cfg.get("env", {}):
         if key not in names:
@@ -303,14 +347,21 @@ def load_config(
     algo: str,
     env: str,
     config: str | Path | Mapping[str, Any] | None = None,
+    *,
+    scenarios: str | None = None,
+    residual: Mapping[str, Any] | None = None,
     **run_overrides: Any,
 ) -> dict[str, Any]:
-    """The merged, validated config of a run: the default file for (``algo``, ``env``), then the
-    user's ``config`` (a file or a mapping of tables), then ``run_overrides`` (``timesteps``,
-    ``n_envs``, ``seed``, ... into [run]; None values are ignored).
+    """The merged, validated config of a run: the default file for (``algo``, ``env``) (or for a
+    scenario mixture when ``scenarios`` is given: it goes into [run]), the residual overlay when
+    ``residual`` (a ``[residual]`` table) is given, then the user's ``config`` (a file or a mapping
+    of tables), then ``residual`` and ``run_overrides`` (``timesteps``, ``n_envs``, ``seed``, ...
+    into [run]; None values are ignored).
 
     The user's file may not name a different algo or env than the flags (an error says so)."""
-    base = read_config_file(default_config_path(algo, env))
+    base = read_config_file(default_config_path(algo, env, scenarios=bool(scenarios)))
+    if residual is not None and (overlay := residual_overlay_path(algo)) is not None:
+        base = merge(base, read_config_file(overlay))
     cfg = merge(base, {"run": {"algo": algo, "env": env_id(env)}})
     where = "config"
     if config is not None:
@@ -330,8 +381,12 @@ def load_config(
         user_run = {k: v for k, v in urun.items() if k != "env"}
         cfg = merge(cfg, {**user, "run": user_run})
     overrides = {k: v for k, v in run_overrides.items() if v is not None}
+    if scenarios:
+        overrides["scenarios"] = str(scenarios)
     if overrides:
         cfg = merge(cfg, {"run": overrides})
+    if residual is not None:
+        cfg = merge(cfg, {"residual": dict(residual)})
     validate(cfg, where)
     return cfg
 
@@ -387,6 +442,7 @@ def save_config(cfg: Mapping[str, Any], run_dir: str | Path) -> None:
 
 
 __all__ = [
-    "ALGOS", "CONFIG_DIR", "ConfigError", "default_config_path", "env_id", "env_short", "load_config", "merge",
-    "read_config_file", "registered_env_kwargs", "save_config", "to_toml", "toml_value", "validate",
+    "ALGOS", "CONFIG_DIR", "ConfigError", "check_residual", "default_config_path", "env_id", "env_short", "load_config",
+    "merge", "read_config_file", "registered_env_kwargs", "residual_overlay_path", "save_config", "to_toml",
+    "toml_value", "validate",
 ]

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agents.config import ConfigError
+from agents.residual import ResidualBase, base_from_meta
 from agents.run_dir import MODEL, POLICY_META, VECNORMALIZE, latest_policy_dir, read_policy_meta
 
 if TYPE_CHECKING:
@@ -30,7 +31,8 @@ class PolicyController:
     ``policy(obs_vector)`` gives the env action for a gymnasium env (e.g. ``record_episode``).
     """
 
-    def __init__(self, model: Any, vecnormalize: Any, max_angle_rad: float, meta: dict[str, Any] | None = None):
+    def __init__(self, model: Any, vecnormalize: Any, max_angle_rad: float, meta: dict[str, Any] | None = None,
+                 residual: ResidualBase | None = None):
         if not (np.isfinite(max_angle_rad) and max_angle_rad > 0.0):
             raise ValueError(f"max_angle_rad = {max_angle_rad!r}; allowed: a finite angle > 0 (rad)")
         self.model = model
@@ -38,6 +40,8 @@ class PolicyController:
         self.max_angle_rad = float(max_angle_rad)
         self.meta = dict(meta or {})
         self.source: Path | None = None
+        # a residual policy (agents.residual): its action corrects this base controller's command
+        self.residual = residual if residual is not None else base_from_meta(self.meta)
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu", torch_threads: int | None = 1) -> PolicyController:
@@ -79,7 +83,10 @@ class PolicyController:
 
     # -- the Controller protocol ---------------------------------------------------------------------
     def reset(self, n: int) -> None:
-        """Nothing to reset: the policy is memoryless (its memory is in the observation)."""
+        """A residual policy's base controller starts afresh; the policy itself is memoryless (its
+        memory is in the observation)."""
+        if self.residual is not None:
+            self.residual.reset(n)
 
     def act(self, obs: SensedState | TrueState) -> np.ndarray:
         """Commands (rad, shape (N,)) for a batch :class:`~rocket_env.sim.SensedState` flown through the
@@ -91,7 +98,10 @@ class PolicyController:
                              "only the env core provides: fly it with rocket_env.envs.rollout.rollout(task, policy, "
                              "seeds) or through a RocketEnv, not with plain rocket_env.sim.simulate")
         a = self.actions(features)
-        cmd = a.astype(np.float64) * self.max_angle_rad
+        if self.residual is not None:  # cmd_base + scale x a x delta_max (agents.residual)
+            cmd = self.residual.command(obs) + self.residual.spec.scale * a.astype(np.float64) * self.max_angle_rad
+        else:
+            cmd = a.astype(np.float64) * self.max_angle_rad
         active = getattr(obs, "active", None)
         if active is not None:
             cmd = np.where(np.asarray(active, dtype=bool), cmd, 0.0)

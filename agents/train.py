@@ -140,11 +140,24 @@ def _policy_kwargs(algo: str, policy: dict[str, Any]) -> dict[str, Any]:
 
     acts = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
     out = dict(policy)
+    if out.pop("mirror", False):
+        from rocket_env.envs.core import OBS_MIRROR_SIGNS
+
+        out["mirror_signs"] = list(OBS_MIRROR_SIGNS)
     if "activation" in out:
         out["activation_fn"] = acts[out.pop("activation")]
     if "net_arch" in out and isinstance(out["net_arch"], dict):
         out["net_arch"] = {k: list(v) for k, v in out["net_arch"].items()}
     return out
+
+
+def policy_class(cfg: dict[str, Any]) -> Any:
+    """The SB3 policy of a config: "MlpPolicy", or the mirror-symmetric one (``[policy] mirror``)."""
+    if cfg.get("policy", {}).get("mirror", False):
+        from agents.mirror import MirrorActorCriticPolicy
+
+        return MirrorActorCriticPolicy
+    return "MlpPolicy"
 
 
 def _algo_class(algo: str):
@@ -162,13 +175,51 @@ def _algo_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
     return kw
 
 
+def training_setup(cfg: dict[str, Any]) -> tuple[Any, Any, Any]:
+    """(task, scenario set or None, residual spec or None) of a config: the task the policy flies
+    (a mixture's longest one; its rocket sets the command scale), the scenario mixture it trains
+    on and the base controller it corrects. Bad [env] kwargs, scenario sets or [residual] tables
+    are one-line errors."""
+    from agents.residual import ResidualSpec
+    from rocket_env.envs.scenarios import load_scenarios
+    from rocket_env.envs.task import make_task
+
+    run = cfg["run"]
+    sset = None
+    if run.get("scenarios"):
+        try:
+            sset = load_scenarios(run["scenarios"])
+            from rocket_env.envs.scenarios import TrainingMixture
+
+            tasks = TrainingMixture(sset).tasks
+        except ValueError as exc:
+            raise ConfigError(f"[run] scenarios = {run['scenarios']!r}: {exc}") from None
+        task = max(tasks, key=lambda tk: tk.episode_ticks)
+    else:
+        env_kwargs = {**registered_env_kwargs(run["env"]), **cfg.get("env", {})}
+        try:
+            task = make_task(**env_kwargs)
+        except TypeError as exc:
+            raise ConfigError(f"[env]: {exc}") from None
+    spec = ResidualSpec.from_table(cfg["residual"]) if cfg.get("residual") else None
+    return task, sset, spec
+
+
 def _make_env(cfg: dict[str, Any], seed: int, vecnormalize_path: Path | None):
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from rocket_env.envs import make_sb3_vec_env
+    from rocket_env.envs.sb3 import RocketSB3VecEnv
 
     run, norm = cfg["run"], cfg.get("normalize", {})
-    venv = VecMonitor(make_sb3_vec_env(run["env"], n_envs=run["n_envs"], seed=seed, **cfg.get("env", {})))
+    task, sset, spec = training_setup(cfg)
+    residual = {} if spec is None else {"base_controller": spec.controller(task.rocket), "residual_scale": spec.scale}
+    if sset is not None:
+        inner = RocketSB3VecEnv(num_envs=run["n_envs"], scenarios=sset, **residual)
+        inner.seed(seed)
+    else:
+        inner = make_sb3_vec_env(run["env"], n_envs=run["n_envs"], seed=seed, **cfg.get("env", {}), **residual)
+    venv = VecMonitor(inner)
     if vecnormalize_path is not None:
         env = VecNormalize.load(str(vecnormalize_path), venv)
         env.training = True
@@ -178,7 +229,12 @@ def _make_env(cfg: dict[str, Any], seed: int, vecnormalize_path: Path | None):
                        norm_reward=bool(norm.get("reward", True)), clip_obs=float(norm.get("clip_obs", 10.0)),
                        clip_reward=float(norm.get("clip_reward", 10.0)), gamma=gamma)
     window = int(norm.get("window", 0))
-    if window:
+    if cfg.get("policy", {}).get("mirror", False):
+        from agents.mirror import use_mirrored_statistics
+        from rocket_env.envs.core import OBS_MIRROR_SIGNS
+
+        use_mirrored_statistics(env, OBS_MIRROR_SIGNS, window)
+    elif window:
         from agents.normalize import use_windowed_statistics
 
         use_windowed_statistics(env, window)
@@ -187,7 +243,9 @@ def _make_env(cfg: dict[str, Any], seed: int, vecnormalize_path: Path | None):
 
 def _resolve_out(out: str | Path | None, cfg: dict[str, Any]) -> Path:
     run = cfg["run"]
-    default = Path("out") / "agents" / f"{run['algo']}_{env_short(run['env'])}_seed{run['seed']}"
+    what = Path(str(run["scenarios"])).stem if run.get("scenarios") else env_short(run["env"])
+    kind = "_residual" if cfg.get("residual") else ""
+    default = Path("out") / "agents" / f"{run['algo']}{kind}_{what}_seed{run['seed']}"
     d = Path(out) if out is not None else default
     if (d / "config.json").exists():
         raise ConfigError(f"run folder {str(d)!r} already holds a run (config.json); continue it with --resume {d} "
@@ -210,13 +268,18 @@ def train(
     resume: str | Path | None = None,
     progress: bool = True,
     verbose: int = 0,
+    scenarios: str | None = None,
+    residual: dict[str, Any] | None = None,
 ) -> TrainResult:
     """Train ``algo`` ("ppo" or "sac", default ppo) on ``env`` (default ``RocketEnv/TVCHold-v0``)
     and save the run folder (see the module docstring).
 
     ``config``: a TOML/JSON file or a mapping of tables over ``agents/configs/{algo}_{env}.toml``;
-    ``timesteps``, ``n_envs``, ``seed`` override [run]. ``resume``: a run folder to continue (its
-    config.json is used; only ``timesteps`` may be given, as the new total).
+    ``timesteps``, ``n_envs``, ``seed`` override [run]. ``scenarios``: a scenario file or built-in
+    set to train on instead of one env (its scenarios' mixture; evaluations fly its tuning
+    episodes). ``residual``: a ``[residual]`` table (:class:`agents.residual.ResidualSpec`): the
+    policy corrects that base controller. ``resume``: a run folder to continue (its config.json is
+    used; only ``timesteps`` may be given, as the new total).
     """
     t_call = time.time()
     prior_wall = 0.0
@@ -225,8 +288,9 @@ def train(
         run_dir = Path(resume)
         if not (run_dir / "config.json").is_file():
             raise ConfigError(f"--resume {str(resume)!r}: not a run folder (no config.json)")
-        if config is not None or out is not None:
-            raise ConfigError("--resume continues a run with its own config.json; --config and --out are not allowed")
+        if config is not None or out is not None or scenarios is not None or residual is not None:
+            raise ConfigError("--resume continues a run with its own config.json; --config, --out, --scenarios and "
+                              "--residual are not allowed")
         cfg = json.loads((run_dir / "config.json").read_text())
         given = {"algo": algo, "env": None if env is None else env_id(env), "n_envs": n_envs, "seed": seed}
         for name, value in given.items():
@@ -245,16 +309,12 @@ def train(
             raise ConfigError(f"--resume {str(resume)!r}: the run already has {prior['num_timesteps']} steps of "
                               f"timesteps = {cfg['run']['timesteps']}; pass a larger --timesteps to train on")
     else:
-        cfg = load_config(algo or "ppo", env or "RocketEnv/TVCHold-v0", config, timesteps=timesteps, n_envs=n_envs,
-                          seed=seed)
+        if scenarios is not None and env is not None:
+            raise ConfigError(f"--env {env} and --scenarios {scenarios}: a scenario set names its own envs; give one")
+        cfg = load_config(algo or "ppo", env or "RocketEnv/TVCHold-v0", config, scenarios=scenarios,
+                          residual=residual, timesteps=timesteps, n_envs=n_envs, seed=seed)
         run_dir = _resolve_out(out, cfg)
-    from rocket_env.envs.task import make_task
-
-    env_kwargs = {**registered_env_kwargs(cfg["run"]["env"]), **cfg.get("env", {})}
-    try:
-        eval_task = make_task(**env_kwargs)  # checks the [env] kwargs before anything is written
-    except TypeError as exc:
-        raise ConfigError(f"[env]: {exc}") from None
+    eval_task, eval_set, spec = training_setup(cfg)  # checks [env], scenarios, [residual] before anything is written
     save_config(cfg, run_dir)
 
     import torch
@@ -270,13 +330,21 @@ def train(
         "format": POLICY_FORMAT, "algo": algo, "env": run["env"], "env_kwargs": cfg.get("env", {}),
         "max_angle_rad": float(eval_task.rocket.actuator.max_angle_rad),
         "obs_names": list(_obs_names()), "seed": run["seed"], "wall_s": prior_wall,
+        "rocket": eval_task.rocket.name,
     }
+    if eval_set is not None:
+        meta["scenarios"] = {"name": eval_set.name, "source": run["scenarios"]}
+    if spec is not None:
+        from agents.residual import rocket_ref
+
+        meta["residual"] = spec.as_table()
+        meta["rocket_file"] = rocket_ref(eval_task.rocket)
     eval_seeds = list(range(int(run.get("eval_seed0", 20_000)), int(run.get("eval_seed0", 20_000))
                             + int(run.get("eval_episodes", 32))))
 
     if resume_from is None:
         venv = _make_env(cfg, run["seed"], None)
-        model = cls("MlpPolicy", venv, seed=run["seed"], device=device, verbose=0,
+        model = cls(policy_class(cfg), venv, seed=run["seed"], device=device, verbose=0,
                     policy_kwargs=_policy_kwargs(algo, cfg.get("policy", {})), **_algo_kwargs(cfg))
         done = 0
     else:
@@ -303,7 +371,8 @@ def train(
     def policy_meta(m: Any) -> dict[str, Any]:
         return dict(meta, num_timesteps=int(m.num_timesteps), wall_s=time.time() - t0 + meta["wall_s"])
 
-    callbacks, evaluation = _callbacks(run_dir, run, policy_meta, eval_task, eval_seeds, progress, best_so_far)
+    callbacks, evaluation = _callbacks(run_dir, run, policy_meta, eval_task, eval_seeds, progress, best_so_far,
+                                       eval_set)
     model.learn(total_timesteps=total - done, callback=callbacks, reset_num_timesteps=resume_from is None,
                 progress_bar=False)
     if run.get("eval_every", 0):
@@ -318,7 +387,7 @@ def train(
 
 
 def _callbacks(run_dir: Path, run: dict[str, Any], policy_meta: Any, eval_task: Any, eval_seeds: list[int],
-               progress: bool, best_so_far: float):
+               progress: bool, best_so_far: float, eval_set: Any = None):
     """SB3's CallbackList of the run's callbacks (:mod:`agents.callbacks`), and its evaluation callback."""
     from stable_baselines3.common.callbacks import CallbackList
 
@@ -332,7 +401,7 @@ def _callbacks(run_dir: Path, run: dict[str, Any], policy_meta: Any, eval_task: 
 
     evaluation = CostEvalCallback(eval_task, eval_seeds, int(run.get("eval_every", 0)), run_dir / "eval.csv",
                                   policy_meta, callback_on_new_best=SaveBestPolicyCallback(run_dir, policy_meta),
-                                  best_mean_cost=best_so_far)
+                                  best_mean_cost=best_so_far, scenarios=eval_set)
     checkpoints = PolicyCheckpointCallback(run_dir, int(run.get("checkpoint_every", 0)), policy_meta,
                                            replay_buffer=run["algo"] == "sac")
     # at a rollout start the evaluation (and best/) comes before the checkpoint

@@ -39,10 +39,11 @@ TUNED = (  # (family, method, row name, phase key): every tuned row, the same Ba
 )
 
 
-def read_tune_result(path: str, rocket, family: str, method: str) -> dict[str, Any]:
-    """A tune result given to the bench for one row, checked before anything is flown: it must be a
-    readable JSON tune result of this family and method, for this rocket, with every parameter of
-    the family, tuned with this rocket file's PID structure. One-line errors name the file."""
+def read_tune_result(path: str, rocket, family: str, method: str | None = None) -> dict[str, Any]:
+    """A tune result given to the bench for one row (or to ``train --residual pid:FILE``), checked
+    before anything is flown: it must be a readable JSON tune result of this family and method
+    (None: any), for this rocket, with every parameter of the family, tuned with this rocket
+    file's PID structure. One-line errors name the file."""
     from tuners.families import make_family
 
     p = Path(path)
@@ -54,8 +55,8 @@ def read_tune_result(path: str, rocket, family: str, method: str) -> dict[str, A
         raise ValueError(f"{path}: not a tune result (a JSON object from rocket-env tune)")
     fam = make_family(family, rocket)
     got = (doc.get("family", "pid"), doc.get("method"))
-    if got[0] != family or (got[1] is not None and got[1] != method):
-        raise ValueError(f"{path}: a {got[0]} {got[1]} tune result; allowed here: a {family} {method} one")
+    if got[0] != family or (got[1] is not None and method is not None and got[1] != method):
+        raise ValueError(f"{path}: a {got[0]} {got[1]} tune result; allowed here: a {family} {method or ''} one")
     if doc.get("rocket") not in (None, rocket.name):
         raise ValueError(f"{path}: tuned for rocket {doc.get('rocket')!r}; allowed here: {rocket.name!r}")
     raw = doc.get("parameters") or doc.get("gains") or {}

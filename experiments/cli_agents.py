@@ -27,12 +27,46 @@ def _seed_list(text: str) -> list[int]:
     return seeds
 
 
+def residual_table(text: str, scale: float | None, rocket_of: str | None) -> dict[str, object]:
+    """The ``[residual]`` table of ``--residual pid[:TUNE_RESULT.json]`` (and ``--residual-scale``):
+    the rocket file's PID, or the PID gains of a tune result checked against the training rocket
+    (``rocket_of``: the scenario set or env the run trains on)."""
+    from agents.residual import DEFAULT_SCALE, residual_from_tune_result
+
+    kind, _, path = text.partition(":")
+    if kind != "pid":
+        raise ValueError(f"--residual {text!r}; allowed: pid (the rocket file's PID) or pid:TUNE_RESULT.json")
+    table: dict[str, object] = {"base": "pid"}
+    if path:
+        from experiments.bench import read_tune_result
+
+        doc = read_tune_result(path, _training_rocket(rocket_of), "pid")
+        table = residual_from_tune_result(doc, path, DEFAULT_SCALE).as_table()
+    if scale is not None:
+        table["scale"] = scale
+    return table
+
+
+def _training_rocket(scenarios: str | None):
+    """The rocket a run trains: its scenario set's, else the default TVC rocket (every env id's but FinsTrack's)."""
+    from rocket_env.config import load_rocket
+
+    if scenarios:
+        from rocket_env.envs.scenarios import load_scenarios
+
+        return load_scenarios(scenarios).scenarios[0].task.rocket
+    return load_rocket(None)
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from agents.train import train
 
+    if args.residual_scale is not None and not args.residual:
+        raise ValueError("--residual-scale needs --residual pid[:TUNE_RESULT.json]")
+    residual = residual_table(args.residual, args.residual_scale, args.scenarios) if args.residual else None
     res = train(args.algo, args.env, timesteps=args.timesteps, n_envs=args.n_envs, seed=args.seed,
                 config=args.config, out=args.out, resume=args.resume, progress=not args.no_progress,
-                verbose=1 if args.verbose else 0)
+                verbose=1 if args.verbose else 0, scenarios=args.scenarios, residual=residual)
     run = res.config["run"]
     print(f"trained     : {run['algo']} on {run['env']}, {res.num_timesteps:,} steps ({res.wall_s:.1f} s this call)")
     print(f"run folder  : {res.run_dir}  (model.zip, vecnormalize.pkl, policy.json, config.json/.toml, "
@@ -76,6 +110,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--config", metavar="FILE", help="TOML file overriding agents/configs/{algo}_{env}.toml")
     tr.add_argument("--out", metavar="DIR", help="run folder (default out/agents/{algo}_{env}_seed{seed})")
     tr.add_argument("--resume", metavar="DIR", help="continue a run from its newest checkpoint")
+    tr.add_argument("--scenarios", metavar="NAME|FILE", help="train on a scenario set's mixture (e.g. tvc_default: "
+                    "its scenarios with tuning episodes, weighted as the set weighs them, never a validation seed) "
+                    "instead of one --env")
+    tr.add_argument("--residual", metavar="pid[:TUNE_RESULT.json]", help="residual RL: the action adds a bounded "
+                    "correction to this PID's command (the rocket file's gains, or a tune result's)")
+    tr.add_argument("--residual-scale", dest="residual_scale", type=float, metavar="FRACTION",
+                    help="the correction's bound, a fraction of full travel (default 0.2)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument("--verbose", action="store_true", help="print SB3's log table at every update")
     tr.set_defaults(func=cmd_train)

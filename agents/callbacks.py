@@ -29,7 +29,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback, EventCallback, ProgressBarCallback
 
-from agents.run_dir import BEST, REPLAY_BUFFER, checkpoint_dir, checkpoint_dirs, write_policy_dir
+from agents.run_dir import BEST, PICKLE_REPLAY_BUFFER, REPLAY_BUFFER, checkpoint_dir, checkpoint_dirs, write_policy_dir
 
 PolicyMeta = Callable[[Any], dict[str, Any]]  # model -> the policy.json of its current state
 EVAL_CSV_HEADER = ["total_timesteps", "mean_cost", "failure_rate", "wall_s", "episodes"]
@@ -66,6 +66,7 @@ class PolicyCheckpointCallback(BaseCallback):
         if self.replay_buffer:
             for older in checkpoint_dirs(self.run_dir)[:-1]:
                 (older / REPLAY_BUFFER).unlink(missing_ok=True)
+                (older / PICKLE_REPLAY_BUFFER).unlink(missing_ok=True)  # a checkpoint of the old format
         self.last_steps = n
 
 

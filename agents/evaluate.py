@@ -178,14 +178,15 @@ def evaluate_controller(controller: Any, scenarios: ScenarioSet, split: str = "v
 
 
 def evaluate(policy: str | Path | Any, scenarios: str | Path | ScenarioSet | None = None,
-             seeds: Sequence[int] | None = None) -> dict[str, Any]:
+             seeds: Sequence[int] | None = None, trust_pickle: bool = False) -> dict[str, Any]:
     """Score a saved policy (a run folder, checkpoint or ``best/``; or a loaded PolicyController) on
     ``scenarios`` (a scenario file or built-in set's name, a ScenarioSet, or None: the training env
     on ``seeds``, default the held-out seeds 10000..10099). Returns :func:`evaluate_controller`'s
-    summary plus the policy's folder, algorithm, env and training steps."""
+    summary plus the policy's folder, algorithm, env and training steps. ``trust_pickle``: a folder in
+    the old pickle-based format may be loaded (:meth:`~agents.policy.PolicyController.load`)."""
     from agents.policy import PolicyController
 
-    pc = policy if isinstance(policy, PolicyController) else PolicyController.load(policy)
+    pc = policy if isinstance(policy, PolicyController) else PolicyController.load(policy, trust_pickle=trust_pickle)
     env = pc.meta.get("env", "RocketEnv/TVCHold-v0")
     env_kwargs = pc.meta.get("env_kwargs", {})
     if scenarios is not None and seeds is not None:

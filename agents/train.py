@@ -8,14 +8,20 @@ directory (:mod:`agents.run_dir`) holds::
     config.json, config.toml      the merged config (``--resume`` reads config.json)
     progress.csv                  SB3's log (appended across resumes); tensorboard/ when installed
     eval.csv                      the periodic evaluation: steps, mean_cost, failure_rate, wall_s
-    checkpoints/step_NNNNNNNNNN/  model.zip, vecnormalize.pkl, policy.json every checkpoint_every steps
+    checkpoints/step_NNNNNNNNNN/  a policy folder every checkpoint_every steps
     best/                         the policy with the lowest evaluation mean cost so far
-    model.zip, vecnormalize.pkl, policy.json     the final policy
+    policy.json, actor.pt, training.pt, training.json[, replay_buffer.npz]     the final policy
 
+A policy folder is data only: policy.json + actor.pt fly the policy (:mod:`agents.actor`),
+training.pt + training.json (+ SAC's replay_buffer.npz) are what a resume continues from
+(:mod:`agents.train_state`); nothing in it is unpickled.
 Every saved policy folder is complete on its own and is written to a temporary folder first and
 then renamed, so a killed run never leaves a half-written checkpoint and never loses a finished one.
 ``--resume DIR`` continues from the newest checkpoint (or the final policy) with the same step
-counter, up to the run's ``timesteps`` (or a new, larger ``--timesteps``).
+counter, up to the run's ``timesteps`` (or a new, larger ``--timesteps``): the model is built as
+for a new run (config.json) and its networks, optimisers, counters, normalisation statistics and
+replay buffer are set from the saved state. A run saved in the old pickle-based format
+(``model.zip``, ``vecnormalize.pkl``) resumes only with ``trust_pickle`` (``--trust-pickle``).
 """
 
 from __future__ import annotations
@@ -33,12 +39,17 @@ from typing import Any
 from agents.config import ConfigError, env_id, env_short, load_config, registered_env_kwargs, save_config
 from agents.run_dir import (
     BEST,
-    MODEL,
+    PICKLE_MODEL,
+    PICKLE_REPLAY_BUFFER,
+    PICKLE_VECNORMALIZE,
     POLICY_FORMAT,
     POLICY_META,
     REPLAY_BUFFER,
-    VECNORMALIZE,
+    TRAINING_STATE,
+    TRAINING_WEIGHTS,
     latest_policy_dir,
+    pickle_files,
+    pickle_refusal,
     read_policy_meta,
     write_policy_dir,
 )
@@ -136,12 +147,11 @@ def tensorboard_available() -> bool:
 
 
 def _policy_kwargs(algo: str, policy: dict[str, Any]) -> dict[str, Any]:
-    import torch.nn as nn
+    from agents.actor import activation_class
 
-    acts = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
     out = dict(policy)
     if "activation" in out:
-        out["activation_fn"] = acts[out.pop("activation")]
+        out["activation_fn"] = activation_class(out.pop("activation"))
     if "net_arch" in out and isinstance(out["net_arch"], dict):
         out["net_arch"] = {k: list(v) for k, v in out["net_arch"].items()}
     return out
@@ -163,6 +173,8 @@ def _algo_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
 
 
 def _make_env(cfg: dict[str, Any], seed: int, vecnormalize_path: Path | None):
+    """The run's VecNormalize(VecMonitor(SB3 adapter)); ``vecnormalize_path``: a trusted pickled
+    VecNormalize of the old format instead of fresh statistics."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from rocket_env.envs import make_sb3_vec_env
@@ -183,6 +195,44 @@ def _make_env(cfg: dict[str, Any], seed: int, vecnormalize_path: Path | None):
 
         use_windowed_statistics(env, window)
     return env
+
+
+def _new_model(cfg: dict[str, Any], cls: Any, venv: Any) -> Any:
+    """The model of a new run (and of a resumed one, before its state is set)."""
+    run = cfg["run"]
+    return cls("MlpPolicy", venv, seed=run["seed"], device=run.get("device", "cpu"), verbose=0,
+               policy_kwargs=_policy_kwargs(run["algo"], cfg.get("policy", {})), **_algo_kwargs(cfg))
+
+
+def _resume_model(cfg: dict[str, Any], cls: Any, resume_from: Path, done: int) -> tuple[Any, Any]:
+    """The model and env of a run resumed from the policy folder ``resume_from`` (``done`` steps):
+    built as for a new run, then set from training.pt / training.json / replay_buffer.npz."""
+    from agents.train_state import restore_training_state
+
+    run = cfg["run"]
+    # a fresh seed for the continued part, so that it does not replay the first episodes
+    venv = _make_env(cfg, run["seed"] + done, None)
+    model = _new_model(cfg, cls, venv)
+    buffer = resume_from / REPLAY_BUFFER
+    restore_training_state(model, model.get_vec_normalize_env(), resume_from / TRAINING_WEIGHTS,
+                           resume_from / TRAINING_STATE, buffer if buffer.is_file() else None)
+    model.set_random_seed(run["seed"] + done)
+    return model, venv
+
+
+def _resume_pickled_model(cfg: dict[str, Any], cls: Any, resume_from: Path, done: int) -> tuple[Any, Any]:
+    """As :func:`_resume_model` for a trusted policy folder of the old format: SB3's ``load`` of
+    model.zip, the pickled VecNormalize and replay buffer."""
+    run = cfg["run"]
+    venv = _make_env(cfg, run["seed"] + done, resume_from / PICKLE_VECNORMALIZE)
+    custom = {}
+    if run.get("lr_schedule", "constant") == "linear":
+        custom["learning_rate"] = LinearSchedule(cfg.get("algo", {}).get("learning_rate", 3e-4))
+    model = cls.load(resume_from / PICKLE_MODEL, env=venv, device=run.get("device", "cpu"), custom_objects=custom)
+    model.set_random_seed(run["seed"] + done)
+    if (resume_from / PICKLE_REPLAY_BUFFER).is_file():
+        model.load_replay_buffer(resume_from / PICKLE_REPLAY_BUFFER)
+    return model, venv
 
 
 def _resolve_out(out: str | Path | None, cfg: dict[str, Any]) -> Path:
@@ -210,13 +260,16 @@ def train(
     resume: str | Path | None = None,
     progress: bool = True,
     verbose: int = 0,
+    trust_pickle: bool = False,
 ) -> TrainResult:
     """Train ``algo`` ("ppo" or "sac", default ppo) on ``env`` (default ``RocketEnv/TVCHold-v0``)
     and save the run folder (see the module docstring).
 
     ``config``: a TOML/JSON file or a mapping of tables over ``agents/configs/{algo}_{env}.toml``;
     ``timesteps``, ``n_envs``, ``seed`` override [run]. ``resume``: a run folder to continue (its
-    config.json is used; only ``timesteps`` may be given, as the new total).
+    config.json is used; only ``timesteps`` may be given, as the new total). ``trust_pickle``: a
+    run saved in the old pickle-based format may be resumed (loading a pickle can run any code:
+    only for a run folder you trust).
     """
     t_call = time.time()
     prior_wall = 0.0
@@ -239,6 +292,12 @@ def train(
 
         validate(cfg, str(run_dir / "config.json"))
         resume_from = latest_policy_dir(run_dir)
+        if not (resume_from / TRAINING_WEIGHTS).is_file():
+            found = pickle_files(resume_from)
+            if found and not trust_pickle:
+                raise pickle_refusal(resume_from, found)
+            if PICKLE_MODEL not in found:
+                raise ConfigError(f"{resume_from / TRAINING_WEIGHTS}: missing (what --resume continues from)")
         prior = read_policy_meta(resume_from)
         prior_wall = float(prior.get("wall_s", 0.0))
         if int(prior["num_timesteps"]) >= int(cfg["run"]["timesteps"]):
@@ -265,7 +324,6 @@ def train(
     if run.get("torch_threads", 0):
         torch.set_num_threads(int(run["torch_threads"]))
     cls = _algo_class(algo)
-    device = run.get("device", "cpu")
     meta = {
         "format": POLICY_FORMAT, "algo": algo, "env": run["env"], "env_kwargs": cfg.get("env", {}),
         "max_angle_rad": float(eval_task.rocket.actuator.max_angle_rad),
@@ -276,22 +334,16 @@ def train(
 
     if resume_from is None:
         venv = _make_env(cfg, run["seed"], None)
-        model = cls("MlpPolicy", venv, seed=run["seed"], device=device, verbose=0,
-                    policy_kwargs=_policy_kwargs(algo, cfg.get("policy", {})), **_algo_kwargs(cfg))
+        model = _new_model(cfg, cls, venv)
         done = 0
     else:
         done = int(read_policy_meta(resume_from)["num_timesteps"])
-        # a fresh seed for the continued part, so that it does not replay the first episodes
-        venv = _make_env(cfg, run["seed"] + done, resume_from / VECNORMALIZE)
-        custom = {}
-        if run.get("lr_schedule", "constant") == "linear":
-            custom["learning_rate"] = LinearSchedule(cfg.get("algo", {}).get("learning_rate", 3e-4))
-        model = cls.load(resume_from / MODEL, env=venv, device=device, custom_objects=custom)
-        model.set_random_seed(run["seed"] + done)
-        if (resume_from / REPLAY_BUFFER).is_file():
-            model.load_replay_buffer(resume_from / REPLAY_BUFFER)
+        if (resume_from / TRAINING_WEIGHTS).is_file():
+            model, venv = _resume_model(cfg, cls, resume_from, done)
+        else:  # the old pickle-based format, trusted by the caller (checked above)
+            model, venv = _resume_pickled_model(cfg, cls, resume_from, done)
         if model.num_timesteps != done:
-            raise ConfigError(f"{resume_from}: model.zip holds {model.num_timesteps} steps, policy.json {done}")
+            raise ConfigError(f"{resume_from}: the saved model holds {model.num_timesteps} steps, policy.json {done}")
     if resume_from is not None:
         _drop_eval_rows_after(run_dir / "eval.csv", done)
     model.set_logger(_make_logger(run_dir, verbose, done if resume_from is not None else None))

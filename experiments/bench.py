@@ -29,6 +29,7 @@ from experiments.bench_metrics import (
     resolve_scenarios,
     scenario_table,
 )
+from experiments.cli_agents import TRUST_PICKLE_HELP
 from rocket_env.jsonio import to_json, write_json
 
 TUNED = (  # (family, method, row name, phase key): every tuned row, the same Bayesian budget for all but the grid
@@ -125,11 +126,14 @@ def run_bench(
     mpc_result: str | None = None,
     stress_file: str | None = None,
     robustness: bool = False,
+    trust_pickle: bool = False,
 ) -> dict[str, Any]:
     """Tune, design and fly every controller (module docstring); the bench document (JSON-safe
     after :func:`rocket_env.jsonio.to_json`). ``stress_file``: a held-out scenario set flown beside
     the main one (default: ``experiments/scenarios/tvc_stress.toml`` for the built-in TVC rocket,
-    none for others; "none" turns it off). ``robustness``: the robustness curves too."""
+    none for others; "none" turns it off). ``robustness``: the robustness curves too.
+    ``trust_pickle``: ``policy`` may be a folder in the old pickle-based format
+    (:meth:`agents.policy.PolicyController.load`)."""
     from rocket_env.config import load_rocket
     from rocket_env.envs.rollout import rollout
     from rocket_env.envs.scenarios import load_scenarios
@@ -188,7 +192,7 @@ def run_bench(
     if policy:
         from agents.policy import PolicyController
 
-        pc = PolicyController.load(policy)
+        pc = PolicyController.load(policy, trust_pickle=trust_pickle)
         controllers.append(("RL policy", pc, {"source": str(policy), "tuning_evaluations": pc.meta.get("timesteps"),
                                               **pc.meta}))
 
@@ -258,7 +262,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     doc = run_bench(args.rocket, args.scenarios, args.grid_result, args.bayes_result, args.policy,
                     grid_budget=args.grid_budget, bayes_budget=args.bayes_budget, out=args.out, seed=args.seed,
                     progress=not args.quiet, lqr_result=args.lqr_result, mpc_result=args.mpc_result,
-                    stress_file=args.stress, robustness=args.robustness)
+                    stress_file=args.stress, robustness=args.robustness, trust_pickle=args.trust_pickle)
     rows = doc["controllers"]
     print(f"\n{doc['rocket']} on {doc['scenarios']}: {doc['validation_episodes']} validation episodes "
           "(seeds never used for tuning), same seeds for every controller\n")
@@ -306,6 +310,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bayes-budget", dest="bayes_budget", type=int, default=48,
                    help="Bayesian evaluations of each of PID, LQR and MPC (default 48)")
     p.add_argument("--policy", metavar="DIR", help="a trained RL policy (rocket-env train's run folder)")
+    p.add_argument("--trust-pickle", dest="trust_pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument("--robustness", action="store_true",
                    help="also the robustness curves: cost and failures against wind, misalignment, mass and "
                         "servo speed")

@@ -11,6 +11,9 @@ from pathlib import Path
 
 from rocket_env.jsonio import to_json, write_json
 
+TRUST_PICKLE_HELP = ("accept a policy folder (for --resume: a run folder) in the old pickle-based format (model.zip, "
+                     "vecnormalize.pkl): loading a pickle can run any code, so only for a folder you trust")
+
 
 def _seed_list(text: str) -> list[int]:
     """``A..B`` (inclusive) or ``A,B,C``."""
@@ -32,11 +35,11 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     res = train(args.algo, args.env, timesteps=args.timesteps, n_envs=args.n_envs, seed=args.seed,
                 config=args.config, out=args.out, resume=args.resume, progress=not args.no_progress,
-                verbose=1 if args.verbose else 0)
+                verbose=1 if args.verbose else 0, trust_pickle=args.trust_pickle)
     run = res.config["run"]
     print(f"trained     : {run['algo']} on {run['env']}, {res.num_timesteps:,} steps ({res.wall_s:.1f} s this call)")
-    print(f"run folder  : {res.run_dir}  (model.zip, vecnormalize.pkl, policy.json, config.json/.toml, "
-          "progress.csv)")
+    print(f"run folder  : {res.run_dir}  (policy.json + actor.pt: the policy; training.pt/.json"
+          f"{', replay_buffer.npz' if run['algo'] == 'sac' else ''}: for --resume; config.json/.toml, progress.csv)")
     if res.best_eval:
         b = res.best_eval
         print(f"best eval   : mean cost {b['mean_cost']:.4g}, failure rate {b['failure_rate']:.3g} at "
@@ -48,7 +51,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from agents.evaluate import evaluate
 
     seeds = _seed_list(args.seeds) if args.seeds else None
-    res = evaluate(args.policy, args.scenarios, seeds)
+    res = evaluate(args.policy, args.scenarios, seeds, trust_pickle=args.trust_pickle)
     print(f"policy      : {res['policy']} ({res['algo']}, {res['num_timesteps']:,} steps, {res['env']})")
     for sc in res["scenarios"]:
         m = sc["metrics"]
@@ -76,6 +79,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--config", metavar="FILE", help="TOML file overriding agents/configs/{algo}_{env}.toml")
     tr.add_argument("--out", metavar="DIR", help="run folder (default out/agents/{algo}_{env}_seed{seed})")
     tr.add_argument("--resume", metavar="DIR", help="continue a run from its newest checkpoint")
+    tr.add_argument("--trust-pickle", dest="trust_pickle", action="store_true", help=TRUST_PICKLE_HELP)
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument("--verbose", action="store_true", help="print SB3's log table at every update")
     tr.set_defaults(func=cmd_train)
@@ -86,4 +90,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "validation episodes are flown (default: the training env on the held-out seeds 10000..10099)")
     ev.add_argument("--seeds", metavar="A..B", help="seeds for the training env instead of 10000..10099")
     ev.add_argument("--json", metavar="PATH", help="write the summary (mean_cost, failure_rate, metrics) as JSON")
+    ev.add_argument("--trust-pickle", dest="trust_pickle", action="store_true", help=TRUST_PICKLE_HELP)
     ev.set_defaults(func=cmd_evaluate)

@@ -1,12 +1,21 @@
 """RL agents: configs, PPO and SAC smoke runs that train, save, reload, evaluate and
-resume, the loaded policy as a Controller, and the ``train`` / ``evaluate`` commands."""
+resume, the saved policy folders (data only: no pickle is written, pickles are opened only when
+trusted), the loaded policy as a Controller, and the ``train`` / ``evaluate`` commands."""
 
 from __future__ import annotations
 
 import csv
 import json
 import math
+import pickle
+import pickletools
+import shutil
+import subprocess
+import sys
+import textwrap
 import tomllib
+import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -43,9 +52,79 @@ def _obs_batch(n: int = 6, steps: int = 40) -> np.ndarray:
     return np.concatenate(obs)
 
 
+def _obs_with_extremes() -> np.ndarray:
+    """Real observations plus scaled-up rows that hit the normaliser's clip."""
+    obs = _obs_batch()
+    return np.concatenate([obs, 50.0 * obs[:20], -50.0 * obs[20:40]]).astype(np.float32)
+
+
 def _csv_rows(path) -> list[dict[str, str]]:
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
+
+
+class _WritesMarker:
+    """A pickle whose loading runs code: it creates the file ``path``."""
+
+    def __init__(self, path: Path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def _malicious_pickle(dest: Path, marker: Path) -> None:
+    dest.write_bytes(pickle.dumps(_WritesMarker(marker)))
+
+
+def _write_pickled_policy(model, vecnormalize, dest: Path, meta: dict) -> None:
+    """A policy folder in the old, pickle-based format (format 1): SB3's model.zip and the pickled
+    VecNormalize (what earlier versions wrote)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    model.save(dest / "model.zip")
+    vecnormalize.save(str(dest / "vecnormalize.pkl"))
+    (dest / "policy.json").write_text(json.dumps({k: v for k, v in meta.items()
+                                                  if k not in ("actor", "obs_normalization")} | {"format": 1}))
+
+
+# the globals the pickle inside a torch.save zip may name: tensor and storage rebuilding only
+_TENSOR_GLOBALS = {"collections OrderedDict", "torch._utils _rebuild_tensor_v2"}
+
+
+def _torch_file_globals(path: Path) -> set[str]:
+    """The globals named by the pickle (data.pkl) inside a torch.save file."""
+    with zipfile.ZipFile(path) as z:
+        (name,) = [n for n in z.namelist() if n.endswith("/data.pkl")]
+        ops = list(pickletools.genops(z.read(name)))
+    found = set()
+    for i, (op, arg, _) in enumerate(ops):
+        if op.name in ("GLOBAL", "INST"):
+            found.add(str(arg))
+        elif op.name == "STACK_GLOBAL":
+            found.add(f"{ops[i - 2][1]} {ops[i - 1][1]}")
+    return found
+
+
+def _assert_data_only_policy_folder(d: Path, replay_buffer: bool = False) -> None:
+    """A policy folder holds JSON, tensor files and plain arrays: nothing that unpickles objects."""
+    import torch
+
+    names = sorted(p.name for p in d.iterdir() if p.is_file())
+    expected = ["actor.pt", "policy.json", "training.json", "training.pt"]
+    assert [n for n in names if n in expected or n.endswith((".zip", ".pkl", ".npz", ".pt"))] == sorted(
+        expected + (["replay_buffer.npz"] if replay_buffer else []))
+    for name in ("policy.json", "training.json"):
+        json.loads((d / name).read_text())
+        with pytest.raises(Exception):  # noqa: B017 (JSON text is no pickle stream)
+            list(pickletools.genops((d / name).read_bytes()))
+    for name in ("actor.pt", "training.pt"):
+        torch.load(d / name, weights_only=True)
+        extra = {g for g in _torch_file_globals(d / name) if g not in _TENSOR_GLOBALS
+                 and not (g.startswith("torch ") and g.endswith("Storage"))}
+        assert not extra, (name, extra)
+    if replay_buffer:
+        with np.load(d / "replay_buffer.npz", allow_pickle=False) as z:
+            assert {z[k].dtype.kind for k in z.files} <= set("biuf")
 
 
 # --- configs (fast) --------------------------------------------------------------------------------
@@ -201,16 +280,26 @@ def ppo_run(tmp_path_factory):
 def test_ppo_smoke_run_saves_a_complete_run_folder(ppo_run):
     d = ppo_run.run_dir
     assert ppo_run.num_timesteps == 2048
-    for name in ("model.zip", "vecnormalize.pkl", "policy.json", "config.json", "config.toml", "progress.csv",
-                 "eval.csv"):
+    for name in ("policy.json", "actor.pt", "training.pt", "training.json", "config.json", "config.toml",
+                 "progress.csv", "eval.csv"):
         assert (d / name).is_file(), name
     assert json.loads((d / "config.json").read_text()) == ppo_run.config
     meta = json.loads((d / "policy.json").read_text())
     assert meta["num_timesteps"] == 2048 and meta["algo"] == "ppo" and meta["env"] == HOLD
     assert meta["max_angle_rad"] == pytest.approx(math.radians(10.0))
+    assert meta["actor"]["hidden"] == [16, 16] and meta["actor"]["activation"] == "tanh"
+    assert (meta["actor"]["obs_dim"], meta["actor"]["action_dim"]) == (len(meta["obs_names"]), 1)
+    rms = ppo_run.vecnormalize.obs_rms  # float64 statistics, exactly
+    norm = meta["obs_normalization"]
+    assert norm["mean"] == rms.mean.tolist() and norm["var"] == rms.var.tolist() and norm["clip_obs"] == 10.0
     ckpts = sorted(p.name for p in (d / "checkpoints").iterdir())
     assert ckpts == ["step_0000001024"]  # taken at the start of the second rollout
     assert (d / "best" / "policy.json").is_file()
+    # data only, everywhere: no .zip / .pkl written, every file read without unpickling objects
+    assert not [p for p in d.rglob("*") if p.suffix in (".zip", ".pkl")]
+    for folder in (d, d / "best", d / "checkpoints" / "step_0000001024"):
+        _assert_data_only_policy_folder(folder)
+    assert (d / "actor.pt").stat().st_size < 20_000  # the deployable part stays small
     evals = _csv_rows(d / "eval.csv")
     assert [int(r["total_timesteps"]) for r in evals] == [1024, 2048]
     rows = _csv_rows(d / "progress.csv")
@@ -220,15 +309,19 @@ def test_ppo_smoke_run_saves_a_complete_run_folder(ppo_run):
 
 @pytest.mark.slow
 def test_loaded_ppo_policy_acts_exactly_as_the_in_memory_model(ppo_run, hold_task):
+    from agents.actor import TorchActor
     from agents.policy import PolicyController
     from rocket_env.envs.rollout import rollout
 
     loaded = PolicyController.load(ppo_run.run_dir)
-    obs = _obs_batch()
+    assert isinstance(loaded.actor, TorchActor) and loaded.model is None  # no SB3 model behind it
+    obs = _obs_with_extremes()
     expected, _ = ppo_run.model.predict(ppo_run.vecnormalize.normalize_obs(obs), deterministic=True)
-    np.testing.assert_array_equal(loaded.actions(obs), expected.reshape(-1))
-    # flown by the rollout harness: the same episodes, to the bit
+    np.testing.assert_array_equal(loaded.actions(obs), np.clip(expected.reshape(-1), -1.0, 1.0))
+    assert np.abs(ppo_run.vecnormalize.normalize_obs(obs)).max() == 10.0  # the clip was exercised
     mem = PolicyController(ppo_run.model, ppo_run.vecnormalize, math.radians(10.0))
+    np.testing.assert_array_equal(loaded.actions(obs), mem.actions(obs))
+    # flown by the rollout harness: the same episodes, to the bit
     a, b = rollout(hold_task, mem, [1, 2, 3]), rollout(hold_task, loaded, [1, 2, 3])
     np.testing.assert_array_equal(a.theta_rad, b.theta_rad)
     np.testing.assert_array_equal(a.episode_cost, b.episode_cost)
@@ -256,7 +349,7 @@ def test_resume_continues_the_step_count(ppo_run, tmp_path):
     d = tmp_path / "run"
     shutil.copytree(ppo_run.run_dir, d)
     # a run killed after its checkpoint: no final policy, the newest checkpoint is where it goes on
-    for name in ("model.zip", "vecnormalize.pkl", "policy.json"):
+    for name in ("policy.json", "actor.pt", "training.pt", "training.json"):
         (d / name).unlink()
     assert latest_policy_dir(d) == d / "checkpoints" / "step_0000001024"
     res = train(resume=d, timesteps=2560, progress=False)
@@ -285,17 +378,235 @@ def test_sac_smoke_run_trains_saves_reloads_evaluates_and_resumes(tmp_path):
 
     d = tmp_path / "sac"
     res = train("sac", HOLD, timesteps=960, seed=1, config=SAC_SMALL, out=d, progress=False)
-    assert res.num_timesteps == 960 and (d / "vecnormalize.pkl").is_file()
+    assert res.num_timesteps == 960 and (d / "training.json").is_file()
     ckpt = d / "checkpoints" / "step_0000000480"
-    assert (ckpt / "replay_buffer.pkl").is_file()
+    assert (ckpt / "replay_buffer.npz").is_file()  # the newest checkpoint's buffer (and the final one's)
+    assert not [p for p in d.rglob("*") if p.suffix in (".zip", ".pkl")]
+    _assert_data_only_policy_folder(d, replay_buffer=True)
+    _assert_data_only_policy_folder(ckpt, replay_buffer=True)
     loaded = PolicyController.load(d)
-    obs = _obs_batch(n=4, steps=10)
+    assert loaded.model is None and json.loads((d / "policy.json").read_text())["actor"]["activation"] == "relu"
+    obs = _obs_with_extremes()
     expected, _ = res.model.predict(res.vecnormalize.normalize_obs(obs), deterministic=True)
-    np.testing.assert_array_equal(loaded.actions(obs), expected.reshape(-1))
+    np.testing.assert_array_equal(loaded.actions(obs), np.clip(expected.reshape(-1), -1.0, 1.0))
     ev = evaluate(d, seeds=[10_000])
     assert math.isfinite(ev["mean_cost"]) and ev["algo"] == "sac"
     res2 = train(resume=d, timesteps=1440, progress=False)  # from the final policy (960), not the checkpoint
     assert res2.num_timesteps == 1440 and res2.model.replay_buffer.size() == 1440 // 4  # the buffer went on too
+
+
+# --- saved policies: data only; pickles only when trusted --------------------------------------------
+
+
+@pytest.mark.slow
+def test_a_loaded_policy_needs_no_sb3(ppo_run):
+    # a fresh interpreter: loading and flying a saved policy imports neither SB3 nor gymnasium's envs of SB3
+    out = subprocess.run([sys.executable, "-c", textwrap.dedent(f"""
+        import json, sys
+        import numpy as np
+        from agents.policy import PolicyController
+        pc = PolicyController.load({str(ppo_run.run_dir)!r})
+        a = pc.actions(np.zeros((3, pc.actor.obs_dim), dtype=np.float32))
+        print(json.dumps({{"sb3": "stable_baselines3" in sys.modules, "shape": list(a.shape)}}))
+    """)], capture_output=True, text=True, check=True, cwd=Path(__file__).resolve().parents[1])
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"sb3": False, "shape": [3]}
+
+
+@pytest.mark.slow
+def test_a_pickle_folder_is_refused_unless_trusted(ppo_run, tmp_path):
+    from agents.policy import PolicyController
+
+    meta = json.loads((ppo_run.run_dir / "policy.json").read_text())
+    old = tmp_path / "old"
+    _write_pickled_policy(ppo_run.model, ppo_run.vecnormalize, old, meta)
+    with pytest.raises(ConfigError) as exc:
+        PolicyController.load(old)
+    msg = str(exc.value)
+    assert "\n" not in msg and str(old) in msg and "model.zip, vecnormalize.pkl" in msg
+    assert "run arbitrary code" in msg and "--trust-pickle" in msg and "trust_pickle=True" in msg
+    # trusted: the old path (SB3's load) gives the same actions
+    trusted = PolicyController.load(old, trust_pickle=True)
+    assert trusted.model is not None and trusted.source == old
+    obs = _obs_with_extremes()
+    np.testing.assert_array_equal(trusted.actions(obs), PolicyController.load(ppo_run.run_dir).actions(obs))
+    # a bare SB3 model.zip (no policy.json) is refused alike
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    shutil.copy(old / "model.zip", bare / "model.zip")
+    with pytest.raises(ConfigError, match=r"bare: model.zip is a pickle .* can run arbitrary code"):
+        PolicyController.load(bare)
+
+
+def test_a_crafted_pickle_folder_is_refused_without_running_it(tmp_path):
+    import base64
+
+    from agents.policy import PolicyController
+
+    d, marker = tmp_path / "evil", tmp_path / "ran"
+    d.mkdir()
+    (d / "policy.json").write_text(json.dumps({"format": 1, "algo": "ppo", "max_angle_rad": 0.17,
+                                               "num_timesteps": 10}))
+    _malicious_pickle(d / "vecnormalize.pkl", marker)
+    with zipfile.ZipFile(d / "model.zip", "w") as z:  # SB3's layout: "data" is JSON of base64 (cloud)pickles
+        evil = base64.b64encode(pickle.dumps(_WritesMarker(marker))).decode()
+        z.writestr("data", json.dumps({"policy_class": {":type:": "<class 'type'>", ":serialized:": evil}}))
+    run = tmp_path / "run"  # a run folder whose final policy is that folder's content
+    shutil.copytree(d, run)
+    (run / "config.json").write_text("{}")
+    for folder in (d, run):
+        with pytest.raises(ConfigError, match="model.zip, vecnormalize.pkl are pickles") as exc:
+            PolicyController.load(folder)
+        assert str(folder) in str(exc.value)
+    assert not marker.exists()
+    # trusted, the old path opens the pickles and the code runs: why it must be asked for
+    with pytest.raises(Exception):  # noqa: B017 (the crafted model.zip is no SB3 model)
+        PolicyController.load(d, trust_pickle=True)
+    assert marker.exists()
+
+
+@pytest.mark.slow
+def test_a_safe_folder_never_opens_the_pickles_beside_it(ppo_run, tmp_path):
+    from agents.policy import PolicyController
+
+    d, marker = tmp_path / "best", tmp_path / "ran"
+    shutil.copytree(ppo_run.run_dir / "best", d)
+    for name in ("model.zip", "vecnormalize.pkl", "replay_buffer.pkl"):
+        _malicious_pickle(d / name, marker)
+    pc = PolicyController.load(d)
+    pc.actions(_obs_batch(n=2, steps=2))
+    assert not marker.exists() and pc.source == d
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("damage", "match"), [
+    ("policy_truncated", r"policy.json: not readable JSON \(JSONDecodeError"),
+    ("policy_algo", r"policy.json: algo = 'dqn'; allowed: ppo, sac"),
+    ("policy_no_actor", r"policy.json: actor = None; allowed: a table"),
+    ("policy_hidden", r"actor.pt: tensors .* unexpected, .* missing for the ppo actor of policy.json"),
+    ("policy_norm", r"policy.json: obs_normalization.mean = .*; allowed: \d+ finite numbers"),
+    ("actor_missing", r"actor.pt: missing"),
+    ("actor_truncated", r"actor.pt: not a tensor file that torch.load\(weights_only=True\) reads"),
+    ("actor_pickle", r"actor.pt: not a tensor file that torch.load\(weights_only=True\) reads \(UnpicklingError"),
+    ("actor_list", r"actor.pt: not a dict of tensors"),
+    ("actor_shape", r"actor.pt: action_net.weight is torch.float32 \(1, 3\); allowed: float32 \(1, 16\)"),
+])
+def test_a_broken_policy_folder_is_a_one_line_error_naming_the_file(ppo_run, tmp_path, damage, match):
+    import torch
+
+    from agents.policy import PolicyController
+
+    d, marker = tmp_path / "p", tmp_path / "ran"
+    shutil.copytree(ppo_run.run_dir / "best", d)
+    meta = json.loads((d / "policy.json").read_text())
+    kind, what = damage.split("_", 1)
+    if damage == "policy_truncated":
+        (d / "policy.json").write_text((d / "policy.json").read_text()[:100])
+    elif kind == "policy":
+        if what == "algo":
+            meta["algo"] = "dqn"
+        elif what == "no_actor":
+            del meta["actor"]
+        elif what == "hidden":
+            meta["actor"]["hidden"] = [16, 16, 16]
+        else:
+            meta["obs_normalization"]["mean"] = meta["obs_normalization"]["mean"][:-1]
+        (d / "policy.json").write_text(json.dumps(meta))
+    elif what == "missing":
+        (d / "actor.pt").unlink()
+    elif what == "truncated":
+        (d / "actor.pt").write_bytes((d / "actor.pt").read_bytes()[:500])
+    elif what == "pickle":
+        _malicious_pickle(d / "actor.pt", marker)
+    elif what == "list":
+        torch.save([torch.zeros(3)], d / "actor.pt")
+    else:
+        t = torch.load(d / "actor.pt", weights_only=True)
+        t["action_net.weight"] = torch.zeros(1, 3)
+        torch.save(t, d / "actor.pt")
+    with pytest.raises(ConfigError, match=match) as exc:
+        PolicyController.load(d)
+    assert "\n" not in str(exc.value)
+    assert not marker.exists()
+
+
+def _train_writing_both_formats(monkeypatch, algo: str, out: Path):
+    """A smoke run whose every policy folder also holds the old format's pickles (as SB3 saves them)."""
+    import agents.callbacks
+    import agents.run_dir
+    import agents.train
+    from agents.train import train
+
+    write = agents.run_dir.write_policy_dir
+
+    def both(dest, model, vecnormalize, meta, replay_buffer=False, in_place=False):
+        write(dest, model, vecnormalize, meta, replay_buffer=replay_buffer, in_place=in_place)
+        model.save(dest / "model.zip")
+        vecnormalize.save(str(dest / "vecnormalize.pkl"))
+        if replay_buffer and getattr(model, "replay_buffer", None) is not None:
+            model.save_replay_buffer(dest / "replay_buffer.pkl")
+
+    with monkeypatch.context() as m:
+        m.setattr(agents.callbacks, "write_policy_dir", both)
+        m.setattr(agents.train, "write_policy_dir", both)
+        if algo == "ppo":
+            cfg = {**PPO_SMALL, "run": {**PPO_SMALL["run"], "lr_schedule": "linear"}, "normalize": {"window": 3000}}
+            return train("ppo", HOLD, timesteps=2048, seed=5, config=cfg, out=out, progress=False)
+        return train("sac", HOLD, timesteps=960, seed=5, config={**SAC_SMALL, "run": {**SAC_SMALL["run"],
+                     "eval_every": 480, "eval_episodes": 2}}, out=out, progress=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_resume_from_the_safe_files_continues_exactly_as_from_sb3s_pickles(monkeypatch, tmp_path, algo):
+    import torch
+
+    from agents.train import train
+
+    base = tmp_path / "run"
+    _train_writing_both_formats(monkeypatch, algo, base)
+    more = 3072 if algo == "ppo" else 1440
+    runs = {}
+    for fmt, drop in (("pickle", ("actor.pt", "training.pt", "training.json", "replay_buffer.npz")),
+                      ("safe", ("model.zip", "vecnormalize.pkl", "replay_buffer.pkl"))):
+        d = tmp_path / fmt
+        shutil.copytree(base, d)
+        for p in [p for p in d.rglob("*") if p.name in drop]:
+            p.unlink()
+        for name in ("policy.json", *drop, "actor.pt", "training.pt", "training.json", "model.zip"):  # killed
+            (d / name).unlink(missing_ok=True)
+        if fmt == "pickle":
+            with pytest.raises(ConfigError, match=r"step_\d+: model.zip, .*vecnormalize.pkl are pickles") as exc:
+                train(resume=d, timesteps=more, progress=False)
+            assert "\n" not in str(exc.value)
+            assert json.loads((d / "config.json").read_text())["run"]["timesteps"] != more  # nothing written
+        runs[fmt] = (d, train(resume=d, timesteps=more, progress=False, trust_pickle=fmt == "pickle"))
+    (dp, rp), (ds, rs) = runs["pickle"], runs["safe"]
+    assert rp.num_timesteps == rs.num_timesteps >= more
+    pp, ps = rp.model.get_parameters(), rs.model.get_parameters()
+    assert set(pp) == set(ps)
+    for name in pp:
+        if name.endswith("optimizer"):
+            assert pp[name]["param_groups"] == ps[name]["param_groups"]
+            a, b = pp[name]["state"], ps[name]["state"]
+            assert a.keys() == b.keys() and all(torch.equal(a[i][k], b[i][k]) for i in a for k in a[i])
+        else:
+            assert all(torch.equal(pp[name][k], ps[name][k]) for k in pp[name]), name
+    for stats in ("obs_rms", "ret_rms"):
+        a, b = getattr(rp.vecnormalize, stats), getattr(rs.vecnormalize, stats)
+        assert np.array_equal(a.mean, b.mean) and np.array_equal(a.var, b.var) and a.count == b.count
+    if algo == "sac":
+        assert torch.equal(rp.model.log_ent_coef, rs.model.log_ent_coef)
+        assert rp.model.replay_buffer.pos == rs.model.replay_buffer.pos
+        assert np.array_equal(rp.model.replay_buffer.observations, rs.model.replay_buffer.observations)
+
+    def log(path, skip):
+        return [{k: v for k, v in r.items() if not k.startswith(skip)} for r in _csv_rows(path)]
+
+    assert log(dp / "progress.csv", "time/") == log(ds / "progress.csv", "time/")  # the log's means too
+    assert log(dp / "eval.csv", "wall_s") == log(ds / "eval.csv", "wall_s")
+    # the resumed old-format run now saves the safe format; its older checkpoints keep their pickles
+    _assert_data_only_policy_folder(dp, replay_buffer=algo == "sac")
+    assert not (dp / "model.zip").exists()
 
 
 # --- the command line --------------------------------------------------------------------------------
@@ -313,7 +624,8 @@ def test_cli_train_then_evaluate_json(tmp_path, monkeypatch, capsys):
                "--out", "run", "--no-progress"])
     out = capsys.readouterr().out
     assert rc == 0, out
-    assert "2,048 steps" in out and (tmp_path / "run" / "model.zip").is_file()
+    assert "2,048 steps" in out and (tmp_path / "run" / "actor.pt").is_file() and "actor.pt" in out
+    assert not list((tmp_path / "run").glob("*.zip")) and not list((tmp_path / "run").glob("*.pkl"))
     sc = tmp_path / "sc.toml"
     sc.write_text('[[scenario]]\nname = "calm"\nenv = "TVCHold-v0"\nvalidation_episodes = 2\n'
                   '[scenario.kwargs]\nwind_speed_m_s = 0.0\n'
@@ -332,6 +644,16 @@ def test_cli_train_then_evaluate_json(tmp_path, monkeypatch, capsys):
     assert rc == 0, capsys.readouterr().err
     doc = json.loads((tmp_path / "tiny.json").read_text())
     assert [s["seeds"] for s in doc["scenarios"]] == [[100000, 100001, 100002], [101000, 101001, 101002]]
+    # a policy folder in the old pickle-based format: exit 2, one line; with --trust-pickle it loads
+    old = tmp_path / "old"
+    old.mkdir()
+    _malicious_pickle(old / "vecnormalize.pkl", tmp_path / "ran")
+    shutil.copy(tmp_path / "run" / "policy.json", old / "policy.json")
+    (old / "model.zip").write_bytes(b"PK")
+    assert main(["evaluate", "--policy", "old", "--seeds", "1..2"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "old: model.zip, vecnormalize.pkl are pickles" in err and "--trust-pickle" in err
+    assert not (tmp_path / "ran").exists()
     # a file in the old evaluate format: exit 2, one line saying how to convert it
     sc.write_text('[[scenario]]\nname = "calm"\nwind_speed_m_s = 0.0\nseeds = [5, 6]\n')
     assert main(["evaluate", "--policy", "run", "--scenarios", str(sc)]) == 2
@@ -356,3 +678,24 @@ def test_cli_errors_exit_2_with_a_message(tmp_path, monkeypatch, capsys):
     assert "not a run folder" in capsys.readouterr().err
     assert main(["evaluate", "--policy", ".", "--seeds", "x"]) == 2
     assert "--seeds 'x'" in capsys.readouterr().err
+    # a run saved in the old pickle-based format: --resume refuses it (one line) and writes nothing
+    old = tmp_path / "old"
+    save_config(load_config("ppo", HOLD), old)
+    ckpt = old / "checkpoints" / "step_0000000010"
+    ckpt.mkdir(parents=True)
+    (ckpt / "policy.json").write_text(json.dumps({"format": 1, "algo": "ppo", "num_timesteps": 10}))
+    _malicious_pickle(ckpt / "model.zip", tmp_path / "ran")
+    config_before = (old / "config.json").read_text()
+    assert main(["train", "--resume", "old"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "step_0000000010: model.zip is a pickle" in err and "--trust-pickle" in err
+    assert not (tmp_path / "ran").exists() and (old / "config.json").read_text() == config_before
+
+
+def test_trust_pickle_is_a_flag_of_train_evaluate_and_bench():
+    from experiments.cli import build_parser
+
+    parser = build_parser()
+    for argv in (["train", "--resume", "r"], ["evaluate", "--policy", "p"], ["bench", "--policy", "p"]):
+        assert parser.parse_args(argv).trust_pickle is False
+        assert parser.parse_args([*argv, "--trust-pickle"]).trust_pickle is True

@@ -34,6 +34,8 @@ class WindowedRunningMeanStd(RunningMeanStd):
 
 
 def use_windowed_statistics(vecnormalize, window: int) -> None:
-    """Replace a fresh VecNormalize's observation and return statistics by windowed ones."""
-    vecnormalize.obs_rms = WindowedRunningMeanStd(shape=vecnormalize.obs_rms.mean.shape, window=window)
+    """Replace a fresh VecNormalize's observation (when it normalises them: else SB3 keeps none) and
+    return statistics by windowed ones."""
+    if vecnormalize.norm_obs:
+        vecnormalize.obs_rms = WindowedRunningMeanStd(shape=vecnormalize.obs_rms.mean.shape, window=window)
     vecnormalize.ret_rms = WindowedRunningMeanStd(shape=(), window=window)

@@ -14,7 +14,8 @@ A policy folder holds data only, nothing whose loading runs code (no pickle):
 - ``policy.json``: what :class:`~agents.policy.PolicyController` needs: algo, env, max_angle_rad,
   num_timesteps, ..., the actor's layout (``actor``: observation and action sizes, hidden layer
   sizes, activation, action bounds) and the observation statistics it normalises with
-  (``obs_normalization``: mean, var, epsilon, clip_obs, norm_obs), as JSON numbers;
+  (``obs_normalization``: mean, var, epsilon, clip_obs, norm_obs; null: raw observations), as
+  JSON numbers;
 - ``actor.pt``: the deterministic actor's tensors, a plain dict (``torch.load(weights_only=True)``);
   policy.json + actor.pt is all a deployed policy needs (:mod:`agents.actor`);
 - ``training.pt``, ``training.json``: what ``--resume`` continues from (:mod:`agents.train_state`:
@@ -134,7 +135,8 @@ def write_policy_dir(dest: Path, model: Any, vecnormalize: Any, meta: dict[str, 
     from agents.train_state import save_training_state
 
     spec, tensors = export_actor(model)
-    normalization = None if vecnormalize is None else ObsNormalizer.from_vecnormalize(vecnormalize).to_json()
+    normalizes = vecnormalize is not None and vecnormalize.norm_obs
+    normalization = ObsNormalizer.from_vecnormalize(vecnormalize).to_json() if normalizes else None
     dest.mkdir(parents=True, exist_ok=True) if in_place else dest.parent.mkdir(parents=True, exist_ok=True)
     parent = dest if in_place else dest.parent
     tmp = parent / f".tmp_{dest.name}_{os.getpid()}"

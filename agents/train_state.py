@@ -126,7 +126,8 @@ def vecnormalize_state(vecnormalize: Any) -> dict[str, Any]:
     return {"norm_obs": bool(vecnormalize.norm_obs), "norm_reward": bool(vecnormalize.norm_reward),
             "clip_obs": float(vecnormalize.clip_obs), "clip_reward": float(vecnormalize.clip_reward),
             "gamma": float(vecnormalize.gamma), "epsilon": float(vecnormalize.epsilon),
-            "obs_rms": _rms_to_json(vecnormalize.obs_rms), "ret_rms": _rms_to_json(vecnormalize.ret_rms)}
+            "obs_rms": _rms_to_json(vecnormalize.obs_rms) if vecnormalize.norm_obs else None,  # else SB3 has none
+            "ret_rms": _rms_to_json(vecnormalize.ret_rms)}
 
 
 def set_vecnormalize_state(vecnormalize: Any, doc: Any, where: str) -> None:
@@ -143,11 +144,16 @@ def set_vecnormalize_state(vecnormalize: Any, doc: Any, where: str) -> None:
             raise ConfigError(f"{where}: vecnormalize.{key} = {v!r}; allowed: "
                               + ("true or false" if kind is bool else "a finite number > 0"))
     obs_shape = tuple(vecnormalize.observation_space.shape)
-    obs_rms = _rms_from_json(doc.get("obs_rms"), obs_shape, where, "obs_rms")
+    if doc["norm_obs"] != bool(vecnormalize.norm_obs):
+        raise ConfigError(f"{where}: vecnormalize.norm_obs = {doc['norm_obs']!r}, but the run's [normalize] obs = "
+                          f"{bool(vecnormalize.norm_obs)!r}")
+    obs_rms = _rms_from_json(doc.get("obs_rms"), obs_shape, where, "obs_rms") if doc["norm_obs"] else None
     ret_rms = _rms_from_json(doc.get("ret_rms"), (), where, "ret_rms")
     for key, kind in flags.items():
         setattr(vecnormalize, key, kind(doc[key]))
-    vecnormalize.obs_rms, vecnormalize.ret_rms = obs_rms, ret_rms
+    if obs_rms is not None:
+        vecnormalize.obs_rms = obs_rms
+    vecnormalize.ret_rms = ret_rms
 
 
 # --- save and restore --------------------------------------------------------------------------------

@@ -399,13 +399,17 @@ def test_sac_smoke_run_trains_saves_reloads_evaluates_and_resumes(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_loaded_policy_needs_no_sb3(ppo_run):
-    # a fresh interpreter: loading and flying a saved policy imports neither SB3 nor gymnasium's envs of SB3
+def test_policy_json_and_actor_pt_alone_fly_without_sb3(ppo_run, tmp_path):
+    # the deployable part of a policy folder, loaded in a fresh interpreter: SB3 is never imported
+    d = tmp_path / "deployed"
+    d.mkdir()
+    for name in ("policy.json", "actor.pt"):
+        shutil.copy(ppo_run.run_dir / name, d / name)
     out = subprocess.run([sys.executable, "-c", textwrap.dedent(f"""
         import json, sys
         import numpy as np
         from agents.policy import PolicyController
-        pc = PolicyController.load({str(ppo_run.run_dir)!r})
+        pc = PolicyController.load({str(d)!r})
         a = pc.actions(np.zeros((3, pc.actor.obs_dim), dtype=np.float32))
         print(json.dumps({{"sb3": "stable_baselines3" in sys.modules, "shape": list(a.shape)}}))
     """)], capture_output=True, text=True, check=True, cwd=Path(__file__).resolve().parents[1])
@@ -527,6 +531,36 @@ def test_a_broken_policy_folder_is_a_one_line_error_naming_the_file(ppo_run, tmp
         PolicyController.load(d)
     assert "\n" not in str(exc.value)
     assert not marker.exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("algo", "changes", "actor"), [
+    ("ppo", {"policy": {"net_arch": []}, "normalize": {"obs": False, "reward": False}},
+     {"hidden": [], "activation": None}),
+    ("ppo", {"policy": {"net_arch": {"pi": [8], "vf": [16, 16]}, "activation": "elu"}, "algo": {"use_sde": True}},
+     {"hidden": [8], "activation": "elu"}),
+    ("sac", {"policy": {"net_arch": [8, 8], "activation": "leaky_relu"}, "algo": {"use_sde": True, "ent_coef": 0.1}},
+     {"hidden": [8, 8], "activation": "leaky_relu", "mean_clip": 2.0}),  # gSDE: SB3's Hardtanh after mu
+])
+def test_every_actor_structure_reloads_exactly_and_resumes(tmp_path, algo, changes, actor):
+    from agents.policy import PolicyController
+    from agents.train import train
+
+    base = PPO_SMALL if algo == "ppo" else SAC_SMALL
+    cfg = {k: {**base.get(k, {}), **changes.get(k, {})} for k in {*base, *changes}}
+    cfg["policy"] = changes.get("policy", base["policy"])
+    cfg["run"] = {**cfg["run"], "eval_every": 0, "checkpoint_every": 0}
+    steps = 1024 if algo == "ppo" else 480
+    res = train(algo, HOLD, timesteps=steps, seed=2, config=cfg, out=tmp_path / "r", progress=False)
+    meta = json.loads((tmp_path / "r" / "policy.json").read_text())
+    assert {k: meta["actor"][k] for k in actor} == actor
+    loaded = PolicyController.load(tmp_path / "r")
+    obs = _obs_with_extremes()
+    x = res.vecnormalize.normalize_obs(obs) if res.vecnormalize.norm_obs else obs
+    expected, _ = res.model.predict(x, deterministic=True)
+    np.testing.assert_array_equal(loaded.actions(obs), np.clip(expected.reshape(-1), -1.0, 1.0))
+    assert (loaded.normalizer is None) == (not res.vecnormalize.norm_obs)
+    assert train(resume=tmp_path / "r", timesteps=2 * steps, progress=False).num_timesteps == 2 * steps
 
 
 def _train_writing_both_formats(monkeypatch, algo: str, out: Path):

@@ -296,8 +296,6 @@ class TorchActor:
     def load(cls, path: str | Path, algo: Any, spec: Any, where: str, device: str = "cpu") -> TorchActor:
         """Rebuild from ``actor.pt`` (``torch.load(weights_only=True)``: tensors only, no code) and the
         ``actor`` table ``spec`` of policy.json (``where``, for errors)."""
-        import torch
-
         spec = _check_spec(spec, where)
         if algo not in ALGOS:
             raise ConfigError(f"{where}: algo = {algo!r}; allowed: {', '.join(ALGOS)}")
@@ -305,9 +303,7 @@ class TorchActor:
         if not p.is_file():
             raise ConfigError(f"{p}: missing (a policy folder holds policy.json and actor.pt)")
         try:
-            with warnings.catch_warnings():  # torch warns of a foreign pickle's protocol before refusing it
-                warnings.filterwarnings("ignore", message="Detected pickle protocol")
-                tensors = torch.load(p, map_location=device, weights_only=True)
+            tensors = load_tensor_file(p, device)
         except Exception as exc:  # a truncated file, a pickle of anything but tensors, ...
             raise ConfigError(f"{p}: not a tensor file that torch.load(weights_only=True) reads ({_one_line(exc)})"
                               ) from None
@@ -330,6 +326,16 @@ class TorchActor:
         return np.clip(a, self.action_low, self.action_high)
 
 
+def load_tensor_file(path: str | Path, map_location: Any = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)``: tensors and plain containers only, never code (a
+    file naming anything else is refused with an ``UnpicklingError``)."""
+    import torch
+
+    with warnings.catch_warnings():  # torch warns of a foreign pickle's protocol before refusing it
+        warnings.filterwarnings("ignore", message="Detected pickle protocol")
+        return torch.load(Path(path), map_location=map_location, weights_only=True)
+
+
 def save_actor_tensors(path: str | Path, tensors: Mapping[str, Any]) -> None:
     """Write ``actor.pt``: ``torch.save`` of a plain dict of tensors."""
     import torch
@@ -337,5 +343,5 @@ def save_actor_tensors(path: str | Path, tensors: Mapping[str, Any]) -> None:
     torch.save(dict(tensors), Path(path))
 
 
-__all__ = ["ObsNormalizer", "SB3Actor", "TorchActor", "activation_class", "export_actor",
+__all__ = ["ObsNormalizer", "SB3Actor", "TorchActor", "activation_class", "export_actor", "load_tensor_file",
            "save_actor_tensors"]

@@ -29,6 +29,7 @@ import numpy as np
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.save_util import recursive_getattr, recursive_setattr
 
+from agents.actor import load_tensor_file
 from agents.config import ConfigError
 from agents.normalize import WindowedRunningMeanStd
 from rocket_env.jsonio import write_json
@@ -218,7 +219,7 @@ def restore_training_state(model: Any, vecnormalize: Any, weights_path: Path, st
         elif not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
             raise ConfigError(f"{state_path}: {key} = {v!r}; allowed: an integer >= 0")
     try:
-        blob = torch.load(weights_path, map_location=model.device, weights_only=True)
+        blob = load_tensor_file(weights_path, model.device)
     except FileNotFoundError:
         raise ConfigError(f"{weights_path}: missing (a resumable policy folder holds training.pt and "
                           "training.json)") from None

@@ -563,6 +563,38 @@ def test_every_actor_structure_reloads_exactly_and_resumes(tmp_path, algo, chang
     assert train(resume=tmp_path / "r", timesteps=2 * steps, progress=False).num_timesteps == 2 * steps
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize(("damage", "match"), [
+    ("weights_pickle", r"training.pt: not a file that torch.load\(weights_only=True\) reads \(UnpicklingError"),
+    ("weights_list", r"training.pt: not a dict with params and pytorch_variables"),
+    ("weights_missing", r"training.pt: missing"),
+    ("state_truncated", r"training.json: not readable JSON"),
+    ("state_counter", r"training.json: n_updates = -1; allowed: an integer >= 0"),
+])
+def test_a_broken_training_state_stops_a_resume_with_a_one_line_error(ppo_run, tmp_path, damage, match):
+    import torch
+
+    from agents.train import train
+
+    d, marker = tmp_path / "run", tmp_path / "ran"
+    shutil.copytree(ppo_run.run_dir, d)
+    if damage == "weights_pickle":
+        _malicious_pickle(d / "training.pt", marker)
+    elif damage == "weights_list":
+        torch.save([torch.zeros(2)], d / "training.pt")
+    elif damage == "weights_missing":
+        (d / "training.pt").unlink()
+    elif damage == "state_truncated":
+        (d / "training.json").write_text((d / "training.json").read_text()[:80])
+    else:
+        doc = json.loads((d / "training.json").read_text())
+        doc["n_updates"] = -1
+        (d / "training.json").write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match=match) as exc:
+        train(resume=d, timesteps=2560, progress=False)
+    assert "\n" not in str(exc.value) and not marker.exists()
+
+
 def _train_writing_both_formats(monkeypatch, algo: str, out: Path):
     """A smoke run whose every policy folder also holds the old format's pickles (as SB3 saves them)."""
     import agents.callbacks

@@ -37,6 +37,19 @@ _ACTIVATION_CLASSES = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu
 _SB3_PREFIXES = {"ppo": ("mlp_extractor.policy_net", "action_net"), "sac": ("actor.latent_pi", "actor.mu")}
 
 
+def set_torch_threads(n: int) -> None:
+    """torch's (process-wide) intra-op threads, set after numba's threading layer has started:
+    numba's OpenMP layer sets the OpenMP thread count that torch shares when it starts (at the
+    first parallel batch), so a count set before that is silently undone (a run that set 1 thread
+    flew with 2 after its first evaluation, and two such runs on two cores slowed 8x)."""
+    import torch
+
+    from rocket_env.threads import num_threads
+
+    num_threads()  # starts numba's threading layer now
+    torch.set_num_threads(int(n))
+
+
 def activation_class(name: str) -> Any:
     """The ``torch.nn`` module class of an activation name (``tanh``, ``relu``, ``elu``, ``leaky_relu``)."""
     import torch.nn as nn

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from agents.actor import ObsNormalizer, SB3Actor, TorchActor
+from agents.actor import ObsNormalizer, SB3Actor, TorchActor, set_torch_threads
 from agents.config import ConfigError
 from agents.residual import ResidualBase, base_from_meta
 from agents.run_dir import (
@@ -128,10 +128,9 @@ class PolicyController:
                 raise pickle_refusal(d, found)
             if not found:
                 raise ConfigError(f"{d / ACTOR}: missing (a policy folder holds {POLICY_META} and {ACTOR})")
-        import torch
 
         if torch_threads is not None:
-            torch.set_num_threads(int(torch_threads))
+            set_torch_threads(int(torch_threads))
         meta = read_policy_meta(d)
         where = str(d / POLICY_META)
         max_angle = meta.get("max_angle_rad")

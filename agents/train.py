@@ -378,13 +378,14 @@ def train(
     eval_task, eval_set, spec = training_setup(cfg)  # checks [env], scenarios, [residual] before anything is written
     save_config(cfg, run_dir)
 
-    import torch
 
     run = cfg["run"]
     algo = run["algo"]
     total = int(run["timesteps"])
     if run.get("torch_threads", 0):
-        torch.set_num_threads(int(run["torch_threads"]))
+        from agents.actor import set_torch_threads
+
+        set_torch_threads(int(run["torch_threads"]))
     cls = _algo_class(algo)
     meta = {
         "format": POLICY_FORMAT, "algo": algo, "env": run["env"], "env_kwargs": cfg.get("env", {}),

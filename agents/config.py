@@ -3,8 +3,10 @@ user's ``--config FILE`` and the command-line flags, validated key by key, and s
 
 A config has five tables, and a sixth for residual policies::
 
-    [run]        what to train and how long: algo, env, timesteps, n_envs, seed, checkpoint_every,
-                 eval_every, eval_episodes, eval_seed0, lr_schedule, torch_threads, device
+    [run]        what to train and how long: algo, env, scenarios, timesteps, n_envs, seed,
+                 checkpoint_every, eval_every, eval_episodes, eval_seed0, lr_schedule, torch_threads,
+                 device, bootstrap_time_limit (false: an episode's time limit ends the task,
+                 :class:`agents.wrappers.TimeLimitIsTerminal`)
     [env]        env kwargs (``rocket_env.envs.task.make_task``) over the id's registered ones
     [normalize]  VecNormalize: obs, reward, clip_obs, clip_reward, window (0: SB3's statistics over
                  the whole run; N: statistics that forget with a time constant of about N samples)
@@ -150,6 +152,7 @@ _RUN = {
     "torch_threads": _int(0, 256),
     "device": _str(),
     "scenarios": _str(),
+    "bootstrap_time_limit": _bool(),
 }
 _NORMALIZE = {
     "obs": _bool(),

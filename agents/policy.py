@@ -55,6 +55,16 @@ class Actor(Protocol):
 Normalizer = Callable[[np.ndarray], np.ndarray]
 
 
+REFERENCE_DIR = Path(__file__).resolve().parent / "reference"  # the policies shipped with the package
+
+
+def reference_policy(scenarios: str = "tvc_default") -> Path | None:
+    """The shipped reference policy folder for the built-in scenario set ``scenarios`` (trained by
+    ``python -m experiments.rl_benchmark --export-reference``: policy.json + actor.pt), or None."""
+    found = sorted(p for p in REFERENCE_DIR.glob(f"{scenarios}_*") if (p / POLICY_META).is_file())
+    return found[0] if found else None
+
+
 class PolicyController:
     """A deterministic policy flown as a Controller (``reset(n)``, ``act(obs) -> rad``): an actor
     after an observation normaliser.

@@ -232,6 +232,10 @@ def _make_env(cfg: dict[str, Any], seed: int, vecnormalize_path: Path | None):
     else:
         inner = make_sb3_vec_env(run["env"], n_envs=run["n_envs"], seed=seed, **cfg.get("env", {}), **residual)
     venv = VecMonitor(inner)
+    if not run.get("bootstrap_time_limit", True):
+        from agents.wrappers import TimeLimitIsTerminal
+
+        venv = TimeLimitIsTerminal(venv)
     if vecnormalize_path is not None:
         env = VecNormalize.load(str(vecnormalize_path), venv)
         env.training = True

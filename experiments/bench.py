@@ -3,8 +3,9 @@
 Tunes on the tuning episodes of one scenario set, with the same constraints for all (margins along
 the burn, no limit cycle): the PID by grid and by Bayesian search, the scheduled LQR's and the
 MPC's design weights by the same Bayesian search and budget (or reads tune results); designs the
-certified robust gain; and flies these and the seed's example gains (and a trained RL policy when
-one is given) on the validation episodes of the set and of a held-out stress set. Prints and
+certified robust gain; and flies these, the seed's example gains and an RL policy (``--policy DIR``,
+by default the reference policy shipped for the built-in rocket and set) on the validation
+episodes of the set and of a held-out stress set. Prints and
 writes the tables (:mod:`experiments.bench_metrics`: mean, CVaR and worst cost, success,
 violations, tracking, effort, burn and after-burnout cost, tuning effort; the margins along the
 burn per linear controller), a JSON of every figure, the plots, and with ``--robustness`` the
@@ -73,7 +74,27 @@ def read_tune_result(path: str, rocket, family: str, method: str | None = None) 
     return doc
 
 
-def _tuned_controller(rocket, scen, family: str, method: str, given: dict[str, Any] | None, budget: int, seed: int,
+def _resolve_policy(policy: str | None, rocket, rocket_name: str | None,
+                    scenarios_file: str | None) -> tuple[str | None, str]:
+    """(the policy folder to fly, or None, and why none): ``--policy DIR``; "none"; or by default the
+    shipped reference policy (:func:`agents.policy.reference_policy`) when the bench flies the built-in
+    rocket on its default scenario set, which is what it was trained for."""
+    if policy == "none":
+        return None, "turned off (--policy none)"
+    if policy:
+        return policy, ""
+    if rocket_name not in (None, "tvc") or scenarios_file not in (None, "tvc_default"):
+        return None, (f"the shipped policy was trained for the built-in rocket on tvc_default; train one for "
+                      f"{rocket.name} (rocket-env train --scenarios ...), then bench --policy DIR")
+    from agents.policy import reference_policy
+
+    ref = reference_policy("tvc_default")
+    if ref is None:
+        return None, "no reference policy shipped (python -m experiments.rl_benchmark --export-reference)"
+    return str(ref), ""
+
+
+def tuned_controller(rocket, scen, family: str, method: str, given: dict[str, Any] | None, budget: int, seed: int,
                       out: Path, progress: bool) -> tuple[Any, dict[str, Any], Any]:
     """(controller, row info, family) of one tuned row: tuned here on the tuning split, or from a tune
     result already read by :func:`read_tune_result` (``given``: its path under "_path")."""
@@ -171,7 +192,7 @@ def run_bench(
     for family, method, label, key in TUNED:
         t0 = time.perf_counter()
         budget = grid_budget if method == "grid" else bayes_budget
-        ctrl, info, (fam, x) = _tuned_controller(rocket, scen, family, method, given[(family, method)], budget,
+        ctrl, info, (fam, x) = tuned_controller(rocket, scen, family, method, given[(family, method)], budget,
                                                  seed, out, progress)
         timings[key] = time.perf_counter() - t0
         controllers.append((label, ctrl, info))
@@ -190,11 +211,15 @@ def run_bench(
         margins[name] = (pid_burn_margins(plant, lc) if isinstance(lc, SeedPID) else
                          state_feedback_burn_margins(plant, lc))
     timings["margins_s"] = time.perf_counter() - t0
+    policy, why_no_policy = _resolve_policy(policy, rocket, rocket_name, scenarios_file)
     if policy:
         from agents.policy import PolicyController
 
         pc = PolicyController.load(policy, trust_pickle=trust_pickle)
-        controllers.append(("RL policy", pc, {"source": str(policy), "tuning_evaluations": pc.meta.get("timesteps"),
+        if pc.meta.get("rocket") not in (None, rocket.name):
+            raise ValueError(f"--policy {policy}: trained on rocket {pc.meta.get('rocket')!r}; this bench flies "
+                             f"{rocket.name!r} (train a policy on it: rocket-env train --scenarios ...)")
+        controllers.append(("RL policy", pc, {"source": str(policy), "tuning_evaluations": pc.meta.get("num_timesteps"),
                                               **pc.meta}))
 
     t0 = time.perf_counter()
@@ -214,8 +239,7 @@ def run_bench(
         if not robust.feasible:
             rows.append({"name": "robust LMI gain", "available": False, "why": f"LMIs infeasible ({robust.status})"})
         if not policy:
-            rows.append({"name": "RL policy", "available": False,
-                         "why": "no trained policy given (train one with rocket-env train, then bench --policy DIR)"})
+            rows.append({"name": "RL policy", "available": False, "why": why_no_policy})
         results[set_name] = rows
     timings["validation_flights_s"] = time.perf_counter() - t0  # every controller's flights and their figures
     doc: dict[str, Any] = {
@@ -310,7 +334,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="grid PID evaluations (default 200: within 2 %% of the refined optimum)")
     p.add_argument("--bayes-budget", dest="bayes_budget", type=int, default=48,
                    help="Bayesian evaluations of each of PID, LQR and MPC (default 48)")
-    p.add_argument("--policy", metavar="DIR", help="a trained RL policy (rocket-env train's run folder)")
+    p.add_argument("--policy", metavar="DIR", help="a trained RL policy (rocket-env train's run folder; default: "
+                   "the shipped reference policy for the built-in rocket on tvc_default; 'none': no RL row)")
     p.add_argument("--trust-pickle", dest="trust_pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument("--robustness", action="store_true",
                    help="also the robustness curves: cost and failures against wind, misalignment, mass and "

@@ -45,6 +45,7 @@ def residual_table(text: str, scale: float | None, rocket_of: str | None) -> dic
 
         doc = read_tune_result(path, _training_rocket(rocket_of), "pid")
         table = residual_from_tune_result(doc, path, DEFAULT_SCALE).as_table()
+        del table["scale"]  # the config's (or --residual-scale's)
     if scale is not None:
         table["scale"] = scale
     return table

@@ -1,24 +1,36 @@
-"""Benchmark (not a test): PPO on TVCHold-v0 against the seed PID and a grid-tuned PID stand-in.
+"""Benchmark (not a test): PPO, plain and residual, against the tuned PID and LQR on the same scenarios.
 
-    python -m experiments.rl_benchmark [--timesteps 1000000] [--out out/rl_benchmark] [--seed 0]
-                                       [--config FILE] [--held-out 100] [--json PATH]
+    python -m experiments.rl_benchmark [--seeds 0,1,2] [--timesteps N] [--variants plain,residual]
+                                       [--jobs 2] [--out out/rl_benchmark] [--json PATH] [--export-reference]
 
-1. Grid-tunes the seed PID (a coarse stand-in for the tuners): kp x ki x kd over a grid,
-   every candidate flown on the same training seeds in one batched rollout, lowest mean cost wins.
-2. Trains PPO with the default config (``agents/configs/ppo_TVCHold-v0.toml``) in
-   ``OUT/ppo`` for the largest number of whole rollouts within ``--timesteps`` (or resumes the
-   run when it is there and unfinished; reuses it when finished).
-3. Scores the final PPO policy, the best-by-evaluation PPO policy (picked on the eval seeds
-   20000.., never on the held-out ones), the seed PID and the grid-tuned PID on the held-out
-   seeds 10000.. through the same rollout harness and cost.
+1. **Baselines.** Tunes the PID and the LQR on the tuning episodes of ``tvc_default`` with the
+   Bayesian search and budget ``rocket-env bench`` uses (48 evaluations each, seed 0); the PID's
+   result is the residual policies' base (``--residual pid:OUT/tune_pid_bayes/result.json``).
+2. **Training.** ``rocket-env train --scenarios tvc_default`` (plain) and the same with
+   ``--residual`` for every training seed, ``--jobs`` runs at a time (one core each). A run folder
+   that is there is reused when finished and resumed when not, so a killed benchmark loses no
+   finished run.
+3. **Scoring.** Each run's policy is its ``best/`` (picked on the tuning episodes, never on a
+   validation one). Every policy, the PID and the LQR fly the validation episodes of ``tvc_default``,
+   of the held-out stress set ``tvc_stress`` and a calm-air check (no wind, no gusts, no
+   misalignment, no initial tilt). Per variant: the mean over training seeds with a 95 % t-interval,
+   and the issue's targets checked for every seed: mean cost <= the PID's, no failure, no scenario
+   above 1.5 x the PID's, calm air <= 0.1, stress mean <= 1.3 x the PID's.
+4. **Report.** ``OUT/benchmark.json``, ``OUT/learning_curves.png`` (the tuning-episode cost of
+   every run along its training, the PID's and the LQR's as lines) and a markdown table.
+   ``--export-reference`` copies the seed-0 run of the first variant that meets every target (else
+   of ``--reference-variant``) into ``agents/reference/`` (policy.json + actor.pt): the policy
+   ``rocket-env bench`` flies by default.
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import math
+import os
+import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -26,134 +38,290 @@ from typing import Any
 
 import numpy as np
 
-ENV = "RocketEnv/TVCHold-v0"
-SEED_GAINS = {"kp": 0.6, "ki": 0.05, "kd": 0.2}  # the default rocket file's (seed 000's TVC example)
-GRID = {"kp": np.round(np.linspace(0.2, 2.0, 10), 3), "ki": np.array([0.0, 0.05, 0.2]),
-        "kd": np.round(np.linspace(0.05, 0.6, 12), 3)}
-TRAIN_SEEDS = list(range(32))  # PID grid search; the held-out seeds start at 10000
+SCENARIOS = "tvc_default"
+VARIANTS = ("plain", "residual")
+TARGETS = {"max_scenario_ratio": 1.5, "max_calm_cost": 0.1, "max_stress_ratio": 1.3}
+CALM_SET = {  # calm air: every classical controller flies it at zero cost
+    "name": "calm", "tune_seed0": 0, "validation_seed0": 500_000,
+    "scenario": [{"name": "calm air, no misalignment, no initial tilt", "env": "RocketEnv/TVCHold-v0", "episodes": 0,
+                  "validation_episodes": 4,
+                  "kwargs": {"wind_speed_m_s": 0.0, "gust_sd_m_s": 0.0,
+                             "randomize": {"misalignment_deg": [0.0, 0.0]}}}],
+}
 
 
-def grid_tune_pid(task: Any, seeds: list[int] = TRAIN_SEEDS) -> dict[str, Any]:
-    """The grid point of (kp, ki, kd) with the lowest mean cost on ``seeds`` (all candidates x seeds
-    in one batched rollout, per-row gains)."""
-    from rocket_env.envs.rollout import rollout
-    from rocket_env.flight_computer.controllers import SeedPID
+def t_interval95(values: list[float]) -> tuple[float, float]:
+    """(mean, half-width of the two-sided 95 % Student-t interval) of per-seed figures (NaN half-width for one seed)."""
+    from scipy.stats import t
 
-    cands = list(itertools.product(GRID["kp"], GRID["ki"], GRID["kd"]))
-    n = len(seeds)
-    gains = {k: np.repeat([c[j] for c in cands], n) for j, k in enumerate(("kp", "ki", "kd"))}
-    t0 = time.time()
-    ro = rollout(task, SeedPID.for_rocket(task.rocket, **gains), seeds * len(cands))
-    costs = ro.episode_cost.reshape(len(cands), n).mean(axis=1)
-    best = int(np.argmin(costs))
-    return {"kp": float(cands[best][0]), "ki": float(cands[best][1]), "kd": float(cands[best][2]),
-            "train_mean_cost": float(costs[best]), "candidates": len(cands), "train_seeds": n,
-            "wall_s": time.time() - t0}
+    v = np.asarray(values, dtype=float)
+    if v.size < 2:
+        return float(v.mean()), math.nan
+    return float(v.mean()), float(t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
 
 
-def _row(name: str, res: dict[str, Any]) -> dict[str, Any]:
-    m = res["scenarios"][0]["metrics"]
-    return {"controller": name, "mean_cost": res["mean_cost"], "median_cost": res["scenarios"][0]["median_cost"],
-            "max_cost": res["scenarios"][0]["max_cost"], "failure_rate": res["failure_rate"],
-            "attitude_rmse_deg": math.degrees(m["attitude_rmse_rad"]),
-            "max_abs_theta_deg": math.degrees(m["max_abs_theta_rad"]),
-            "max_deflection_deg": math.degrees(m["max_deflection_rad"]),
-            "time_in_saturation_s": m["time_in_saturation_s"],
-            "episode_cost": res["scenarios"][0]["episode_cost"]}
+def _baselines(out: Path, progress: bool) -> dict[str, Any]:
+    """The Bayesian-tuned PID and LQR (tuned here once, then read back from OUT)."""
+    from experiments.bench import read_tune_result, tuned_controller
+    from rocket_env.config import load_rocket
+    from rocket_env.envs.scenarios import load_scenarios
+
+    rocket = load_rocket(None)
+    scen = load_scenarios(SCENARIOS)
+    found = {}
+    for family in ("pid", "lqr"):
+        path = out / f"tune_{family}_bayes" / "result.json"
+        given = {**read_tune_result(str(path), rocket, family, "bayes"), "_path": str(path)} if path.is_file() else None
+        ctrl, info, _ = tuned_controller(rocket, scen, family, "bayes", given, 48, 0, out, progress)
+        found[family] = {"controller": ctrl, "info": info, "result": str(path)}
+    return found
 
 
-def run_benchmark(timesteps: int = 1_000_000, out: str | Path = "out/rl_benchmark", seed: int = 0,
-                  config: str | None = None, held_out: int = 100) -> dict[str, Any]:
-    """Run the three steps of the module docstring; returns the figures (also written to OUT/benchmark.json)."""
-    from agents.config import load_config
-    from agents.evaluate import default_scenarios, evaluate_controller, held_out_seeds
+def _run_dir(out: Path, variant: str, seed: int) -> Path:
+    return out / f"{variant}_seed{seed}"
+
+
+def _train_command(out: Path, variant: str, seed: int, timesteps: int | None, pid_result: str) -> list[str]:
+    run = _run_dir(out, variant, seed)
+    steps = [] if timesteps is None else ["--timesteps", str(timesteps)]
+    if (run / "config.json").is_file():
+        return [sys.executable, "-m", "experiments.cli", "train", "--resume", str(run), *steps, "--no-progress"]
+    cmd = [sys.executable, "-m", "experiments.cli", "train", "--scenarios", SCENARIOS, "--seed", str(seed), *steps,
+           "--out", str(run), "--no-progress"]
+    if variant == "residual":
+        cmd += ["--residual", f"pid:{pid_result}"]
+    return cmd
+
+
+def _finished(run: Path, timesteps: int | None) -> bool:
+    """The run is there and has its steps (``timesteps``, else its own config's)."""
+    meta, cfg = run / "policy.json", run / "config.json"
+    if not (meta.is_file() and cfg.is_file()):
+        return False
+    want = timesteps if timesteps is not None else int(json.loads(cfg.read_text())["run"]["timesteps"])
+    return int(json.loads(meta.read_text()).get("num_timesteps", 0)) >= want
+
+
+def train_all(out: Path, variants: list[str], seeds: list[int], timesteps: int | None, pid_result: str,
+              jobs: int) -> None:
+    """Train (or resume) every variant x seed run, ``jobs`` processes at a time, each on one core."""
+    todo = [(v, s) for v in variants for s in seeds if not _finished(_run_dir(out, v, s), timesteps)]
+    env = dict(os.environ, NUMBA_NUM_THREADS="1") if jobs > 1 else dict(os.environ)
+    running: list[tuple[str, int, subprocess.Popen, Any]] = []
+    while todo or running:
+        while todo and len(running) < jobs:
+            v, s = todo.pop(0)
+            log = open(out / f"{v}_seed{s}.log", "a")  # noqa: SIM115 (closed when the run ends)
+            print(f"training {v} seed {s} ...", file=sys.stderr, flush=True)
+            p = subprocess.Popen(_train_command(out, v, s, timesteps, pid_result), stdout=log, stderr=subprocess.STDOUT,
+                                 env=env)
+            running.append((v, s, p, log))
+        time.sleep(2.0)
+        for item in list(running):
+            v, s, p, log = item
+            if p.poll() is not None:
+                log.close()
+                running.remove(item)
+                if p.returncode != 0:
+                    raise RuntimeError(f"training {v} seed {s} failed (exit {p.returncode}); see "
+                                       f"{out / f'{v}_seed{s}.log'}")
+                print(f"  {v} seed {s} done", file=sys.stderr, flush=True)
+
+
+def _score(ctrl: Any, sets: dict[str, Any]) -> dict[str, Any]:
+    from agents.evaluate import evaluate_controller
+
+    res = {name: evaluate_controller(ctrl, sset) for name, sset in sets.items()}
+    return {
+        "mean_cost": res["main"]["mean_cost"], "failure_rate": res["main"]["failure_rate"],
+        "per_scenario": [sc["mean_cost"] for sc in res["main"]["scenarios"]],
+        "scenario_names": [sc["name"] for sc in res["main"]["scenarios"]],
+        "stress_mean_cost": res["stress"]["mean_cost"], "stress_failure_rate": res["stress"]["failure_rate"],
+        "calm_cost": res["calm"]["mean_cost"],
+    }
+
+
+def _targets(row: dict[str, Any], pid: dict[str, Any]) -> dict[str, bool]:
+    ratios = np.asarray(row["per_scenario"]) / np.asarray(pid["per_scenario"])
+    return {
+        "mean_cost_le_pid": bool(row["mean_cost"] <= pid["mean_cost"]),
+        "no_failures": bool(row["failure_rate"] == 0.0),
+        "no_scenario_above_1.5x_pid": bool(np.all(ratios <= TARGETS["max_scenario_ratio"])),
+        "calm_le_0.1": bool(row["calm_cost"] <= TARGETS["max_calm_cost"]),
+        "stress_le_1.3x_pid": bool(row["stress_mean_cost"] <= TARGETS["max_stress_ratio"] * pid["stress_mean_cost"]),
+    }
+
+
+def _curves(run: Path) -> dict[str, list[float]]:
+    import csv
+
+    path = run / "eval.csv"
+    if not path.is_file():
+        return {"steps": [], "mean_cost": []}
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return {"steps": [int(r["total_timesteps"]) for r in rows], "mean_cost": [float(r["mean_cost"]) for r in rows]}
+
+
+def plot_learning_curves(doc: dict[str, Any], path: Path) -> Path:
+    """Tuning-episode cost along training, every run, with the PID's and LQR's on the same episodes."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8.0, 4.5), constrained_layout=True)
+    ax = fig.subplots()
+    colors = {"plain": "tab:blue", "residual": "tab:orange"}
+    for run in doc["runs"]:
+        c = run["curve"]
+        ax.plot(np.asarray(c["steps"]) / 1e6, c["mean_cost"], color=colors.get(run["variant"], "k"), lw=1.0,
+                alpha=0.8, label=f"{run['variant']} (seed {run['seed']})")
+    for name, style in (("Bayesian-tuned PID", "k--"), ("Bayesian-tuned LQR", "k:")):
+        ax.axhline(doc["baselines"][name]["tune_mean_cost"], color="k", ls=style[1:], lw=1.2, label=name)
+    ax.set_yscale("log")
+    ax.set_xlabel("training steps (millions)")
+    ax.set_ylabel("mean cost on the tuning episodes")
+    ax.set_title(f"PPO on the {SCENARIOS} mixture: tuning-episode cost during training")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=2)
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def run_benchmark(seeds: list[int], timesteps: int | None, variants: list[str], out: str | Path, jobs: int = 2,
+                  progress: bool = True) -> dict[str, Any]:
+    """Steps 1-4 of the module docstring; returns the figures (also in OUT/benchmark.json)."""
+    from agents.evaluate import evaluate_controller
     from agents.policy import PolicyController
-    from agents.train import train
-    from rocket_env.envs.registration import ENV_KWARGS
-    from rocket_env.envs.task import make_task
-    from rocket_env.flight_computer.controllers import SeedPID
+    from experiments.bench_metrics import STRESS_SCENARIOS
+    from rocket_env.envs.scenarios import load_scenarios, scenario_set_from_dict
     from rocket_env.jsonio import write_json
 
     t_start = time.time()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    task = make_task(**ENV_KWARGS["TVCHold-v0"])
-    print("grid-tuning the PID stand-in ...", file=sys.stderr, flush=True)
-    pid = grid_tune_pid(task)
-    print(f"  kp={pid['kp']:g} ki={pid['ki']:g} kd={pid['kd']:g}: mean cost {pid['train_mean_cost']:.4g} on "
-          f"{pid['train_seeds']} training seeds ({pid['candidates']} candidates, {pid['wall_s']:.0f} s)",
-          file=sys.stderr, flush=True)
-
-    # PPO collects whole rollouts (n_steps x n_envs steps): stay within the budget
-    cfg = load_config("ppo", ENV, config, timesteps=timesteps, seed=seed)
-    chunk = int(cfg["algo"]["n_steps"]) * int(cfg["run"]["n_envs"])
-    timesteps = max(timesteps - timesteps % chunk, chunk)
-    run_dir = out / "ppo"
-    meta_path = run_dir / "policy.json"
-    if meta_path.is_file() and json.loads(meta_path.read_text())["num_timesteps"] >= timesteps:
-        print(f"reusing the finished run {run_dir}", file=sys.stderr)
-    elif (run_dir / "config.json").is_file():
-        train(resume=run_dir, timesteps=timesteps)
-    else:
-        train("ppo", ENV, timesteps=timesteps, seed=seed, config=config, out=run_dir)
-    meta = json.loads(meta_path.read_text())
-
-    held = held_out_seeds(held_out)
-    scen = default_scenarios(ENV, seeds=held)
-    rows = []
-    final = PolicyController.load(run_dir)
-    rows.append(_row(f"PPO final ({meta['num_timesteps']:,} steps)", evaluate_controller(final, scen)))
-    best_meta = None
-    if (run_dir / "best" / "policy.json").is_file():
-        best = PolicyController.load(run_dir / "best")
-        best_meta = best.meta
-        rows.append(_row(f"PPO best-by-eval ({best.meta['num_timesteps']:,} steps)", evaluate_controller(best, scen)))
-    rows.append(_row("seed PID (kp=0.6 ki=0.05 kd=0.2)",
-                     evaluate_controller(SeedPID.for_rocket(task.rocket, **SEED_GAINS), scen)))
-    tuned = SeedPID.for_rocket(task.rocket, kp=pid["kp"], ki=pid["ki"], kd=pid["kd"])
-    rows.append(_row(f"grid-tuned PID stand-in (kp={pid['kp']:g} ki={pid['ki']:g} kd={pid['kd']:g})",
-                     evaluate_controller(tuned, scen)))
-    ref, ref_costs = rows[-1]["mean_cost"], np.array(rows[-1]["episode_cost"])
-    for r in rows:
-        r["vs_tuned_pid_pct"] = 100.0 * (r["mean_cost"] / ref - 1.0)
-        r["episodes_better_than_tuned_pid"] = float(np.mean(np.array(r["episode_cost"]) < ref_costs))
-    doc = {
-        "env": ENV, "held_out_seeds": [held[0], held[-1]], "timesteps": meta["num_timesteps"],
-        "train_wall_s": meta["wall_s"], "pid_grid": pid, "best_eval": (best_meta or {}).get("eval"), "results": rows,
-        "target": "PPO mean cost within 10 % of the tuned PID",
-        "met": bool(min(r["vs_tuned_pid_pct"] for r in rows if r["controller"].startswith("PPO")) <= 10.0),
-        "benchmark_wall_s": time.time() - t_start,
-    }
+    base = _baselines(out, progress)
+    t_train = time.time()
+    train_all(out, variants, seeds, timesteps, base["pid"]["result"], jobs)
+    train_wall = time.time() - t_train
+    sets = {"main": load_scenarios(SCENARIOS), "stress": load_scenarios(STRESS_SCENARIOS),
+            "calm": scenario_set_from_dict(CALM_SET, source="rl_benchmark calm check")}
+    baselines = {}
+    for name, fam in (("Bayesian-tuned PID", "pid"), ("Bayesian-tuned LQR", "lqr")):
+        row = _score(base[fam]["controller"], sets)
+        row["tune_mean_cost"] = evaluate_controller(base[fam]["controller"], sets["main"], split="tune")["mean_cost"]
+        row["parameters"] = base[fam]["info"]["parameters"]
+        baselines[name] = row
+    pid = baselines["Bayesian-tuned PID"]
+    runs = []
+    for v in variants:
+        for s in seeds:
+            run = _run_dir(out, v, s)
+            pol = run / "best" if (run / "best" / "policy.json").is_file() else run
+            pc = PolicyController.load(pol)
+            row = _score(pc, sets)
+            final = _score(PolicyController.load(run), {"main": sets["main"], "stress": sets["stress"],
+                                                         "calm": sets["calm"]}) if pol != run else row
+            meta = json.loads((run / "policy.json").read_text())
+            runs.append({"variant": v, "seed": s, "policy": str(pol), "selected_at_steps": pc.meta.get("num_timesteps"),
+                         "num_timesteps": meta["num_timesteps"], "train_wall_s": meta.get("wall_s"), **row,
+                         "final": {k: final[k] for k in ("mean_cost", "failure_rate", "stress_mean_cost",
+                                                         "calm_cost")},
+                         "targets": _targets(row, pid), "curve": _curves(run)})
+    summary = {}
+    for v in variants:
+        rs = [r for r in runs if r["variant"] == v]
+        m, h = t_interval95([r["mean_cost"] for r in rs])
+        sm, sh = t_interval95([r["stress_mean_cost"] for r in rs])
+        summary[v] = {"seeds": len(rs), "mean_cost": m, "ci95": h, "stress_mean_cost": sm, "stress_ci95": sh,
+                      "failure_rate_max": max(r["failure_rate"] for r in rs),
+                      "calm_cost_max": max(r["calm_cost"] for r in rs),
+                      "seeds_meeting_every_target": sum(all(r["targets"].values()) for r in rs),
+                      "train_wall_s_mean": float(np.mean([r["train_wall_s"] or math.nan for r in rs]))}
+    doc = {"scenarios": SCENARIOS, "stress": STRESS_SCENARIOS, "timesteps": timesteps, "seeds": seeds,
+           "variants": variants, "targets": TARGETS, "baselines": baselines, "runs": runs, "summary": summary,
+           "train_wall_s": train_wall, "benchmark_wall_s": time.time() - t_start,
+           "load_average": list(os.getloadavg())}
+    doc["plots"] = [str(plot_learning_curves(doc, out / "learning_curves.png"))]
+    doc["table_markdown"] = markdown_table(doc)
     write_json(out / "benchmark.json", doc)
     return doc
 
 
-def format_benchmark(doc: dict[str, Any]) -> str:
-    """The figures as a text table."""
-    lines = [f"PPO on {doc['env']}: {doc['timesteps']:,} steps, {doc['train_wall_s'] / 60:.1f} min training wall time "
-             f"(benchmark {doc['benchmark_wall_s'] / 60:.1f} min); held-out seeds "
-             f"{doc['held_out_seeds'][0]}..{doc['held_out_seeds'][1]}",
-             f"{'controller':<58} {'mean cost':>9} {'median':>7} {'vs tuned':>9} {'fail':>5} {'RMSE deg':>8} "
-             f"{'sat s':>6} {'better':>6}"]
-    for r in doc["results"]:
-        lines.append(f"{r['controller']:<58} {r['mean_cost']:9.4f} {r['median_cost']:7.3f} "
-                     f"{r['vs_tuned_pid_pct']:+8.1f}% {100 * r['failure_rate']:4.0f}% {r['attitude_rmse_deg']:8.3f} "
-                     f"{r['time_in_saturation_s']:6.3f} {100 * r['episodes_better_than_tuned_pid']:5.0f}%")
-    lines.append(f"target ({doc['target']}): {'met' if doc['met'] else 'NOT met'}")
+def markdown_table(doc: dict[str, Any]) -> str:
+    """The README's table: baselines, then each variant's mean over seeds (95 % t-interval) and every seed."""
+    pid = doc["baselines"]["Bayesian-tuned PID"]
+    lines = ["| controller | mean cost (validation) | failures | worst scenario / PID | stress mean (x PID) | "
+             "calm air | targets met |", "|---|---|---|---|---|---|---|"]
+    for name, b in doc["baselines"].items():
+        ratio = max(np.asarray(b["per_scenario"]) / np.asarray(pid["per_scenario"]))
+        lines.append(f"| {name} | {b['mean_cost']:.3f} | {100 * b['failure_rate']:.0f} % | {ratio:.2f} | "
+                     f"{b['stress_mean_cost']:.2f} ({b['stress_mean_cost'] / pid['stress_mean_cost']:.2f}) | "
+                     f"{b['calm_cost']:.3f} | |")
+    for v, s in doc["summary"].items():
+        lines.append(f"| **PPO {v}**, mean of {s['seeds']} seeds | {s['mean_cost']:.3f} +- {s['ci95']:.3f} | "
+                     f"<= {100 * s['failure_rate_max']:.0f} % | | "
+                     f"{s['stress_mean_cost']:.2f} +- {s['stress_ci95']:.2f} "
+                     f"({s['stress_mean_cost'] / pid['stress_mean_cost']:.2f}) | <= {s['calm_cost_max']:.3f} | "
+                     f"{s['seeds_meeting_every_target']} of {s['seeds']} seeds |")
+        for r in (r for r in doc["runs"] if r["variant"] == v):
+            ratio = max(np.asarray(r["per_scenario"]) / np.asarray(pid["per_scenario"]))
+            missed = [k for k, ok in r["targets"].items() if not ok]
+            lines.append(f"| PPO {v}, seed {r['seed']} | {r['mean_cost']:.3f} | {100 * r['failure_rate']:.1f} % | "
+                         f"{ratio:.2f} | {r['stress_mean_cost']:.2f} "
+                         f"({r['stress_mean_cost'] / pid['stress_mean_cost']:.2f})"
+                         f" | {r['calm_cost']:.3f} | {'all' if not missed else 'missed: ' + ', '.join(missed)} |")
     return "\n".join(lines)
+
+
+def export_reference(doc: dict[str, Any], variant: str | None, dest: Path | None = None) -> Path:
+    """Copy the seed-0 (first seed) policy of ``variant`` (None: the first variant whose every seed
+    meets every target, else the first variant) into ``dest/tvc_default_{variant}/``: policy.json
+    and actor.pt only (no training state, nothing that loads as code); ``dest`` None: the package's
+    ``agents/reference/``, replacing the policy shipped there."""
+    from agents.policy import REFERENCE_DIR
+
+    dest = REFERENCE_DIR if dest is None else dest
+    for old in dest.glob(f"{SCENARIOS}_*"):  # one reference policy per scenario set
+        shutil.rmtree(old)
+    if variant is None:
+        ok = [v for v, s in doc["summary"].items() if s["seeds_meeting_every_target"] == s["seeds"]]
+        variant = ok[0] if ok else doc["variants"][0]
+    run = next(r for r in doc["runs"] if r["variant"] == variant)
+    target = dest / f"{SCENARIOS}_{variant}"
+    tmp = dest / f".tmp_{target.name}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for name in ("policy.json", "actor.pt"):
+        shutil.copy2(Path(run["policy"]) / name, tmp / name)
+    shutil.rmtree(target, ignore_errors=True)
+    os.replace(tmp, target)
+    return target
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.rl_benchmark", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--timesteps", type=int, default=1_000_000)
+    ap.add_argument("--seeds", default="0,1,2", help="training seeds (default 0,1,2)")
+    ap.add_argument("--timesteps", type=int, help="steps per run (default: each variant's config: plain 2M, "
+                    "residual 1M)")
+    ap.add_argument("--variants", default="plain,residual")
+    ap.add_argument("--jobs", type=int, default=2, help="training runs at a time, one core each (default 2)")
     ap.add_argument("--out", default="out/rl_benchmark")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--config", help="TOML overriding agents/configs/ppo_TVCHold-v0.toml")
-    ap.add_argument("--held-out", type=int, default=100, help="held-out episodes (seeds 10000..)")
     ap.add_argument("--json", help="also write the figures here")
+    ap.add_argument("--export-reference", action="store_true", help="copy the seed-0 policy into agents/reference/")
+    ap.add_argument("--reference-variant", choices=VARIANTS,
+                    help="which variant to export (default: see the docstring)")
     args = ap.parse_args(argv)
-    doc = run_benchmark(args.timesteps, args.out, args.seed, args.config, args.held_out)
-    print(format_benchmark(doc))
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    variants = [v for v in args.variants.split(",") if v.strip()]
+    bad = [v for v in variants if v not in VARIANTS]
+    if bad or not seeds or args.jobs < 1:
+        ap.error(f"--variants {args.variants!r} / --seeds {args.seeds!r} / --jobs {args.jobs}; allowed: "
+                 f"{', '.join(VARIANTS)}, integers, jobs >= 1")
+    doc = run_benchmark(seeds, args.timesteps, variants, args.out, args.jobs)
+    print(doc["table_markdown"])
+    print(f"training {doc['train_wall_s'] / 60:.1f} min, benchmark {doc['benchmark_wall_s'] / 60:.1f} min "
+          f"(load average {doc['load_average'][0]:.2f})")
+    if args.export_reference:
+        print(f"reference policy: {export_reference(doc, args.reference_variant)}")
     if args.json:
         from rocket_env.jsonio import write_json
 

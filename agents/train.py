@@ -1,4 +1,10 @@
-"""Train PPO or SAC on a rocket env: ``rocket-env train`` and :func:`train`.
+"""Train PPO or SAC on a rocket env or a scenario set: ``rocket-env train`` and :func:`train`.
+
+What it trains on: one env id (``--env``), or the mixture of a scenario set's scenarios
+(``--scenarios tvc_default``: what the tuners tune on and the bench scores, each episode drawn
+by the set's weights with a fresh seed that is never a validation seed; evaluations then fly the
+set's tuning episodes). What the policy commands: the actuator itself, or a bounded correction to
+a tuned PID's command (``--residual pid[:TUNE_RESULT.json]``, :mod:`agents.residual`).
 
 The run trains on the batched SB3 adapter (:func:`rocket_env.envs.make_sb3_vec_env`) under
 ``VecMonitor`` (episode returns for the log) and ``VecNormalize`` (observation and reward

@@ -219,8 +219,13 @@ def run_bench(
         if pc.meta.get("rocket") not in (None, rocket.name):
             raise ValueError(f"--policy {policy}: trained on rocket {pc.meta.get('rocket')!r}; this bench flies "
                              f"{rocket.name!r} (train a policy on it: rocket-env train --scenarios ...)")
-        controllers.append(("RL policy", pc, {"source": str(policy), "tuning_evaluations": pc.meta.get("num_timesteps"),
-                                              **pc.meta}))
+        about = {k: pc.meta[k] for k in ("algo", "num_timesteps", "seed", "wall_s", "scenarios", "residual", "rocket")
+                 if k in pc.meta}  # not the weights' layout nor the normalisation arrays
+        made = pc.meta.get("reference", {})  # a shipped policy: its whole run, not the step it was picked at
+        controllers.append(("RL policy", pc, {"source": str(policy),
+                                              "tuning_steps": made.get("run_timesteps", pc.meta.get("num_timesteps")),
+                                              "tuning_wall_time_s": made.get("train_wall_s", pc.meta.get("wall_s")),
+                                              "policy": {**about, **({"reference": made} if made else {})}}))
 
     t0 = time.perf_counter()
     results: dict[str, list[dict[str, Any]]] = {}

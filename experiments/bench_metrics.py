@@ -136,7 +136,8 @@ def controller_row(name: str, rollout: Rollout, scenario_set: ScenarioSet, scena
     scenario_set : the set those episodes belong to (names and weights).
     scenario_index : (N,) each episode's scenario.
     extra : added to the row as is (gains, design, tuning effort: ``tuning_evaluations``,
-        ``tuning_wall_time_s`` are shown in :func:`markdown_table` when present).
+        ``tuning_wall_time_s`` are shown in :func:`markdown_table` when present; ``tuning_steps``:
+        a learned policy's training steps, shown instead of evaluations).
 
     Returns
     -------
@@ -196,6 +197,8 @@ def _pct(x: float | None) -> str:
 def _effort(r: dict[str, Any]) -> str:
     n = r.get("tuning_evaluations")
     t = r.get("tuning_wall_time_s")
+    if r.get("tuning_steps") is not None:  # a learned policy: env steps of training
+        n = f"{r['tuning_steps'] / 1e6:.2g}M steps"
     if n is None and t is None:
         return "-"
     return " / ".join(s for s in (f"{n}" if n is not None else "", f"{t:.0f} s" if t is not None else "") if s)

@@ -278,6 +278,7 @@ def export_reference(doc: dict[str, Any], variant: str | None, dest: Path | None
     and actor.pt only (no training state, nothing that loads as code); ``dest`` None: the package's
     ``agents/reference/``, replacing the policy shipped there."""
     from agents.policy import REFERENCE_DIR
+    from rocket_env.jsonio import write_json
 
     dest = REFERENCE_DIR if dest is None else dest
     for old in dest.glob(f"{SCENARIOS}_*"):  # one reference policy per scenario set
@@ -290,8 +291,17 @@ def export_reference(doc: dict[str, Any], variant: str | None, dest: Path | None
     tmp = dest / f".tmp_{target.name}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    for name in ("policy.json", "actor.pt"):
-        shutil.copy2(Path(run["policy"]) / name, tmp / name)
+    shutil.copy2(Path(run["policy"]) / "actor.pt", tmp / "actor.pt")
+    meta = json.loads((Path(run["policy"]) / "policy.json").read_text())
+    cmd = f"rocket-env train --scenarios {SCENARIOS} --seed {run['seed']}"
+    if variant == "residual":
+        cmd += " --residual pid:TUNE_RESULT.json (the Bayesian-tuned PID: rocket-env tune --method bayes --budget 48)"
+    meta["reference"] = {  # how it was made: what bench reports and the README quotes
+        "command": cmd, "variant": variant, "run_timesteps": run["num_timesteps"],
+        "selected_at_steps": run["selected_at_steps"], "selected_on": "the tuning episodes of " + SCENARIOS,
+        "train_wall_s": run["train_wall_s"], "validation_mean_cost": run["mean_cost"],
+        "stress_mean_cost": run["stress_mean_cost"]}
+    write_json(tmp / "policy.json", meta, end="\n")
     shutil.rmtree(target, ignore_errors=True)
     os.replace(tmp, target)
     return target

@@ -38,7 +38,7 @@ def _episodes(env, steps: int, actions=None) -> list[tuple[int, int, float]]:
 
 
 def test_mixture_draws_scenarios_by_weight_and_never_a_validation_seed(default_set, monkeypatch):
-    raw = {"name": "w", "validation_seed0": 5, "tune_seed0": 100,
+    raw = {"name": "w", "validation_seed0": 5, "tune_seed0": 10_000,
            "scenario": [{"env": "TVCHold-v0", "episodes": 1, "validation_episodes": 3, "weight": 3.0},
                         {"env": "TVCHold-v0", "episodes": 1, "validation_episodes": 3},
                         {"env": "TVCHold-v0", "episodes": 0, "validation_episodes": 3}]}

@@ -180,8 +180,9 @@ def evaluate_controller(controller: Any, scenarios: ScenarioSet, split: str = "v
 def evaluate(policy: str | Path | Any, scenarios: str | Path | ScenarioSet | None = None,
              seeds: Sequence[int] | None = None, trust_pickle: bool = False) -> dict[str, Any]:
     """Score a saved policy (a run folder, checkpoint or ``best/``; or a loaded PolicyController) on
-    ``scenarios`` (a scenario file or built-in set's name, a ScenarioSet, or None: the training env
-    on ``seeds``, default the held-out seeds 10000..10099). Returns :func:`evaluate_controller`'s
+    ``scenarios`` (a scenario file or built-in set's name, a ScenarioSet, or None: the validation
+    episodes of the set it trained on, else its training env on ``seeds``, default the held-out
+    seeds 10000..10099). Returns :func:`evaluate_controller`'s
     summary plus the policy's folder, algorithm, env and training steps. ``trust_pickle``: a folder in
     the old pickle-based format may be loaded (:meth:`~agents.policy.PolicyController.load`)."""
     from agents.policy import PolicyController
@@ -191,7 +192,10 @@ def evaluate(policy: str | Path | Any, scenarios: str | Path | ScenarioSet | Non
     env_kwargs = pc.meta.get("env_kwargs", {})
     if scenarios is not None and seeds is not None:
         raise ConfigError("give --scenarios or --seeds, not both (a scenario set names its own seeds)")
-    if scenarios is None:
+    trained_on = (pc.meta.get("scenarios") or {}).get("source")
+    if scenarios is None and seeds is None and trained_on:  # trained on a set: scored on its validation episodes
+        sc = read_scenarios(trained_on, env, env_kwargs)
+    elif scenarios is None:
         sc = default_scenarios(env, env_kwargs, seeds)
     elif isinstance(scenarios, str | Path):
         sc = read_scenarios(scenarios, env, env_kwargs)

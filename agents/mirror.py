@@ -12,7 +12,7 @@ side, it learns to lean into the average wind and flies a leaning rocket in calm
 so a mirrored observation gives exactly the negated action and a flight with every odd feature at
 zero (calm air, no tilt, no misalignment) gets exactly zero: a residual policy then flies its base
 controller's own flight. The observation statistics are those of the data and its mirror image
-(:class:`MirroredRunningMeanStd`: odd features scaled, never shifted), so the normalisation keeps the
+(:class:`agents.normalize.MirroredRunningMeanStd`: odd features scaled, never shifted), so the normalisation keeps the
 symmetry. The value function is left free. (Imports torch and SB3.)
 """
 
@@ -25,8 +25,6 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import MlpExtractor
-
-from agents.normalize import WindowedRunningMeanStd
 
 
 class MirrorMlpExtractor(MlpExtractor):
@@ -69,37 +67,4 @@ class MirrorActorCriticPolicy(ActorCriticPolicy):
         return {**super()._get_constructor_parameters(), "mirror_signs": self.mirror_signs}
 
 
-class MirroredRunningMeanStd(WindowedRunningMeanStd):
-    """Observation statistics of the data together with its mirror image: the odd features
-    (``signs`` -1) keep a mean of exactly 0 and the variance E[x^2]; the others are as usual.
-    ``window`` as in :class:`~agents.normalize.WindowedRunningMeanStd` (inf: no forgetting)."""
-
-    def __init__(self, epsilon: float = 1e-4, shape: tuple[int, ...] = (), window: float = float("inf"),
-                 signs: Sequence[float] = ()):
-        super().__init__(epsilon=epsilon, shape=shape, window=window)
-        self.odd = np.asarray(signs, dtype=np.float64) < 0.0
-        if self.odd.shape != self.mean.shape:
-            raise ValueError(f"mirror signs of shape {self.odd.shape}; allowed: {self.mean.shape}")
-
-    def update_from_moments(self, batch_mean: np.ndarray, batch_var: np.ndarray, batch_count: float) -> None:
-        # the moments of the batch and its mirror image: odd means cancel, their squares join the variance
-        mean = np.where(self.odd, 0.0, batch_mean)
-        var = np.where(self.odd, batch_var + np.square(batch_mean), batch_var)
-        super().update_from_moments(mean, var, batch_count)
-
-    def copy(self) -> MirroredRunningMeanStd:
-        out = MirroredRunningMeanStd(shape=self.mean.shape, window=self.window, signs=np.where(self.odd, -1.0, 1.0))
-        out.mean, out.var, out.count = self.mean.copy(), self.var.copy(), float(self.count)
-        return out
-
-
-def use_mirrored_statistics(vecnormalize: Any, signs: Sequence[float], window: int = 0) -> None:
-    """Give a fresh VecNormalize mirrored observation statistics (and windowed return statistics
-    when ``window`` > 0)."""
-    w = float(window) if window else float("inf")
-    vecnormalize.obs_rms = MirroredRunningMeanStd(shape=vecnormalize.obs_rms.mean.shape, window=w, signs=signs)
-    if window:
-        vecnormalize.ret_rms = WindowedRunningMeanStd(shape=(), window=w)
-
-
-__all__ = ["MirrorActorCriticPolicy", "MirrorMlpExtractor", "MirroredRunningMeanStd", "use_mirrored_statistics"]
+__all__ = ["MirrorActorCriticPolicy", "MirrorMlpExtractor"]

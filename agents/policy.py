@@ -226,9 +226,13 @@ class PolicyController:
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         """The env action (shape (1,) float32) for one observation vector, or (N, 1) for N of them."""
+        if self.residual is not None:
+            raise ValueError("a residual policy's action corrects its base controller's command, which a plain env "
+                             "does not fly: fly it with rocket_env.envs.rollout.rollout (or act()), or in an env "
+                             "made with base_controller= and residual_scale= (rocket_env.envs.sb3)")
         x = np.asarray(observation, dtype=np.float32)
         a = self.actions(x.reshape(1, -1) if x.ndim == 1 else x)
         return a.reshape(1) if x.ndim == 1 else a.reshape(-1, 1)
 
 
-__all__ = ["Actor", "Normalizer", "PolicyController"]
+__all__ = ["REFERENCE_DIR", "Actor", "Normalizer", "PolicyController", "reference_policy"]

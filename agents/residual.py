@@ -62,11 +62,14 @@ class ResidualSpec:
         check_residual({"base": self.base, "scale": self.scale, **dict(self.gains)})
 
     @classmethod
-    def from_table(cls, table: Mapping[str, Any]) -> ResidualSpec:
-        """A spec from a config's ``[residual]`` table (or a policy.json's ``residual`` entry)."""
+    def from_table(cls, table: Mapping[str, Any], where: str = "config") -> ResidualSpec:
+        """A spec from a config's ``[residual]`` table (or a policy.json's ``residual`` entry);
+        ``where`` names it in errors."""
         from agents.config import check_residual
 
-        check_residual(table)
+        if not isinstance(table, Mapping):
+            raise ConfigError(f"{where}: residual = {table!r}; allowed: a table")
+        check_residual(table, where)
         return cls(base=table.get("base", "pid"), scale=table.get("scale", DEFAULT_SCALE),
                    gains={k: table[k] for k in GAIN_KEYS if k in table}, source=table.get("source", "rocket file"))
 
@@ -131,7 +134,7 @@ def rocket_ref(rocket: Rocket) -> str:
     if "(" in rocket.source or not src.is_file():
         raise ConfigError(f"rocket {rocket.name!r} ({rocket.source}) is not a plain rocket file; a residual policy "
                           "needs one to rebuild its base controller (write the changed rocket to a file)")
-    return src.stem if src.resolve().parent == ROCKETS_DIR.resolve() else str(src)
+    return src.stem if src.resolve().parent == ROCKETS_DIR.resolve() else str(src.resolve())
 
 
 def base_from_meta(meta: Mapping[str, Any]) -> ResidualBase | None:
@@ -146,15 +149,21 @@ def base_from_meta(meta: Mapping[str, Any]) -> ResidualBase | None:
         rocket = load_rocket(meta["rocket_file"])
     except (OSError, ValueError) as exc:
         raise ConfigError(f"policy.json: rocket_file = {meta['rocket_file']!r}: {exc}") from None
-    return ResidualBase(ResidualSpec.from_table(meta["residual"]), rocket)
+    return ResidualBase(ResidualSpec.from_table(meta["residual"], "policy.json"), rocket)
 
 
 def residual_from_tune_result(doc: Mapping[str, Any], path: str, scale: float = DEFAULT_SCALE) -> ResidualSpec:
     """The spec of ``--residual pid:PATH``: the PID gains of a tune result already read and checked
     (``doc``, :func:`experiments.bench.read_tune_result`'s checks) from ``path``."""
     raw = doc.get("parameters") or doc.get("gains") or {}
-    return ResidualSpec(base="pid", scale=scale, gains={k: float(raw[k]) for k in GAIN_KEYS if k in raw},
-                        source=str(path))
+    gains = {}
+    for k in GAIN_KEYS:
+        if k in raw:
+            v = raw[k]
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
+                raise ConfigError(f"{path}: {k} = {v!r}; allowed: a finite number (a tune result's PID gain)")
+            gains[k] = float(v)
+    return ResidualSpec(base="pid", scale=scale, gains=gains, source=str(path))
 
 
 __all__ = ["BASE_HORIZON_S", "DEFAULT_SCALE", "GAIN_KEYS", "RESIDUAL_BASES", "ResidualBase", "ResidualSpec",

@@ -208,9 +208,13 @@ def training_setup(cfg: dict[str, Any]) -> tuple[Any, Any, Any]:
             from rocket_env.envs.scenarios import TrainingMixture
 
             tasks = TrainingMixture(sset).tasks
+            task = max(tasks, key=lambda tk: tk.episode_ticks)
+            from rocket_env.envs.task import check_compatible
+
+            for tk in tasks:  # one batch steps them all: same rocket, clock, sensors and cost
+                check_compatible(task, tk)
         except ValueError as exc:
             raise ConfigError(f"[run] scenarios = {run['scenarios']!r}: {exc}") from None
-        task = max(tasks, key=lambda tk: tk.episode_ticks)
     else:
         env_kwargs = {**registered_env_kwargs(run["env"]), **cfg.get("env", {})}
         try:
@@ -252,7 +256,7 @@ def _make_env(cfg: dict[str, Any], seed: int, vecnormalize_path: Path | None):
                        clip_reward=float(norm.get("clip_reward", 10.0)), gamma=gamma)
     window = int(norm.get("window", 0))
     if cfg.get("policy", {}).get("mirror", False):
-        from agents.mirror import use_mirrored_statistics
+        from agents.normalize import use_mirrored_statistics
         from rocket_env.envs.core import OBS_MIRROR_SIGNS
 
         use_mirrored_statistics(env, OBS_MIRROR_SIGNS, window)
@@ -340,9 +344,7 @@ def train(
     set to train on instead of one env (its scenarios' mixture; evaluations fly its tuning
     episodes). ``residual``: a ``[residual]`` table (:class:`agents.residual.ResidualSpec`): the
     policy corrects that base controller. ``resume``: a run folder to continue (its config.json is
-    used; only ``timesteps`` may be given, as the new total).
-    ``timesteps``, ``n_envs``, ``seed`` override [run]. ``resume``: a run folder to continue (its
-    config.json is used; only ``timesteps`` may be given, as the new total). ``trust_pickle``: a
+    used; only ``timesteps`` may be given, as the new total). ``trust_pickle``: a
     run saved in the old pickle-based format may be resumed (loading a pickle can run any code:
     only for a run folder you trust).
     """

@@ -31,7 +31,7 @@ from stable_baselines3.common.save_util import recursive_getattr, recursive_seta
 
 from agents.actor import load_tensor_file
 from agents.config import ConfigError
-from agents.normalize import WindowedRunningMeanStd
+from agents.normalize import MirroredRunningMeanStd, WindowedRunningMeanStd
 from rocket_env.jsonio import write_json
 
 TRAINING_STATE_FORMAT = 1
@@ -97,9 +97,11 @@ def _rms_to_json(rms: Any) -> dict[str, Any]:
     if isinstance(rms, Mapping) or not isinstance(rms, RunningMeanStd):
         raise ValueError(f"VecNormalize statistics of type {type(rms).__name__}; allowed: one RunningMeanStd "
                          "(a Box observation space)")
+    window = rms.window if isinstance(rms, WindowedRunningMeanStd) and math.isfinite(rms.window) else None
+    signs = np.where(rms.odd, -1.0, 1.0).tolist() if isinstance(rms, MirroredRunningMeanStd) else None
     return {"mean": np.asarray(rms.mean, dtype=np.float64).tolist(), "var": np.asarray(rms.var, dtype=np.float64)
-            .tolist(), "shape": list(np.shape(rms.mean)), "count": float(rms.count),
-            "window": rms.window if isinstance(rms, WindowedRunningMeanStd) else None}
+            .tolist(), "shape": list(np.shape(rms.mean)), "count": float(rms.count), "window": window,
+            "mirror_signs": signs}
 
 
 def _rms_from_json(doc: Any, shape: tuple[int, ...], where: str, name: str) -> RunningMeanStd:
@@ -117,7 +119,18 @@ def _rms_from_json(doc: Any, shape: tuple[int, ...], where: str, name: str) -> R
             and count > 0 and (window is None or window > 0)):
         raise ConfigError(f"{where}: vecnormalize.{name}: mean, var, count or window out of range (finite, var >= 0, "
                           "count > 0, window > 0 or null)")
-    rms = RunningMeanStd(shape=shape) if window is None else WindowedRunningMeanStd(shape=shape, window=window)
+    signs = doc.get("mirror_signs")
+    if signs is not None and not (isinstance(signs, list) and len(signs) == int(np.prod(shape))
+                                  and all(v in (1, -1) and not isinstance(v, bool) for v in signs)):
+        raise ConfigError(f"{where}: vecnormalize.{name}.mirror_signs = {signs!r}; allowed: null or one +1 / -1 per "
+                          "feature")
+    rms: RunningMeanStd
+    if signs is not None:  # mirrored statistics (agents.normalize): the odd features stay centred on resume
+        rms = MirroredRunningMeanStd(shape=shape, window=math.inf if window is None else window, signs=signs)
+    elif window is None:
+        rms = RunningMeanStd(shape=shape)
+    else:
+        rms = WindowedRunningMeanStd(shape=shape, window=window)
     rms.mean, rms.var, rms.count = mean, var, count
     return rms
 

@@ -30,36 +30,35 @@ def _seed_list(text: str) -> list[int]:
     return seeds
 
 
-def residual_table(text: str, scale: float | None, rocket_of: str | None) -> dict[str, object]:
+def residual_table(text: str, scale: float | None, rocket) -> dict[str, object]:
     """The ``[residual]`` table of ``--residual pid[:TUNE_RESULT.json]`` (and ``--residual-scale``):
-    the rocket file's PID, or the PID gains of a tune result checked against the training rocket
-    (``rocket_of``: the scenario set or env the run trains on)."""
+    the rocket file's PID, or the PID gains of a tune result checked against the training ``rocket``."""
     from agents.residual import DEFAULT_SCALE, residual_from_tune_result
 
-    kind, _, path = text.partition(":")
-    if kind != "pid":
+    kind, colon, path = text.partition(":")
+    if kind != "pid" or (colon and not path):
         raise ValueError(f"--residual {text!r}; allowed: pid (the rocket file's PID) or pid:TUNE_RESULT.json")
     table: dict[str, object] = {"base": "pid"}
     if path:
         from experiments.bench import read_tune_result
 
-        doc = read_tune_result(path, _training_rocket(rocket_of), "pid")
+        doc = read_tune_result(path, rocket, "pid")
         table = residual_from_tune_result(doc, path, DEFAULT_SCALE).as_table()
         del table["scale"]  # the config's (or --residual-scale's)
     if scale is not None:
+        if not (math.isfinite(scale) and 0.0 < scale <= 1.0):
+            raise ValueError(f"--residual-scale {scale!r}; allowed: a number > 0 and <= 1 (a fraction of full travel)")
         table["scale"] = scale
     return table
 
 
-def _training_rocket(scenarios: str | None):
-    """The rocket a run trains: its scenario set's, else the default TVC rocket (every env id's but FinsTrack's)."""
-    from rocket_env.config import load_rocket
+def _training_rocket(args: argparse.Namespace):
+    """The rocket the run trains (its env's or scenario set's, with --config's [env] / [run] scenarios)."""
+    from agents.config import load_config
+    from agents.train import training_setup
 
-    if scenarios:
-        from rocket_env.envs.scenarios import load_scenarios
-
-        return load_scenarios(scenarios).scenarios[0].task.rocket
-    return load_rocket(None)
+    cfg = load_config(args.algo or "ppo", args.env or "RocketEnv/TVCHold-v0", args.config, scenarios=args.scenarios)
+    return training_setup(cfg)[0].rocket
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -67,13 +66,15 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     if args.residual_scale is not None and not args.residual:
         raise ValueError("--residual-scale needs --residual pid[:TUNE_RESULT.json]")
-    residual = residual_table(args.residual, args.residual_scale, args.scenarios) if args.residual else None
+    residual = residual_table(args.residual, args.residual_scale, _training_rocket(args)) if args.residual else None
     res = train(args.algo, args.env, timesteps=args.timesteps, n_envs=args.n_envs, seed=args.seed,
                 config=args.config, out=args.out, resume=args.resume, progress=not args.no_progress,
                 verbose=1 if args.verbose else 0, scenarios=args.scenarios, residual=residual,
                 trust_pickle=args.trust_pickle)
     run = res.config["run"]
-    print(f"trained     : {run['algo']} on {run['env']}, {res.num_timesteps:,} steps ({res.wall_s:.1f} s this call)")
+    what = f"the scenario mixture of {run['scenarios']}" if run.get("scenarios") else run["env"]
+    kind = " (residual on its PID)" if res.config.get("residual") else ""
+    print(f"trained     : {run['algo']}{kind} on {what}, {res.num_timesteps:,} steps ({res.wall_s:.1f} s this call)")
     print(f"run folder  : {res.run_dir}  (policy.json + actor.pt: the policy; training.pt/.json"
           f"{', replay_buffer.npz' if run['algo'] == 'sac' else ''}: for --resume; config.json/.toml, progress.csv)")
     if res.best_eval:
@@ -130,7 +131,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     ev = sub.add_parser("evaluate", help="score a trained policy: mean cost and the standard metrics")
     ev.add_argument("--policy", required=True, metavar="DIR", help="run folder, checkpoint folder or best/")
     ev.add_argument("--scenarios", metavar="FILE", help="scenario file or built-in set, as for tune and bench: its "
-                    "validation episodes are flown (default: the training env on the held-out seeds 10000..10099)")
+                    "validation episodes are flown (default: the set it trained on, else its training env on the "
+                    "held-out seeds 10000..10099)")
     ev.add_argument("--seeds", metavar="A..B", help="seeds for the training env instead of 10000..10099")
     ev.add_argument("--json", metavar="PATH", help="write the summary (mean_cost, failure_rate, metrics) as JSON")
     ev.add_argument("--trust-pickle", dest="trust_pickle", action="store_true", help=TRUST_PICKLE_HELP)

@@ -18,9 +18,10 @@
    above 1.5 x the PID's, calm air <= 0.1, stress mean <= 1.3 x the PID's.
 4. **Report.** ``OUT/benchmark.json``, ``OUT/learning_curves.png`` (the tuning-episode cost of
    every run along its training, the PID's and the LQR's as lines) and a markdown table.
-   ``--export-reference`` copies the seed-0 run of the first variant that meets every target (else
-   of ``--reference-variant``) into ``agents/reference/`` (policy.json + actor.pt): the policy
-   ``rocket-env bench`` flies by default.
+   ``--export-reference`` copies one run into ``agents/reference/`` (policy.json + actor.pt): of
+   the variant with the most seeds meeting every target (or ``--reference-variant``), the seed
+   whose ``best/`` has the lowest tuning-episode cost. It is the policy ``rocket-env bench`` flies
+   by default.
 """
 
 from __future__ import annotations
@@ -84,6 +85,8 @@ def _run_dir(out: Path, variant: str, seed: int) -> Path:
 def _train_command(out: Path, variant: str, seed: int, timesteps: int | None, pid_result: str) -> list[str]:
     run = _run_dir(out, variant, seed)
     steps = [] if timesteps is None else ["--timesteps", str(timesteps)]
+    if (run / "config.json").is_file() and not _saved_policies(run):
+        shutil.rmtree(run)  # killed before its first checkpoint: nothing to resume, start it again
     if (run / "config.json").is_file():
         return [sys.executable, "-m", "experiments.cli", "train", "--resume", str(run), *steps, "--no-progress"]
     cmd = [sys.executable, "-m", "experiments.cli", "train", "--scenarios", SCENARIOS, "--seed", str(seed), *steps,
@@ -91,6 +94,11 @@ def _train_command(out: Path, variant: str, seed: int, timesteps: int | None, pi
     if variant == "residual":
         cmd += ["--residual", f"pid:{pid_result}"]
     return cmd
+
+
+def _saved_policies(run: Path) -> bool:
+    """Whether a run folder holds a policy to resume from (its final one or a checkpoint)."""
+    return (run / "policy.json").is_file() or any((run / "checkpoints").glob("step_*/policy.json"))
 
 
 def _finished(run: Path, timesteps: int | None) -> bool:
@@ -108,24 +116,30 @@ def train_all(out: Path, variants: list[str], seeds: list[int], timesteps: int |
     todo = [(v, s) for v in variants for s in seeds if not _finished(_run_dir(out, v, s), timesteps)]
     env = dict(os.environ, NUMBA_NUM_THREADS="1") if jobs > 1 else dict(os.environ)
     running: list[tuple[str, int, subprocess.Popen, Any]] = []
-    while todo or running:
-        while todo and len(running) < jobs:
-            v, s = todo.pop(0)
-            log = open(out / f"{v}_seed{s}.log", "a")  # noqa: SIM115 (closed when the run ends)
-            print(f"training {v} seed {s} ...", file=sys.stderr, flush=True)
-            p = subprocess.Popen(_train_command(out, v, s, timesteps, pid_result), stdout=log, stderr=subprocess.STDOUT,
-                                 env=env)
-            running.append((v, s, p, log))
-        time.sleep(2.0)
-        for item in list(running):
-            v, s, p, log = item
-            if p.poll() is not None:
-                log.close()
-                running.remove(item)
-                if p.returncode != 0:
-                    raise RuntimeError(f"training {v} seed {s} failed (exit {p.returncode}); see "
-                                       f"{out / f'{v}_seed{s}.log'}")
-                print(f"  {v} seed {s} done", file=sys.stderr, flush=True)
+    try:
+        while todo or running:
+            while todo and len(running) < jobs:
+                v, s = todo.pop(0)
+                log = open(out / f"{v}_seed{s}.log", "a")  # noqa: SIM115 (closed when the run ends)
+                print(f"training {v} seed {s} ...", file=sys.stderr, flush=True)
+                p = subprocess.Popen(_train_command(out, v, s, timesteps, pid_result), stdout=log,
+                                     stderr=subprocess.STDOUT, env=env)
+                running.append((v, s, p, log))
+            time.sleep(2.0)
+            for item in list(running):
+                v, s, p, log = item
+                if p.poll() is not None:
+                    log.close()
+                    running.remove(item)
+                    if p.returncode != 0:
+                        raise RuntimeError(f"training {v} seed {s} failed (exit {p.returncode}); see "
+                                           f"{out / f'{v}_seed{s}.log'}")
+                    print(f"  {v} seed {s} done", file=sys.stderr, flush=True)
+    finally:  # a failed run or an interrupt ends the others too (each resumes from its checkpoint next time)
+        for _, _, p, log in running:
+            p.terminate()
+            p.wait()
+            log.close()
 
 
 def _score(ctrl: Any, sets: dict[str, Any]) -> dict[str, Any]:
@@ -141,11 +155,18 @@ def _score(ctrl: Any, sets: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def _ratios(row: dict[str, Any], pid: dict[str, Any]) -> np.ndarray:
+    """Per-scenario cost / the PID's (a scenario the PID flies at zero cost: 1 if this one does too, else inf)."""
+    a, b = np.asarray(row["per_scenario"], dtype=float), np.asarray(pid["per_scenario"], dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(b > 0.0, a / np.where(b > 0.0, b, 1.0), np.where(a > 0.0, np.inf, 1.0))
+
+
 def _targets(row: dict[str, Any], pid: dict[str, Any]) -> dict[str, bool]:
-    ratios = np.asarray(row["per_scenario"]) / np.asarray(pid["per_scenario"])
+    ratios = _ratios(row, pid)
     return {
         "mean_cost_le_pid": bool(row["mean_cost"] <= pid["mean_cost"]),
-        "no_failures": bool(row["failure_rate"] == 0.0),
+        "no_failures": bool(row["failure_rate"] == 0.0),  # on the default set's validation episodes
         "no_scenario_above_1.5x_pid": bool(np.all(ratios <= TARGETS["max_scenario_ratio"])),
         "calm_le_0.1": bool(row["calm_cost"] <= TARGETS["max_calm_cost"]),
         "stress_le_1.3x_pid": bool(row["stress_mean_cost"] <= TARGETS["max_stress_ratio"] * pid["stress_mean_cost"]),
@@ -191,7 +212,7 @@ def run_benchmark(seeds: list[int], timesteps: int | None, variants: list[str], 
     """Steps 1-4 of the module docstring; returns the figures (also in OUT/benchmark.json)."""
     from agents.evaluate import evaluate_controller
     from agents.policy import PolicyController
-    from experiments.bench_metrics import STRESS_SCENARIOS
+    from experiments.bench_metrics import STRESS_SCENARIOS, resolve_scenarios
     from rocket_env.envs.scenarios import load_scenarios, scenario_set_from_dict
     from rocket_env.jsonio import write_json
 
@@ -202,7 +223,7 @@ def run_benchmark(seeds: list[int], timesteps: int | None, variants: list[str], 
     t_train = time.time()
     train_all(out, variants, seeds, timesteps, base["pid"]["result"], jobs)
     train_wall = time.time() - t_train
-    sets = {"main": load_scenarios(SCENARIOS), "stress": load_scenarios(STRESS_SCENARIOS),
+    sets = {"main": load_scenarios(SCENARIOS), "stress": load_scenarios(resolve_scenarios(STRESS_SCENARIOS)),
             "calm": scenario_set_from_dict(CALM_SET, source="rl_benchmark calm check")}
     baselines = {}
     for name, fam in (("Bayesian-tuned PID", "pid"), ("Bayesian-tuned LQR", "lqr")):
@@ -218,10 +239,10 @@ def run_benchmark(seeds: list[int], timesteps: int | None, variants: list[str], 
             pol = run / "best" if (run / "best" / "policy.json").is_file() else run
             pc = PolicyController.load(pol)
             row = _score(pc, sets)
-            final = _score(PolicyController.load(run), {"main": sets["main"], "stress": sets["stress"],
-                                                         "calm": sets["calm"]}) if pol != run else row
+            final = _score(PolicyController.load(run), sets) if pol != run else row
             meta = json.loads((run / "policy.json").read_text())
             runs.append({"variant": v, "seed": s, "policy": str(pol), "selected_at_steps": pc.meta.get("num_timesteps"),
+                         "selected_tune_cost": (pc.meta.get("eval") or {}).get("mean_cost", math.inf),
                          "num_timesteps": meta["num_timesteps"], "train_wall_s": meta.get("wall_s"), **row,
                          "final": {k: final[k] for k in ("mean_cost", "failure_rate", "stress_mean_cost",
                                                          "calm_cost")},
@@ -252,7 +273,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
     lines = ["| controller | mean cost (validation) | failures | worst scenario / PID | stress mean (x PID) | "
              "calm air | targets met |", "|---|---|---|---|---|---|---|"]
     for name, b in doc["baselines"].items():
-        ratio = max(np.asarray(b["per_scenario"]) / np.asarray(pid["per_scenario"]))
+        ratio = float(np.max(_ratios(b, pid)))
         lines.append(f"| {name} | {b['mean_cost']:.3f} | {100 * b['failure_rate']:.0f} % | {ratio:.2f} | "
                      f"{b['stress_mean_cost']:.2f} ({b['stress_mean_cost'] / pid['stress_mean_cost']:.2f}) | "
                      f"{b['calm_cost']:.3f} | |")
@@ -263,7 +284,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
                      f"({s['stress_mean_cost'] / pid['stress_mean_cost']:.2f}) | <= {s['calm_cost_max']:.3f} | "
                      f"{s['seeds_meeting_every_target']} of {s['seeds']} seeds |")
         for r in (r for r in doc["runs"] if r["variant"] == v):
-            ratio = max(np.asarray(r["per_scenario"]) / np.asarray(pid["per_scenario"]))
+            ratio = float(np.max(_ratios(r, pid)))
             missed = [k for k, ok in r["targets"].items() if not ok]
             lines.append(f"| PPO {v}, seed {r['seed']} | {r['mean_cost']:.3f} | {100 * r['failure_rate']:.1f} % | "
                          f"{ratio:.2f} | {r['stress_mean_cost']:.2f} "
@@ -272,21 +293,31 @@ def markdown_table(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def reference_choice(doc: dict[str, Any], variant: str | None = None) -> dict[str, Any]:
+    """The run to ship: of ``variant`` (None: the variant with the most seeds meeting every target,
+    the first listed on a tie), the seed whose ``best/`` has the lowest tuning-episode cost (picked
+    on the tuning episodes, as ``best/`` itself: never on a validation one)."""
+    if variant is None:
+        variant = max(doc["variants"], key=lambda v: (doc["summary"][v]["seeds_meeting_every_target"],
+                                                      -doc["variants"].index(v)))
+    runs = [r for r in doc["runs"] if r["variant"] == variant]
+    if not runs:
+        raise ValueError(f"--reference-variant {variant}: not benchmarked here (--variants "
+                         f"{','.join(doc['variants'])})")
+    return min(runs, key=lambda r: r["selected_tune_cost"])
+
+
 def export_reference(doc: dict[str, Any], variant: str | None, dest: Path | None = None) -> Path:
-    """Copy the seed-0 (first seed) policy of ``variant`` (None: the first variant whose every seed
-    meets every target, else the first variant) into ``dest/tvc_default_{variant}/``: policy.json
-    and actor.pt only (no training state, nothing that loads as code); ``dest`` None: the package's
-    ``agents/reference/``, replacing the policy shipped there."""
+    """Copy the run :func:`reference_choice` picks into ``dest/tvc_default_{variant}/``: policy.json
+    (with how it was made, ``reference``) and actor.pt only (no training state, nothing that loads
+    as code); ``dest`` None: the package's ``agents/reference/``, replacing the policy shipped there
+    (the new folder is complete before the old one goes)."""
     from agents.policy import REFERENCE_DIR
     from rocket_env.jsonio import write_json
 
     dest = REFERENCE_DIR if dest is None else dest
-    for old in dest.glob(f"{SCENARIOS}_*"):  # one reference policy per scenario set
-        shutil.rmtree(old)
-    if variant is None:
-        ok = [v for v, s in doc["summary"].items() if s["seeds_meeting_every_target"] == s["seeds"]]
-        variant = ok[0] if ok else doc["variants"][0]
-    run = next(r for r in doc["runs"] if r["variant"] == variant)
+    run = reference_choice(doc, variant)
+    variant = run["variant"]
     target = dest / f"{SCENARIOS}_{variant}"
     tmp = dest / f".tmp_{target.name}"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -297,13 +328,20 @@ def export_reference(doc: dict[str, Any], variant: str | None, dest: Path | None
     if variant == "residual":
         cmd += " --residual pid:TUNE_RESULT.json (the Bayesian-tuned PID: rocket-env tune --method bayes --budget 48)"
     meta["reference"] = {  # how it was made: what bench reports and the README quotes
-        "command": cmd, "variant": variant, "run_timesteps": run["num_timesteps"],
+        "command": cmd, "variant": variant, "seed": run["seed"], "run_timesteps": run["num_timesteps"],
         "selected_at_steps": run["selected_at_steps"], "selected_on": "the tuning episodes of " + SCENARIOS,
-        "train_wall_s": run["train_wall_s"], "validation_mean_cost": run["mean_cost"],
-        "stress_mean_cost": run["stress_mean_cost"]}
+        "selected_tune_cost": run["selected_tune_cost"], "train_wall_s": run["train_wall_s"],
+        "validation_mean_cost": run["mean_cost"], "stress_mean_cost": run["stress_mean_cost"]}
     write_json(tmp / "policy.json", meta, end="\n")
-    shutil.rmtree(target, ignore_errors=True)
+    old = dest / f".old_{target.name}"
+    shutil.rmtree(old, ignore_errors=True)
+    if target.exists():
+        os.replace(target, old)
     os.replace(tmp, target)
+    shutil.rmtree(old, ignore_errors=True)
+    for other in dest.glob(f"{SCENARIOS}_*"):  # one reference policy per scenario set
+        if other != target:
+            shutil.rmtree(other)
     return target
 
 
@@ -320,12 +358,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference-variant", choices=VARIANTS,
                     help="which variant to export (default: see the docstring)")
     args = ap.parse_args(argv)
-    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        ap.error(f"--seeds {args.seeds!r}; allowed: integers separated by commas (e.g. 0,1,2)")
     variants = [v for v in args.variants.split(",") if v.strip()]
     bad = [v for v in variants if v not in VARIANTS]
     if bad or not seeds or args.jobs < 1:
         ap.error(f"--variants {args.variants!r} / --seeds {args.seeds!r} / --jobs {args.jobs}; allowed: "
                  f"{', '.join(VARIANTS)}, integers, jobs >= 1")
+    if args.reference_variant and args.reference_variant not in variants:
+        ap.error(f"--reference-variant {args.reference_variant}; allowed: one of --variants {args.variants}")
     doc = run_benchmark(seeds, args.timesteps, variants, args.out, args.jobs)
     print(doc["table_markdown"])
     print(f"training {doc['train_wall_s'] / 60:.1f} min, benchmark {doc['benchmark_wall_s'] / 60:.1f} min "

@@ -14,7 +14,7 @@ from rocket_env.envs.rollout import rollout
 from rocket_env.envs.scenarios import load_scenarios, scenario_path
 from tuners.lqr import design_lqr
 
-# The bench's Bayesian-tuned LQR on tvc_default (rocket-env bench, seed 0): inputs to the design, not
+# The bench's Bayesian-tuned LQR on tvc_default's first five scenarios (seed 0): inputs to the design, not
 # outputs being checked.
 TUNED_LQR = {"actuator_weight": 3.6101444504435976, "actuator_rate_weight": 3.992083376402722e-05,
              "integral_weight": 458.11256469144683, "observer_recovery_rad2": 0.008319259730330882,

@@ -114,7 +114,7 @@ def test_mirror_policy_is_odd_and_commands_nothing_when_nothing_disturbs(tmp_pat
 
 
 def test_mirrored_statistics_are_those_of_the_data_and_its_mirror_image():
-    from agents.mirror import MirroredRunningMeanStd
+    from agents.normalize import MirroredRunningMeanStd
 
     rng = np.random.default_rng(3)
     data = rng.normal(loc=[2.0, -1.0], scale=[0.5, 2.0], size=(5000, 2))
@@ -261,3 +261,23 @@ def test_bench_flies_the_reference_policy_by_default_and_only_where_it_was_train
     assert _resolve_policy("none", tvc_rocket, None, None)[0] is None
     path, why = _resolve_policy(None, tvc_rocket, "active_fins", None)
     assert path is None and "trained for the built-in rocket" in why
+
+
+def test_a_resumed_mirror_run_keeps_its_mirrored_statistics_and_obs_false_trains(tmp_path):
+    from agents.normalize import MirroredRunningMeanStd
+    from agents.policy import PolicyController
+    from agents.train import train
+    from rocket_env.envs.core import OBS_MIRROR_SIGNS
+
+    cfg = {**TINY_PPO, "run": {**TINY_PPO["run"], "checkpoint_every": 512}}
+    train("ppo", scenarios="tiny", timesteps=1024, out=tmp_path / "run", config=cfg, progress=False)
+    res = train(resume=tmp_path / "run", timesteps=2048, progress=False)
+    rms = res.vecnormalize.obs_rms
+    odd = np.asarray(OBS_MIRROR_SIGNS) < 0
+    assert isinstance(rms, MirroredRunningMeanStd) and np.all(rms.mean[odd] == 0.0)
+    x = np.random.default_rng(2).normal(size=(16, 10)).astype(np.float32)
+    x[:, odd] = 0.0
+    assert np.all(PolicyController.load(tmp_path / "run").actions(x) == 0.0)
+    raw = {**TINY_PPO, "normalize": {"obs": False}}  # mirror without observation normalisation
+    res = train("ppo", scenarios="tiny", timesteps=512, out=tmp_path / "raw", config=raw, progress=False)
+    assert np.all(PolicyController(res.model, res.vecnormalize, 0.17).actions(x) == 0.0)

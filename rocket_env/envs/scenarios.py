@@ -30,6 +30,10 @@ required; ``kwargs`` change the env's registered kwargs (:func:`rocket_env.envs.
 episodes; ``weight`` (default 1) weighs the scenario's mean cost in the score. A top-level
 ``rocket`` (a file or built-in name) flies every scenario with that rocket.
 
+``rocket-env train --scenarios`` trains on a set's scenarios with tuning episodes
+(:class:`TrainingMixture`: scenario k with probability w_k / sum w, fresh seeds that are never
+validation seeds); ``episodes = 0`` keeps a scenario out of tuning and training alike.
+
 The built-in sets live in ``rocket_env/data/scenarios/`` (``tvc_default``, ``fins_step``,
 ``tvc_sensed``, ``tiny``).
 """

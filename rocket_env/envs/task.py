@@ -428,7 +428,7 @@ def check_compatible(base: Task, other: Task) -> None:
     )
     if not same:
         raise ValueError(f"task {other.name!r} differs from {base.name!r} in the rocket, clock, episode end, "
-                         "sensors or cost weights; fly it in a rollout of its own")
+                         "sensors or cost weights, so they cannot share one batch (fly or train them apart)")
 
 
 __all__ = [

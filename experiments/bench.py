@@ -189,6 +189,26 @@ def run_bench(
              ("mpc", "bayes"): mpc_result}
     given = {key: ({**read_tune_result(path, rocket, *key), "_path": str(path)} if path else None)
              for key, path in paths.items()}  # every given file checked before anything is tuned
+    # the RL policy is loaded and checked before anything is tuned: a wrong folder fails at once
+    rl_row = None
+    policy, why_no_policy = _resolve_policy(policy, rocket, rocket_name, scenarios_file)
+    if policy:
+        from agents.policy import PolicyController
+
+        pc = PolicyController.load(policy, trust_pickle=trust_pickle)
+        if pc.meta.get("rocket") not in (None, rocket.name) or pc.max_angle_rad != rocket.actuator.max_angle_rad:
+            raise ValueError(f"--policy {policy}: trained on rocket {pc.meta.get('rocket')!r} (travel "
+                             f"{pc.max_angle_rad:.4g} rad); this bench flies {rocket.name!r} (travel "
+                             f"{rocket.actuator.max_angle_rad:.4g} rad): train a policy on it (rocket-env train "
+                             "--scenarios ...)")
+        about = {k: pc.meta[k] for k in ("algo", "num_timesteps", "seed", "wall_s", "scenarios", "residual", "rocket")
+                 if k in pc.meta}  # not the weights' layout nor the normalisation arrays
+        made = pc.meta.get("reference", {})  # a shipped policy: its whole run, not the step it was picked at
+        rl_row = ("RL policy", pc, {"source": str(policy),
+                                              "tuning_steps": made.get("run_timesteps", pc.meta.get("num_timesteps")),
+                                              "tuning_wall_time_s": made.get("train_wall_s", pc.meta.get("wall_s")),
+                                              "policy": {**about, **({"reference": made} if made else {})}})
+
     for family, method, label, key in TUNED:
         t0 = time.perf_counter()
         budget = grid_budget if method == "grid" else bayes_budget
@@ -211,22 +231,8 @@ def run_bench(
         margins[name] = (pid_burn_margins(plant, lc) if isinstance(lc, SeedPID) else
                          state_feedback_burn_margins(plant, lc))
     timings["margins_s"] = time.perf_counter() - t0
-    policy, why_no_policy = _resolve_policy(policy, rocket, rocket_name, scenarios_file)
-    if policy:
-        from agents.policy import PolicyController
-
-        pc = PolicyController.load(policy, trust_pickle=trust_pickle)
-        if pc.meta.get("rocket") not in (None, rocket.name):
-            raise ValueError(f"--policy {policy}: trained on rocket {pc.meta.get('rocket')!r}; this bench flies "
-                             f"{rocket.name!r} (train a policy on it: rocket-env train --scenarios ...)")
-        about = {k: pc.meta[k] for k in ("algo", "num_timesteps", "seed", "wall_s", "scenarios", "residual", "rocket")
-                 if k in pc.meta}  # not the weights' layout nor the normalisation arrays
-        made = pc.meta.get("reference", {})  # a shipped policy: its whole run, not the step it was picked at
-        controllers.append(("RL policy", pc, {"source": str(policy),
-                                              "tuning_steps": made.get("run_timesteps", pc.meta.get("num_timesteps")),
-                                              "tuning_wall_time_s": made.get("train_wall_s", pc.meta.get("wall_s")),
-                                              "policy": {**about, **({"reference": made} if made else {})}}))
-
+    if rl_row is not None:
+        controllers.append(rl_row)
     t0 = time.perf_counter()
     results: dict[str, list[dict[str, Any]]] = {}
     rollouts: dict[str, Any] = {}

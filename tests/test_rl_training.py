@@ -127,20 +127,27 @@ def test_mirrored_statistics_are_those_of_the_data_and_its_mirror_image():
     assert rms.var[1] == pytest.approx(data[:, 1].var(), rel=1e-3)
 
 
-def test_a_time_limit_ends_the_task_when_not_bootstrapped():
+def test_a_time_limit_ends_the_task_when_not_bootstrapped(tvc_rocket):
     from stable_baselines3.common.vec_env import VecMonitor
 
     from agents.wrappers import TimeLimitIsTerminal
     from rocket_env.envs.sb3 import make_sb3_vec_env
 
-    inner = make_sb3_vec_env("RocketEnv/TVCTrack-v0", n_envs=2, seed=0)
-    env = TimeLimitIsTerminal(VecMonitor(inner))
-    env.reset()
-    ended = []
-    for _ in range(inner.task.episode_ticks):
-        _, _, dones, infos = env.step(np.zeros((2, 1), np.float32))
-        ended += [i for i, d in zip(infos, dones, strict=True) if d]
-    assert ended and all(i["TimeLimit.truncated"] is False for i in ended)
+    calm = {"wind_speed_m_s": 0.0, "gust_sd_m_s": 0.0, "randomize": {"misalignment_rad": (0.0, 0.0)}}
+
+    def ended(wrap: bool) -> list[bool]:  # a PID base and zero corrections: every episode runs to its time limit
+        inner = make_sb3_vec_env("RocketEnv/TVCHold-v0", n_envs=2, seed=0, residual_scale=0.2,
+                                 base_controller=SeedPID.for_rocket(tvc_rocket, **GAINS), **calm)
+        env = TimeLimitIsTerminal(VecMonitor(inner)) if wrap else VecMonitor(inner)
+        env.reset()
+        flags = []
+        for _ in range(inner.task.episode_ticks):
+            _, _, dones, infos = env.step(np.zeros((2, 1), np.float32))
+            flags += [i["TimeLimit.truncated"] for i, d in zip(infos, dones, strict=True) if d]
+        return flags
+
+    assert ended(False) == [True, True]  # the adapter reports the time limit ...
+    assert ended(True) == [False, False]  # ... and the wrapper makes it the task's end
 
 
 # --- train --scenarios / --residual ----------------------------------------------------------------
@@ -198,7 +205,8 @@ def test_cli_train_residual_on_scenarios_then_reload_resume_and_evaluate(tmp_pat
     (["--scenarios", "nope"], "scenarios = 'nope'"),
     (["--residual", "lqr"], "--residual 'lqr'; allowed: pid"),
     (["--residual", "pid:missing.json"], "missing.json: cannot read a tune result"),
-    (["--residual", "pid", "--residual-scale", "1.5"], r"\[residual\] scale = 1.5; allowed"),
+    (["--residual", "pid", "--residual-scale", "1.5"], "--residual-scale 1.5; allowed: a number > 0 and <= 1"),
+    (["--residual", "pid:"], "--residual 'pid:'; allowed: pid"),
     (["--residual-scale", "0.1"], "--residual-scale needs --residual"),
 ])
 def test_train_flag_errors_are_one_line(tmp_path, monkeypatch, capsys, argv, match):
@@ -219,17 +227,20 @@ def test_env_kwargs_beside_scenarios_are_refused():
 
 
 def test_torch_keeps_its_thread_count_after_a_parallel_batch():
-    import torch
+    import subprocess
+    import sys
 
-    from agents.actor import set_torch_threads
-    from rocket_env.config import load_rocket
-    from rocket_env.envs.registration import ENV_KWARGS
-    from rocket_env.envs.task import make_task
-
-    set_torch_threads(1)
-    task = make_task(**ENV_KWARGS["TVCHold-v0"])
-    rollout(task, SeedPID.for_rocket(load_rocket(None)), list(range(64)))
-    assert torch.get_num_threads() == 1
+    code = ("import torch\nfrom agents.actor import set_torch_threads\nset_torch_threads(1)\n"
+            "from rocket_env.config import load_rocket\nfrom rocket_env.envs.registration import ENV_KWARGS\n"
+            "from rocket_env.envs.rollout import rollout\nfrom rocket_env.envs.task import make_task\n"
+            "from rocket_env.flight_computer.controllers import SeedPID\n"
+            "task = make_task(**ENV_KWARGS['TVCHold-v0'])\n"
+            "rollout(task, SeedPID.for_rocket(load_rocket(None)), list(range(64)))\n"
+            "print(torch.get_num_threads())\n")
+    # a fresh process: numba's threading layer starts in it (it sets torch's OpenMP thread count when it starts)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**__import__("os").environ, "NUMBA_NUM_THREADS": "2"})
+    assert out.stdout.strip() == "1"
 
 
 # --- the shipped reference policy ------------------------------------------------------------------

@@ -19,7 +19,7 @@ symmetry. The value function is left free. (Imports torch and SB3.)
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -29,6 +29,8 @@ from stable_baselines3.common.torch_layers import MlpExtractor
 
 class MirrorMlpExtractor(MlpExtractor):
     """SB3's ``MlpExtractor`` whose actor latent is odd: (h(x) - h(M x)) / 2, M = diag(``signs``)."""
+
+    signs: th.Tensor  # a buffer: saved with the policy, moved with it
 
     def __init__(self, feature_dim: int, net_arch: Any, activation_fn: type[th.nn.Module], device: Any,
                  signs: Sequence[float]):
@@ -59,9 +61,10 @@ class MirrorActorCriticPolicy(ActorCriticPolicy):
 
     def _build(self, lr_schedule: Any) -> None:
         super()._build(lr_schedule)
+        bias = cast(th.Tensor, self.action_net.bias)  # nn.Linear's bias, typed loosely by torch
         with th.no_grad():
-            self.action_net.bias.zero_()
-        self.action_net.bias.requires_grad_(False)
+            bias.zero_()
+        bias.requires_grad_(False)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "mirror_signs": self.mirror_signs}

@@ -65,7 +65,8 @@ class MirroredRunningMeanStd(WindowedRunningMeanStd):
         super().update_from_moments(mean, var, batch_count)
 
     def copy(self) -> MirroredRunningMeanStd:
-        out = MirroredRunningMeanStd(shape=self.mean.shape, window=self.window, signs=np.where(self.odd, -1.0, 1.0))
+        signs = np.where(self.odd, -1.0, 1.0).tolist()
+        out = MirroredRunningMeanStd(shape=self.mean.shape, window=self.window, signs=signs)
         out.mean, out.var, out.count = self.mean.copy(), self.var.copy(), float(self.count)
         return out
 

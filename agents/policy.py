@@ -20,7 +20,7 @@ import math
 import pickle
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 
@@ -205,7 +205,8 @@ class PolicyController:
                              "seeds) or through a RocketEnv, not with plain rocket_env.sim.simulate")
         a = self.actions(features)
         if self.residual is not None:  # cmd_base + scale x a x delta_max (agents.residual)
-            cmd = self.residual.command(obs) + self.residual.spec.scale * a.astype(np.float64) * self.max_angle_rad
+            cmd = (self.residual.command(cast("SensedState", obs))
+                   + self.residual.spec.scale * a.astype(np.float64) * self.max_angle_rad)
         else:
             cmd = a.astype(np.float64) * self.max_angle_rad
         active = getattr(obs, "active", None)

@@ -154,7 +154,7 @@ def base_from_meta(meta: Mapping[str, Any]) -> ResidualBase | None:
 
 def residual_from_tune_result(doc: Mapping[str, Any], path: str, scale: float = DEFAULT_SCALE) -> ResidualSpec:
     """The spec of ``--residual pid:PATH``: the PID gains of a tune result already read and checked
-    (``doc``, :func:`experiments.bench.read_tune_result`'s checks) from ``path``."""
+    (``doc``, :func:`experiments.tune_results.read_tune_result`'s checks) from ``path``."""
     raw = doc.get("parameters") or doc.get("gains") or {}
     gains = {}
     for k in GAIN_KEYS:

@@ -241,7 +241,7 @@ def _make_env(cfg: dict[str, Any], seed: int, vecnormalize_path: Path | None):
         inner.seed(seed)
     else:
         inner = make_sb3_vec_env(run["env"], n_envs=run["n_envs"], seed=seed, **cfg.get("env", {}), **residual)
-    venv = VecMonitor(inner)
+    venv: Any = VecMonitor(inner)
     if not run.get("bootstrap_time_limit", True):
         from agents.wrappers import TimeLimitIsTerminal
 

@@ -15,7 +15,6 @@ robustness curves (:mod:`experiments.robustness`).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ from experiments.bench_metrics import (
     scenario_table,
 )
 from experiments.cli_agents import TRUST_PICKLE_HELP
+from experiments.tune_results import read_tune_result
 from rocket_env.jsonio import to_json, write_json
 
 TUNED = (  # (family, method, row name, phase key): every tuned row, the same Bayesian budget for all but the grid
@@ -39,39 +39,6 @@ TUNED = (  # (family, method, row name, phase key): every tuned row, the same Ba
     ("lqr", "bayes", "Bayesian-tuned LQR", "tune_lqr_s"),
     ("mpc", "bayes", "Bayesian-tuned MPC", "tune_mpc_s"),
 )
-
-
-def read_tune_result(path: str, rocket, family: str, method: str | None = None) -> dict[str, Any]:
-    """A tune result given to the bench for one row (or to ``train --residual pid:FILE``), checked
-    before anything is flown: it must be a readable JSON tune result of this family and method
-    (None: any), for this rocket, with every parameter of the family, tuned with this rocket
-    file's PID structure. One-line errors name the file."""
-    from tuners.families import make_family
-
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read a tune result ({exc.__class__.__name__}: {exc})") from None
-    if not isinstance(doc, dict):
-        raise ValueError(f"{path}: not a tune result (a JSON object from rocket-env tune)")
-    fam = make_family(family, rocket)
-    got = (doc.get("family", "pid"), doc.get("method"))
-    if got[0] != family or (got[1] is not None and method is not None and got[1] != method):
-        raise ValueError(f"{path}: a {got[0]} {got[1]} tune result; allowed here: a {family} {method or ''} one")
-    if doc.get("rocket") not in (None, rocket.name):
-        raise ValueError(f"{path}: tuned for rocket {doc.get('rocket')!r}; allowed here: {rocket.name!r}")
-    raw = doc.get("parameters") or doc.get("gains") or {}
-    missing = [k for k in fam.params if k not in raw]
-    if missing:
-        raise ValueError(f"{path}: parameters {missing} missing; a {family} result needs {list(fam.params)}")
-    if family == "pid" and "gains" in doc:
-        for key in ("torque_controller", "anti_windup", "derivative_on"):
-            mine = getattr(rocket.controller, key)
-            if key in doc["gains"] and doc["gains"][key] != mine:
-                raise ValueError(f"{path}: tuned with {key} = {doc['gains'][key]!r}; this rocket file flies "
-                                 f"{mine!r} (tune it with the same [controller] section)")
-    return doc
 
 
 def _resolve_policy(policy: str | None, rocket, rocket_name: str | None,
@@ -201,8 +168,8 @@ def run_bench(
                              f"{pc.max_angle_rad:.4g} rad); this bench flies {rocket.name!r} (travel "
                              f"{rocket.actuator.max_angle_rad:.4g} rad): train a policy on it (rocket-env train "
                              "--scenarios ...)")
-        about = {k: pc.meta[k] for k in ("algo", "num_timesteps", "seed", "wall_s", "scenarios", "residual", "rocket")
-                 if k in pc.meta}  # not the weights' layout nor the normalisation arrays
+        keep = ("algo", "num_timesteps", "seed", "wall_s", "scenarios", "residual", "rocket")
+        about: dict[str, Any] = {k: pc.meta[k] for k in keep if k in pc.meta}  # not the weights nor the statistics
         made = pc.meta.get("reference", {})  # a shipped policy: its whole run, not the step it was picked at
         rl_row = ("RL policy", pc, {"source": str(policy),
                                               "tuning_steps": made.get("run_timesteps", pc.meta.get("num_timesteps")),

@@ -40,7 +40,7 @@ def residual_table(text: str, scale: float | None, rocket) -> dict[str, object]:
         raise ValueError(f"--residual {text!r}; allowed: pid (the rocket file's PID) or pid:TUNE_RESULT.json")
     table: dict[str, object] = {"base": "pid"}
     if path:
-        from experiments.bench import read_tune_result
+        from experiments.tune_results import read_tune_result
 
         doc = read_tune_result(path, rocket, "pid")
         table = residual_from_tune_result(doc, path, DEFAULT_SCALE).as_table()

@@ -63,7 +63,8 @@ def t_interval95(values: list[float]) -> tuple[float, float]:
 
 def _baselines(out: Path, progress: bool) -> dict[str, Any]:
     """The Bayesian-tuned PID and LQR (tuned here once, then read back from OUT)."""
-    from experiments.bench import read_tune_result, tuned_controller
+    from experiments.bench import tuned_controller
+    from experiments.tune_results import read_tune_result
     from rocket_env.config import load_rocket
     from rocket_env.envs.scenarios import load_scenarios
 

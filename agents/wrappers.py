@@ -15,8 +15,10 @@ class TimeLimitIsTerminal(VecEnvWrapper):
     the time since ignition, so the end is part of the state, not an outside interruption. SB3's
     default bootstrap adds the value of the final observation, a state the critic never trains on
     beyond the horizon; on the scenario mixture that extrapolated value made PPO's policy drift
-    after its first improvements (measured: the tuning-split cost fell to 1.77 at 0.3M steps and
-    rose to 4.0 by 0.8M with the bootstrap, and fell to 1.61 by 0.7M without)."""
+    after its first improvements (measured while choosing the defaults, one seed each, plain mirror
+    PPO on tvc_default's first five scenarios: the tuning-episode cost fell to 1.77 at 0.3M steps
+    and rose to 4.0 by 0.8M with the bootstrap, and fell to 1.61 by 0.7M without; rerun with
+    ``[run] bootstrap_time_limit = true`` to compare)."""
 
     def reset(self) -> Any:
         return self.venv.reset()

@@ -197,7 +197,7 @@ def training_setup(cfg: dict[str, Any]) -> tuple[Any, Any, Any]:
     on and the base controller it corrects. Bad [env] kwargs, scenario sets or [residual] tables
     are one-line errors."""
     from agents.residual import ResidualSpec
-    from rocket_env.envs.scenarios import load_scenarios
+    from rocket_env.envs.scenarios import TrainingMixture, load_scenarios
     from rocket_env.envs.task import make_task
 
     run = cfg["run"]
@@ -205,14 +205,7 @@ def training_setup(cfg: dict[str, Any]) -> tuple[Any, Any, Any]:
     if run.get("scenarios"):
         try:
             sset = load_scenarios(run["scenarios"])
-            from rocket_env.envs.scenarios import TrainingMixture
-
-            tasks = TrainingMixture(sset).tasks
-            task = max(tasks, key=lambda tk: tk.episode_ticks)
-            from rocket_env.envs.task import check_compatible
-
-            for tk in tasks:  # one batch steps them all: same rocket, clock, sensors and cost
-                check_compatible(task, tk)
+            task = TrainingMixture(sset).base_task  # checks the trained scenarios fit one batch
         except ValueError as exc:
             raise ConfigError(f"[run] scenarios = {run['scenarios']!r}: {exc}") from None
     else:

@@ -292,3 +292,14 @@ def test_a_resumed_mirror_run_keeps_its_mirrored_statistics_and_obs_false_trains
     raw = {**TINY_PPO, "normalize": {"obs": False}}  # mirror without observation normalisation
     res = train("ppo", scenarios="tiny", timesteps=512, out=tmp_path / "raw", config=raw, progress=False)
     assert np.all(PolicyController(res.model, res.vecnormalize, 0.17).actions(x) == 0.0)
+
+
+def test_a_scenario_set_whose_tasks_cannot_share_a_batch_is_refused_before_anything_is_written(tmp_path):
+    from agents.config import ConfigError
+    from agents.train import train
+
+    sc = tmp_path / "mixed.toml"
+    sc.write_text('[[scenario]]\nenv = "TVCHold-v0"\nepisodes = 1\n[[scenario]]\nenv = "FinsTrack-v0"\nepisodes = 1\n')
+    with pytest.raises(ConfigError, match=r"scenarios = .*mixed.toml.*cannot share one batch"):
+        train("ppo", scenarios=str(sc), timesteps=128, out=tmp_path / "run", config=TINY_PPO, progress=False)
+    assert not (tmp_path / "run").exists()

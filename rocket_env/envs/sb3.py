@@ -33,7 +33,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from rocket_env.envs.core import EP_COST, EP_FAILED, EP_TICK, OBS_DIM, OUT_NAMES, RocketBatch, check_actions
 from rocket_env.envs.scenarios import ScenarioSet, TrainingMixture
-from rocket_env.envs.task import check_compatible, make_task
+from rocket_env.envs.task import make_task
 
 if TYPE_CHECKING:  # the renderer is imported only when frames are asked for (keeps env start-up light)
     from rocket_env.envs.rendering import BatchRenderer
@@ -61,16 +61,13 @@ class RocketSB3VecEnv(VecEnv):
                 raise ValueError(f"scenarios and task kwargs {sorted(task_kwargs)}: a scenario set names its own "
                                  "tasks; give one or the other")
             self.mixture = TrainingMixture(scenarios)
-            tasks = self.mixture.tasks
-            self.task = max(tasks, key=lambda tk: tk.episode_ticks)  # the observation bounds cover every task
-            for tk in tasks:
-                check_compatible(self.task, tk)
+            self.task = self.mixture.base_task  # the longest: the observation bounds cover every task
         else:
             self.task = make_task(task_kwargs.pop("name", "custom"), **task_kwargs)
         self.batch = RocketBatch(self.task, num_envs, parallel=parallel)
         self.base_controller = base_controller
         if base_controller is not None:
-            ticks = max(tk.episode_ticks for tk in (self.mixture.tasks if self.mixture else [self.task]))
+            ticks = self.task.episode_ticks  # a mixture's task is its longest
             law = base_controller.compiled_law(num_envs, np.arange(ticks + 1) * self.task.controller_dt_s)
             if law is None:
                 raise ValueError(f"base_controller {type(base_controller).__name__}: no compiled law in this "

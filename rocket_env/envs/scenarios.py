@@ -51,7 +51,7 @@ import numpy as np
 
 from rocket_env.config import Rocket
 from rocket_env.envs.registration import ENV_KWARGS, NAMESPACE
-from rocket_env.envs.task import Task, make_task
+from rocket_env.envs.task import Task, check_compatible, make_task
 from rocket_env.validate import integer
 
 Z95 = 1.959963984540054  # the two-sided 95 % quantile of the normal distribution
@@ -133,7 +133,7 @@ class TrainingMixture:
 
     Parameters
     ----------
-    scenarios : the set
+    scenarios : the set (its trained scenarios must fit one batch: ``base_task`` is the longest)
     exclude : further seeds never drawn (e.g. a held-out set's validation seeds)
     """
 
@@ -147,6 +147,11 @@ class TrainingMixture:
         self.scenarios = scenarios
         self.index = np.array(keep, dtype=np.int64)  # scenario index of each entry
         self.tasks = [scenarios.scenarios[k].task for k in keep]
+        # one batch flies them all: the longest episode's task sets the observation bounds, and every
+        # task must share its rocket, clock, sensors and cost (check_compatible's ValueError otherwise)
+        self.base_task = max(self.tasks, key=lambda tk: tk.episode_ticks)
+        for tk in self.tasks:
+            check_compatible(self.base_task, tk)
         w = np.array([scenarios.scenarios[k].weight for k in keep])
         self.probabilities = w / w.sum()
         self._excluded = {int(s) for s in scenarios.seeds("validation")} | {int(s) for s in exclude}

@@ -148,9 +148,9 @@ def test_bayes_is_reproducible_from_its_seed():
 
 
 def test_resume_with_other_settings_is_refused(tmp_path):
-    grid_search(linear_cost, BOUNDS, 9, ("kp", "kd"), folder=tmp_path, progress=False, meta={"budget": 9})
-    with pytest.raises(ValueError, match="other settings"):
-        grid_search(linear_cost, BOUNDS, 9, ("kp", "kd"), folder=tmp_path, progress=False, meta={"budget": 10})
+    grid_search(linear_cost, BOUNDS, 9, ("kp", "kd"), folder=tmp_path, progress=False, meta={"seed": 0})
+    with pytest.raises(ValueError, match=r"other settings \(seed: 0 -> 1\)"):
+        grid_search(linear_cost, BOUNDS, 9, ("kp", "kd"), folder=tmp_path, progress=False, meta={"seed": 1})
 
 
 @pytest.mark.parametrize("bounds", [[(0.0, 1.0), (0.1, 1.0)], [(2.0, 1.0), (0.1, 1.0)], [(0.1, math.inf), (0.1, 1.0)]])

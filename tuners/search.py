@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 import warnings
@@ -58,6 +59,7 @@ class SearchHistory:
     cost: list[float] = field(default_factory=list)
     wall_s: list[float] = field(default_factory=list)  # cumulative search wall time at each evaluation
     extra: list[dict[str, Any]] = field(default_factory=list)
+    flown: int = 0  # evaluations flown by this call (the others came from the checkpoint)
 
     @property
     def n(self) -> int:
@@ -72,39 +74,89 @@ class SearchHistory:
 
 
 class Checkpoint:
-    """Append-only JSON-lines store of evaluated candidates (``evaluations.jsonl``)."""
+    """Append-only JSON-lines store of evaluated candidates (``evaluations.jsonl``) and the
+    search's settings (``search.json``).
 
-    def __init__(self, folder: str | Path | None, meta: dict[str, Any] | None = None):
+    Records are appended as whole lines, flushed and fsync'ed before the next generation; a last
+    line cut short by a kill is cut off when the file is opened again (one line on stderr), so a
+    record is never glued onto a partial one and every later resume reads the file. ``search.json``
+    is written atomically; a resume with other settings is refused. Its ``budget`` is the one
+    setting a resume may change: the search keeps the plan of the budget it started with
+    (:attr:`plan_budget`: the grid's first grid, the Bayesian start and trust-region phase), so
+    a larger budget extends a finished search with the same history for its first evaluations,
+    and a smaller one stops it early on the same path.
+    """
+
+    def __init__(self, folder: str | Path | None, meta: dict[str, Any] | None = None, budget: int | None = None):
         self.path = None if folder is None else Path(folder) / "evaluations.jsonl"
         self.done: dict[tuple, dict[str, Any]] = {}
         self.order: list[dict[str, Any]] = []
+        self.plan_budget: int | None = budget
         if self.path is None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        meta_path = self.path.parent / "search.json"
         if meta is not None:
-            if meta_path.is_file():
-                old = json.loads(meta_path.read_text())
-                if old != json.loads(json.dumps(meta)):
-                    raise ValueError(f"{meta_path}: the folder holds a search with other settings "
-                                     f"({_diff(old, meta)}); resume with the same settings or use another folder")
-            else:
-                from rocket_env.jsonio import write_json  # lazy: importing rocket_env registers the envs
-
-                write_json(meta_path, meta)
+            self._settings(self.path.parent / "search.json", meta, budget)
         if self.path.is_file():
-            for n, line in enumerate(self.path.read_text().splitlines(), 1):
-                if not line.strip():
-                    continue
-                try:
-                    rec = json.loads(line)
-                    key = self.key(rec["x"])
-                except (json.JSONDecodeError, KeyError, TypeError):
-                    if n == len(self.path.read_text().splitlines()):
-                        break  # a line cut short by a kill: ignore it, it is flown again
-                    raise ValueError(f"{self.path}:{n}: not a checkpoint record: {line[:80]!r}") from None
-                self.done[key] = rec
+            self._read()
+
+    def _settings(self, meta_path: Path, meta: dict[str, Any], budget: int | None) -> None:
+        from rocket_env.jsonio import write_json  # lazy: importing rocket_env registers the envs
+
+        new = json.loads(json.dumps(meta if budget is None else {**meta, "budget": budget}))
+        if not meta_path.is_file():
+            write_json(meta_path, new)
+            return
+        old = read_search_settings(meta_path)
+        fixed = {k: v for k, v in old.items() if k not in _EXTENDABLE}
+        if fixed != {k: v for k, v in new.items() if k not in _EXTENDABLE}:
+            raise ValueError(f"{meta_path}: the folder holds a search with other settings "
+                             f"({_diff(fixed, {k: v for k, v in new.items() if k not in _EXTENDABLE})}); "
+                             "resume with the same settings or use another folder")
+        plan = old.get("plan_budget", old.get("budget"))
+        if isinstance(plan, int) and not isinstance(plan, bool):
+            self.plan_budget = plan
+        if budget is not None and isinstance(old.get("budget"), int) and budget > old["budget"]:
+            write_json(meta_path, {**new, "plan_budget": self.plan_budget})  # extended: the plan is kept
+            sys.stderr.write(f"{meta_path}: extending the search from a budget of {old['budget']} to {budget} "
+                             f"evaluations (it goes on with the plan of {self.plan_budget})\n")
+
+    def _read(self) -> None:
+        """Load the records; a partial last line (a kill mid-append) is cut off the file."""
+        assert self.path is not None
+        data = self.path.read_bytes()
+        lines = data.splitlines(keepends=True)
+        pos = 0
+        last_n = max((n for n, raw in enumerate(lines, 1) if raw.strip()), default=0)
+        for n, raw in enumerate(lines, 1):
+            last = n == last_n
+            rec = _record(raw)
+            if rec is None and raw.strip():
+                if not last:
+                    raise ValueError(f"{self.path}:{n}: not a checkpoint record: "
+                                     f"{raw[:80].decode('utf-8', 'replace')!r}")
+                self._repair(pos, f"cut off a partial last line ({len(raw)} bytes at line {n}, left by a "
+                                  "killed write); its candidate is flown again")
+                return
+            if rec is not None:
+                self.done[self.key(rec["x"])] = rec
                 self.order.append(rec)
+                if not raw.endswith(b"\n"):  # a whole record whose newline the kill cut off
+                    self._repair(pos + len(raw), f"ended the whole last record of line {n} (its newline "
+                                                 "was cut by a killed write)", newline=True)
+                    return
+            pos += len(raw)
+
+    def _repair(self, size: int, what: str, newline: bool = False) -> None:
+        assert self.path is not None
+        with open(self.path, "r+b") as fh:
+            fh.truncate(size)
+            if newline:
+                fh.seek(size)
+                fh.write(b"\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        sys.stderr.write(f"{self.path}: {what}\n")
 
     @staticmethod
     def key(x: Sequence[float]) -> tuple:
@@ -114,14 +166,43 @@ class Checkpoint:
         return self.done.get(self.key(x))
 
     def add(self, records: list[dict[str, Any]]) -> None:
+        """Record evaluations: whole lines appended in one write, flushed and fsync'ed."""
         for rec in records:
             self.done[self.key(rec["x"])] = rec
             self.order.append(rec)
         if self.path is not None:
-            with open(self.path, "a") as fh:
-                for rec in records:
-                    fh.write(json.dumps(rec) + "\n")
+            with open(self.path, "a", encoding="utf-8") as fh:
+                fh.write("".join(json.dumps(rec) + "\n" for rec in records))
                 fh.flush()
+                os.fsync(fh.fileno())
+
+
+# The settings a resume may change (Checkpoint): the budget, and the budget the plan was made for.
+_EXTENDABLE = ("budget", "plan_budget")
+
+
+def _record(raw: bytes) -> dict[str, Any] | None:
+    """A checkpoint line's record, or None when it is blank or not one (e.g. cut short)."""
+    try:
+        rec = json.loads(raw.decode("utf-8"))
+        Checkpoint.key(rec["x"])
+        float(rec["cost"])
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError):
+        return None
+    return rec if isinstance(rec, dict) else None
+
+
+def read_search_settings(path: str | Path) -> dict[str, Any]:
+    """A search folder's ``search.json`` (a one-line ValueError naming the file when it is broken)."""
+    p = Path(path)
+    try:
+        meta = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{p}: not readable JSON ({type(exc).__name__}: {' '.join(str(exc).split())}); the "
+                         "search's settings are lost: use another folder") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{p}: a JSON {type(meta).__name__}; allowed: an object (the search's settings)")
+    return meta
 
 
 def _diff(old: dict, new: dict) -> str:
@@ -174,6 +255,7 @@ class _Runner:
                     for k, x in enumerate(new)]
             self.ckpt.add(recs)
             self.flown += len(new)
+            self.hist.flown += len(new)
         out = []
         elapsed = time.perf_counter() - self.t0
         for x in xs:
@@ -187,6 +269,11 @@ class _Runner:
         bx, bc = self.hist.best()
         self.progress.update(self.hist.n, bc, bx, self.names)
         return np.array(out)
+
+    @property
+    def plan(self) -> int:
+        """The budget the search plans for (the checkpoint's :attr:`Checkpoint.plan_budget`)."""
+        return self.ckpt.plan_budget or self.budget
 
     @property
     def left(self) -> int:
@@ -227,11 +314,12 @@ def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budge
         raise ValueError(f"budget = {budget}; allowed: >= 1 evaluations")
     if not tol > 0.0:
         raise ValueError(f"tol = {tol}; allowed: > 0 (log units)")
-    first = points or (first_grid_points(budget, d) if refine else max(2, int(math.floor(budget ** (1.0 / d) + 1e-9))))
+    stages = _poll_offsets(poll, d)
+    runner = _Runner(evaluate, Checkpoint(folder, meta, budget), budget, Progress(budget, "tune grid", progress), names)
+    plan = runner.plan  # a resumed search keeps the first grid of the budget it started with
+    first = points or (first_grid_points(plan, d) if refine else max(2, int(math.floor(plan ** (1.0 / d) + 1e-9))))
     if first < 2:
         raise ValueError(f"points = {first}; allowed: >= 2 per axis (the grid spans the bounds)")
-    stages = _poll_offsets(poll, d)
-    runner = _Runner(evaluate, Checkpoint(folder, meta), budget, Progress(budget, "tune grid", progress), names)
     axes = [np.linspace(a, b, first) for a, b in zip(lo, hi, strict=True)]
     u_grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, d)
     # flown in batches so that a kill during a large grid loses one batch, not the grid
@@ -270,7 +358,8 @@ def pattern_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], bu
         raise ValueError(f"span = {s0.tolist()}; allowed: positive, finite (log units)")
     if not tol > 0.0:
         raise ValueError(f"tol = {tol}; allowed: > 0 (log units)")
-    runner = _Runner(evaluate, Checkpoint(folder, meta), budget, Progress(budget, f"tune {label}", progress), names)
+    runner = _Runner(evaluate, Checkpoint(folder, meta, budget), budget, Progress(budget, f"tune {label}", progress),
+                     names)
     runner.run(np.exp(u0))
     if runner.left > 0:
         _pattern(runner, lo, hi, u0, s0, tol, stages)
@@ -339,8 +428,9 @@ def bayes_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budg
     d = len(names)
     if budget < 1 or q < 1:
         raise ValueError(f"budget = {budget}, q = {q}; allowed: >= 1")
-    n0 = min(budget, n_init or max(2 * d + 2, q))
-    runner = _Runner(evaluate, Checkpoint(folder, meta), budget, Progress(budget, "tune bayes", progress), names)
+    runner = _Runner(evaluate, Checkpoint(folder, meta, budget), budget, Progress(budget, "tune bayes", progress),
+                     names)
+    n0 = min(runner.plan, n_init or max(2 * d + 2, q))  # a resumed search keeps the plan it started with
     threads = torch.get_num_threads()
     # the GP and acquisition work on tiny matrices: one thread is ~10x faster than two fighting
     # the simulator's threads for the same cores (measured: 2.4 s against 23 s a round)
@@ -370,12 +460,12 @@ def _bayes_rounds(runner: _Runner, lo: np.ndarray, hi: np.ndarray, d: int, n0: i
     u0 = qmc.Sobol(d, scramble=True, seed=seed).random(n0)
     runner.run(np.exp(lo + u0 * (hi - lo)))
     round_no = 0
-    budget = runner.budget
+    plan = runner.plan  # the phases follow the budget the search started with, so an extension replays them
     side = TR_START  # trust-region side (unit cube) once the local phase starts
     best_before = min(runner.hist.cost)
     while runner.left > 0:
         round_no += 1
-        local = runner.hist.n >= TR_AFTER * budget
+        local = runner.hist.n >= TR_AFTER * plan
         if local:  # a box around the incumbent, halved after a round without improvement
             cx = (np.log(runner.hist.best()[0]) - lo) / (hi - lo)
             box = np.stack([np.clip(cx - side / 2, 0.0, 1.0), np.clip(cx + side / 2, 0.0, 1.0)])
@@ -390,7 +480,9 @@ def _bayes_rounds(runner: _Runner, lo: np.ndarray, hi: np.ndarray, d: int, n0: i
         gp = SingleTaskGP(train_x, train_y, outcome_transform=Standardize(m=1))
         fit_gpytorch_mll(ExactMarginalLogLikelihood(gp.likelihood, gp))
         acq = qLogNoisyExpectedImprovement(gp, train_x, prune_baseline=True)
-        k = min(q, runner.left)
+        # a round's size follows the plan (the run stops at its own budget), so a finished search
+        # extended with a larger budget proposes its last round again, whole, as it did
+        k = min(q, plan - runner.hist.n) if runner.hist.n < plan else min(q, runner.left)
         cand, _ = optimize_acqf(acq, bounds=unit, q=k, num_restarts=4, raw_samples=128,
                                 options={"seed": seed * 1000 + round_no, "maxiter": 100})
         u = cand.detach().numpy().clip(0.0, 1.0)
@@ -411,4 +503,4 @@ TR_MIN = 0.025
 
 
 __all__ = ["FIRST_GRID_SHARE", "GRID_BATCH", "PATTERN_TOL", "POLLS", "Checkpoint", "SearchHistory", "bayes_search",
-           "first_grid_points", "grid_search", "pattern_search"]
+           "first_grid_points", "grid_search", "pattern_search", "read_search_settings"]

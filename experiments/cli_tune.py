@@ -41,6 +41,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
     folder = Path(args.resume or args.out)
     if args.resume and not (folder / "evaluations.jsonl").is_file():
         raise ValueError(f"--resume {folder}: no evaluations.jsonl there to resume from")
+    held = [n for n in ("evaluations.jsonl", "search.json") if (folder / n).is_file()]
+    if not args.resume and held:
+        raise ValueError(f"--out {folder}: holds a search already ({', '.join(held)}); pass --resume {folder} to "
+                         "continue or extend it (a larger --budget), or choose another --out")
     what = ", ".join(names) if names else ("kp, ki, kd" if args.controller == "pid"
                                            else f"the {args.controller} design weights")
     print(f"tuning {what} of {rocket.name} by {args.method} search on {scenarios.name} "
@@ -81,15 +85,24 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print(f"warning: the best candidate of {res['evaluations']} evaluations misses the margin constraints ("
               + "; ".join(short) + "): the result trades flight cost against the shortfall." + hint)
     print(f"{res['evaluations']} evaluations, {res['wall_time_s']:.1f} s of search")
+    hist = res["_history"]
+    if args.resume and hist.flown == 0:
+        end = ("pass a larger --budget to extend it" if hist.n >= res["budget"] else
+               f"it converged before its budget of {res['budget']}: a larger one adds nothing")
+        print(f"the search in {folder} is finished: its {hist.n} evaluations were all in the checkpoint; {end}")
     for sc, sb in zip(res["validation"]["scenarios"], res["baseline"]["scenarios"], strict=True):
         print(f"  {sc['name']:<28s} cost {sc['cost']:8.3f} (reference {sb['cost']:8.3f})  failures "
               f"{100 * sc['failure_rate']:.0f} % (reference {100 * sb['failure_rate']:.0f} %)")
     out = Path(args.out if not args.resume else args.resume)
-    json_path = write_result(res, args.json or out / "result.json")
-    print(f"result: {json_path}")
+    json_target = Path(args.json or out / "result.json")
+    replaced = json_target.exists()
+    json_path = write_result(res, json_target)
+    print(f"result: {json_path}" + (" (replaced the previous one)" if replaced else ""))
     if not args.no_plots:
+        had = {p.name for p in out.glob("*.png")}
         paths = tune_plots(res, res["_objective"], out, landscape=not args.no_landscape and "gains" in res)
-        print("plots: " + ", ".join(str(p) for p in paths))
+        again = sum(Path(p).name in had for p in paths)
+        print("plots: " + ", ".join(str(p) for p in paths) + (f" ({again} replaced)" if again else ""))
     return 0
 
 
@@ -118,8 +131,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-overshoot", dest="max_overshoot", type=float, metavar="PCT")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--q", type=int, default=8, help="candidates per Bayesian round (default 8)")
-    p.add_argument("--out", default="out/tune", help="folder for the checkpoint, result.json and plots")
-    p.add_argument("--resume", metavar="DIR", help="continue the search checkpointed in DIR")
+    p.add_argument("--out", default="out/tune",
+                   help="folder for the checkpoint, result.json and plots (a new one: a folder holding a search "
+                        "is refused, see --resume)")
+    p.add_argument("--resume", metavar="DIR",
+                   help="continue the search checkpointed in DIR (the same settings; a larger --budget extends "
+                        "a finished one)")
     p.add_argument("--json", metavar="PATH", help="also write the result here")
     p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="override a rocket-file field")
     p.add_argument("--no-plots", action="store_true")

@@ -16,7 +16,8 @@ QUOTE_CHARS = 200  # a quoted line is cut to this many characters
 
 class SitlError(RuntimeError):
     """The flight program failed (S0-SITL-1): ``kind`` is ``malformed``, ``timeout``, ``exited``,
-    ``handshake``, ``exception`` or ``transport``; ``line`` the offending line (or None);
+    ``handshake``, ``exception``, ``transport`` or ``limit`` (a line, the log or the plots passed
+    their bound); ``line`` the offending line (or None);
     ``flight`` the flight up to the failure (None when nothing was flown) and ``result`` the
     partial :class:`SitlResult`."""
 
@@ -39,3 +40,27 @@ def quote(line: str | None) -> str:
 
 class TransportClosed(Exception):
     """The other end closed the link (the program exited, the serial port went away)."""
+
+
+class TransportTimeout(Exception):
+    """The other end did not take a line within the timeout (a program that does not read its stdin)."""
+
+
+class LimitExceeded(Exception):
+    """The program passed one of the SITL's bounds; the message names the limit, the value and the
+    argument / flag that sets it (e.g. ``a line of more than 65536 bytes (max_line_bytes /
+    --max-line-bytes)``)."""
+
+
+MAX_LINE_BYTES = 64 * 1024
+"""Default bound on one protocol line from the program (bytes, without the newline)."""
+MAX_LOG_BYTES = 4 * 1024 * 1024
+"""Default bound on the ``# log`` text kept in a flight's result (bytes, all lines together)."""
+MAX_PLOT_POINTS = 2_000_000
+"""Default bound on the ``P,NAME,VALUE`` points kept in a flight's result (all names together)."""
+
+
+def line_limit(limit: int) -> LimitExceeded:
+    """The error for a line longer than ``limit`` bytes."""
+    return LimitExceeded(f"a line of more than {limit} bytes without a newline (the limit max_line_bytes / "
+                         "--max-line-bytes)")

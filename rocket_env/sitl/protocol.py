@@ -44,7 +44,11 @@ Errors. A program that prints a malformed line, goes quiet for ``timeout_s`` or 
 flight ends stops the flight with a :class:`SitlError` that names the problem, quotes the line
 and the simulated time; ``err.flight`` is the flight up to that tick (flown again with the
 commands received, so it is the exact trajectory, with its final state) and ``err.result`` the
-partial :class:`SitlResult`.
+partial :class:`SitlResult`. Every wait has a deadline in both directions: a program that
+stops reading its stdin fails with a timeout as well. The program's output is bounded: one line
+(``max_line_bytes``), the log text (``max_log_bytes``) and the plotted points
+(``max_plot_points``) in all; passing one stops the flight with an error of kind ``limit`` that
+names it.
 """
 from __future__ import annotations
 
@@ -53,7 +57,15 @@ import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from rocket_env.sitl.errors import SitlError, TransportClosed, quote
+from rocket_env.sitl.errors import (
+    MAX_LOG_BYTES,
+    MAX_PLOT_POINTS,
+    LimitExceeded,
+    SitlError,
+    TransportClosed,
+    TransportTimeout,
+    quote,
+)
 from rocket_env.sitl.transports import LineTransport, ProcessTransport
 
 MODES = ("lockstep", "realtime")
@@ -93,12 +105,32 @@ class SensorSample:
 
 @dataclass
 class SitlRecord:
-    """What the flight program said besides its commands: plotted variables and log lines."""
+    """What the flight program said besides its commands: plotted variables and log lines, kept
+    up to ``max_log_bytes`` of log text and ``max_plot_points`` plotted points (beyond them
+    :meth:`add_log` / :meth:`plot` raise :class:`~rocket_env.sitl.errors.LimitExceeded`)."""
 
     plots: dict[str, tuple[list[float], list[float]]] = field(default_factory=dict)
     log: list[str] = field(default_factory=list)
+    max_log_bytes: int = MAX_LOG_BYTES
+    max_plot_points: int = MAX_PLOT_POINTS
+    log_bytes: int = 0
+    plot_points: int = 0
+
+    def add_log(self, text: str) -> None:
+        """Keep one log line, within ``max_log_bytes`` of log text in all."""
+        n = len(text.encode("utf-8", errors="replace"))
+        if self.log_bytes + n > self.max_log_bytes:
+            raise LimitExceeded(f"its log lines passed {self.max_log_bytes} bytes in all (the limit max_log_bytes / "
+                                "--max-log-bytes)")
+        self.log_bytes += n
+        self.log.append(text)
 
     def plot(self, t_s: float, name: str, value: float) -> None:
+        """Keep one plotted point, within ``max_plot_points`` in all."""
+        if self.plot_points >= self.max_plot_points:
+            raise LimitExceeded(f"it plotted more than {self.max_plot_points} points in all (the limit "
+                                "max_plot_points / --max-plot-points)")
+        self.plot_points += 1
         ts, vs = self.plots.setdefault(name, ([], []))
         ts.append(float(t_s))
         vs.append(float(value))
@@ -117,7 +149,9 @@ class FlightLink(Protocol):
         """Lock-step: serve the program at tick ``tick`` until its command (servo rad, parachute)."""
         ...
 
-    def close(self) -> int | None: ...
+    def close(self) -> int | None:
+        """End the program; its exit code where there is one."""
+        ...
 
 
 def _parse_command(line: str) -> tuple[float, bool] | None:
@@ -174,22 +208,31 @@ class LineProgram:
             msg += f"; its stderr ends:\n{tail}" if tail else "; nothing on its stderr"
         return self._fail("exited", msg, self.last_line)
 
+    def _limit(self, exc: LimitExceeded) -> SitlError:
+        return self._fail("limit", f"{exc} {self._where()}; last line received: {quote(self.last_line)}",
+                          self.last_line)
+
     def _recv(self, timeout_s: float, waiting: str) -> str:
         try:
             line = self.transport.recv(timeout_s)
         except TransportClosed:
             raise self._closed() from None
+        except LimitExceeded as exc:
+            raise self._limit(exc) from None
         if line is None:
             raise self._fail("timeout", f"no line within the {timeout_s:g} s timeout {self._where()}, waiting for "
                              f"{waiting}; last line received: {quote(self.last_line)}", self.last_line)
         self.last_line = line
         return line.strip()
 
-    def _send(self, line: str) -> None:
+    def _send(self, line: str, request: str) -> None:
         try:
-            self.transport.send(line)
+            self.transport.send(line, self.timeout_s)
         except TransportClosed:
             raise self._closed() from None
+        except TransportTimeout:
+            raise self._fail("timeout", f"it did not read its stdin: the reply to {quote(request)} was not taken "
+                             f"within the {self.timeout_s:g} s timeout {self._where()}", request) from None
 
     # protocol ------------------------------------------------------------------------------------
     def open(self, record: SitlRecord) -> float | None:
@@ -211,7 +254,10 @@ class LineProgram:
 
     def _note(self, line: str) -> None:
         if line.startswith("#"):
-            self.record.log.append(line[1:].strip())
+            try:
+                self.record.add_log(line[1:].strip())
+            except LimitExceeded as exc:
+                raise self._limit(exc) from None
 
     def _serve(self, line: str, sample: SensorSample | None) -> tuple[float, bool] | None:
         """Answer one line; the command it holds, if it is one. Raises SitlError on a bad line."""
@@ -219,7 +265,7 @@ class LineProgram:
             if sample is None:  # realtime, before the first sample: the pad state
                 raise self._fail("malformed", f"request {quote(line)} before the first sample {self._where()}")
             self._send(sample.seed_line() if line == "R" else sample.extended_line() if line == "R2"
-                       else fmt(sample.t_s))
+                       else fmt(sample.t_s), line)
             return None
         if line == "" or line.startswith("#"):
             self._note(line)
@@ -233,7 +279,10 @@ class LineProgram:
             if value is None:
                 raise self._fail("malformed", f"malformed plot line {quote(self.last_line)} {self._where()}; "
                                  "expected 'P,NAME,VALUE' (e.g. 'P,theta_sp_deg,2.5')", self.last_line)
-            self.record.plot(sample.t_s if sample is not None else self.t_s, parts[1].strip(), value)
+            try:
+                self.record.plot(sample.t_s if sample is not None else self.t_s, parts[1].strip(), value)
+            except LimitExceeded as exc:
+                raise self._limit(exc) from None
             return None
         if line.startswith("A"):
             raise self._fail("malformed", f"a second handshake {quote(self.last_line)} {self._where()} (did the "
@@ -273,6 +322,8 @@ class LineProgram:
                 line = self.transport.recv(min(deadline - now, self.timeout_s))
             except TransportClosed:
                 raise self._closed() from None
+            except LimitExceeded as exc:
+                raise self._limit(exc) from None
             if line is None:
                 if time.monotonic() - self._last_seen >= self.timeout_s:
                     raise self._fail("timeout", f"no line within the {self.timeout_s:g} s timeout {self._where()}; "
@@ -286,8 +337,9 @@ class LineProgram:
                 if cmd[1]:
                     return cmd
 
-    def close(self) -> int | None:
-        self.exit_code = self.transport.close()
+    def close(self, grace_s: float = 1.0) -> int | None:
+        """End the program: EOF, ``grace_s`` to exit by itself, then stopped (with what it started)."""
+        self.exit_code = self.transport.close(grace_s)
         return self.exit_code
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import inspect
 import math
 import sys
 import traceback
@@ -33,7 +34,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from rocket_env.sitl.errors import LimitExceeded
 from rocket_env.sitl.protocol import SensorSample, SitlError, SitlRecord
+
+FLIGHT_FUNCTIONS = ("setup", "loop")
+"""The functions a flight module defines, each called with the :class:`FlightAPI` as its one argument."""
 
 
 class SensorReading(NamedTuple):
@@ -92,24 +97,25 @@ class FlightAPI:
 
     def print(self, *args: Any) -> None:
         """A log line (``SitlResult.log``), like ``Serial.println``."""
-        self._record.log.append(" ".join(str(a) for a in args))
+        self._record.add_log(" ".join(str(a) for a in args))
 
 
 class PythonFlight:
     """A flight module as a SITL :class:`~rocket_env.sitl.runner.FlightLink`, in simulated time."""
 
     def __init__(self, module: Any, name: str | None = None):
-        for fn in ("setup", "loop"):
-            if not callable(getattr(module, fn, None)):
-                raise TypeError(f"flight module {module!r} has no {fn}(api) function")
-        self.module = module
         self.description = (name or getattr(module, "__file__", None) or getattr(module, "__name__", None)
                             or type(module).__name__)
+        check_flight_module(module, self.description)
+        self.module = module
         self.api: FlightAPI | None = None
 
     def _call(self, fn: str, t_s: float, tick: int) -> None:
         try:
             getattr(self.module, fn)(self.api)
+        except LimitExceeded as exc:
+            raise SitlError(f"SITL: flight module {self.description!r}: {exc} at t = {t_s:.3f} s (tick {tick})",
+                            "limit", None, t_s) from None
         except Exception as exc:
             tb = "".join(traceback.format_exception(exc)[-6:]).rstrip()
             raise SitlError(f"SITL: flight module {self.description!r}: {fn}() raised {type(exc).__name__}: {exc} "
@@ -138,8 +144,30 @@ class PythonFlight:
         return None
 
 
+def check_flight_module(module: Any, name: str) -> None:
+    """Check that ``module`` (called ``name`` in the message) has ``setup(api)`` and ``loop(api)``:
+    each a callable taking the API as its one argument; a one-line ValueError otherwise."""
+    expected = "expected setup(api) and loop(api), functions taking the FlightAPI (rocket_env.sitl.python_flight)"
+    for fn in FLIGHT_FUNCTIONS:
+        f = getattr(module, fn, None)
+        if f is None:
+            raise ValueError(f"flight module {name!r}: no {fn}() function; {expected}")
+        if not callable(f):
+            raise ValueError(f"flight module {name!r}: {fn} = {f!r} is not a function ({type(f).__name__}); "
+                             f"{expected}")
+        try:
+            sig = inspect.signature(f)
+        except (TypeError, ValueError):  # no signature to read (some builtins): the call will tell
+            continue
+        try:
+            sig.bind(None)
+        except TypeError:
+            raise ValueError(f"flight module {name!r}: {fn}{sig} cannot be called as {fn}(api); {expected}") from None
+
+
 def load_flight_module(spec: str | Path) -> Any:
-    """A flight module from a ``.py`` file path or a dotted module name."""
+    """A flight module from a ``.py`` file path or a dotted module name, checked by
+    :func:`check_flight_module`; a module that fails to import gives a one-line ValueError."""
     path = Path(spec)
     if path.suffix == ".py":
         if not path.is_file():
@@ -149,12 +177,31 @@ def load_flight_module(spec: str | Path) -> Any:
         assert mod_spec is not None and mod_spec.loader is not None  # a .py path always gets a source loader
         module = importlib.util.module_from_spec(mod_spec)
         sys.modules[name] = module
-        mod_spec.loader.exec_module(module)
-        return module
-    try:
-        return importlib.import_module(str(spec))
-    except ImportError as exc:
-        raise ValueError(f"flight module {str(spec)!r}: {exc}") from None
+        try:
+            mod_spec.loader.exec_module(module)
+        except Exception as exc:
+            sys.modules.pop(name, None)
+            raise ValueError(f"flight module {str(path)!r}: importing it raised {_one_line(exc, path)}") from None
+    else:
+        try:
+            module = importlib.import_module(str(spec))
+        except ImportError as exc:
+            raise ValueError(f"flight module {str(spec)!r}: {exc}") from None
+        except Exception as exc:
+            raise ValueError(f"flight module {str(spec)!r}: importing it raised {_one_line(exc, None)}") from None
+    check_flight_module(module, str(spec))
+    return module
+
+
+def _one_line(exc: BaseException, path: Path | None) -> str:
+    """``Type: message (line N)``: the line of a syntax error, or of the last frame in ``path``."""
+    line = getattr(exc, "lineno", None) if isinstance(exc, SyntaxError) else None
+    if line is None and path is not None and exc.__traceback__ is not None:
+        here = [fr.lineno for fr in traceback.extract_tb(exc.__traceback__)
+                if Path(fr.filename).resolve() == path.resolve()]
+        line = here[-1] if here else None
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" + (f" (line {line})" if line is not None else "")
 
 
 class SeedPIDFlight:
@@ -178,4 +225,5 @@ class SeedPIDFlight:
         api.command(math.degrees(float(servo[0])))
 
 
-__all__ = ["FlightAPI", "PythonFlight", "SeedPIDFlight", "SensorReading", "load_flight_module"]
+__all__ = ["FLIGHT_FUNCTIONS", "FlightAPI", "PythonFlight", "SeedPIDFlight", "SensorReading", "check_flight_module",
+           "load_flight_module"]

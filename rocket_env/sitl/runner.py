@@ -35,6 +35,7 @@ from rocket_env.physics.params import (
 )
 from rocket_env.sim import Flight, TrueState
 from rocket_env.sim.state import N_STATE, S_ONPAD, S_ONRAIL, S_Q, S_SPOS, S_TH, S_VX, S_VZ, S_X
+from rocket_env.sitl.errors import MAX_LINE_BYTES, MAX_LOG_BYTES, MAX_PLOT_POINTS
 from rocket_env.sitl.protocol import (
     MODES,
     FlightLink,
@@ -221,13 +222,15 @@ class SitlResult:
         return s
 
 
-def _as_link(program: Any, timeout_s: float, startup_timeout_s: float) -> FlightLink:
+def _as_link(program: Any, timeout_s: float, startup_timeout_s: float, max_line_bytes: int) -> FlightLink:
+    import types
+
     if isinstance(program, LineProgram):
         return program
-    if hasattr(program, "setup") and hasattr(program, "loop"):
+    if isinstance(program, types.ModuleType) or hasattr(program, "setup") or hasattr(program, "loop"):
         from rocket_env.sitl.python_flight import PythonFlight
 
-        return PythonFlight(program)
+        return PythonFlight(program)  # checks setup(api) / loop(api)
     if hasattr(program, "open") and hasattr(program, "exchange"):
         return program
     if hasattr(program, "send") and hasattr(program, "recv"):
@@ -235,7 +238,7 @@ def _as_link(program: Any, timeout_s: float, startup_timeout_s: float) -> Flight
     if isinstance(program, str | os.PathLike):
         program = [program]
     if isinstance(program, Sequence):
-        return LineProgram(ProcessTransport(program), timeout_s, startup_timeout_s)
+        return LineProgram(ProcessTransport(program, max_line_bytes=max_line_bytes), timeout_s, startup_timeout_s)
     raise TypeError(f"SITL: cannot fly {program!r}: give a command line (list of str), a LineTransport, "
                     "or a flight module with setup()/loop()")
 
@@ -264,6 +267,9 @@ def run_sitl(
     startup_timeout_s: float = 10.0,
     duration_s: float | None = None,
     params: dict[str, Any] | None = None,
+    max_line_bytes: int = MAX_LINE_BYTES,
+    max_log_bytes: int = MAX_LOG_BYTES,
+    max_plot_points: int = MAX_PLOT_POINTS,
 ) -> SitlResult:
     """Fly ``rocket`` with a flight program in the loop (S0-SITL-1); see the module docstring.
 
@@ -272,19 +278,26 @@ def run_sitl(
     ``loop(api)`` (:mod:`rocket_env.sitl.python_flight`). ``rng`` seeds the gusts exactly as
     :func:`~rocket_env.sim.simulate` (the same Generator state flies the same flight with the
     Python PID); ``noise`` (a :class:`SensorSpec`, checked by :func:`sitl_sensor_spec`) and
-    ``noise_rng`` add sensor noise. Raises :class:`SitlError` (with
-    ``err.flight`` kept up to the failure) when the program misbehaves.
+    ``noise_rng`` add sensor noise. ``timeout_s`` bounds every wait on the program, for a line
+    and for it to take a reply; ``max_line_bytes`` (one line from a command-line program),
+    ``max_log_bytes`` (its log text) and ``max_plot_points`` bound what it may send. Raises
+    :class:`SitlError` (with ``err.flight`` kept up to the failure) when the program misbehaves;
+    a command-line program is then ended at once, with every process it started.
     """
     from rocket_env.sim import draw_gusts, simulate
 
     if mode not in MODES:
         raise ValueError(f"SITL: mode = {mode!r}; allowed: {', '.join(MODES)}")
     noise = sitl_sensor_spec(noise)  # before the program starts
+    for name, v in (("max_line_bytes", max_line_bytes), ("max_log_bytes", max_log_bytes),
+                    ("max_plot_points", max_plot_points)):
+        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+            raise ValueError(f"SITL: {name} = {v!r}; allowed: a whole number > 0")
     base = rocket.rocket if isinstance(rocket, RocketModel) else rocket
     if base.actuator.kind == "none":
         raise ValueError(f"SITL: rocket {base.name!r} has no actuator (actuator.kind = 'none') to fly")
-    link = _as_link(program, timeout_s, startup_timeout_s)
-    record = SitlRecord()
+    link = _as_link(program, timeout_s, startup_timeout_s, max_line_bytes)
+    record = SitlRecord(max_log_bytes=max_log_bytes, max_plot_points=max_plot_points)
     ctl: SitlController | None = None
     flight: Flight | None = None
     flown: Rocket = base
@@ -321,7 +334,8 @@ def run_sitl(
             err.result = _result(err.flight, flown, link, mode, period, "error: " + err.kind, ctl, record)
             raise
     finally:
-        exit_code = link.close()
+        failing = sys.exc_info()[1] is not None  # a failed flight stops the program at once
+        exit_code = link.close(grace_s=0.0) if failing and isinstance(link, LineProgram) else link.close()
         if err_result := getattr(sys.exc_info()[1], "result", None):
             _finish(err_result, link, exit_code)
     return _finish(_result(flight, flown, link, mode, period, stop, ctl, record), link, exit_code)

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from rocket_env.config import load_rocket
+from rocket_env.sitl.errors import MAX_LINE_BYTES, MAX_LOG_BYTES, MAX_PLOT_POINTS
 from rocket_env.validate import nonnegative, positive
 
 SITL_USAGE = ("rocket-env sitl [ROCKET] [--json PATH] [--mode lockstep|realtime] [--seed N] [--set S.F=V ...] "
@@ -30,7 +31,9 @@ protocol (one line each way; the program speaks first):
   program: T                       sim: t_s
   program: SERVO_DEG,PARACHUTE     the command (servo angle = u x N_red; 1 deploys and ends the flight)
   program: P,NAME,VALUE            plot a variable;  # TEXT: a log line
-  EOF on the program's stdin: the flight is over.
+  EOF on the program's stdin: the flight is over (then the program and what it started are stopped).
+limits: --timeout bounds every wait, a line and the program reading its reply; --max-line-bytes,
+  --max-log-bytes and --max-plot-points bound what it sends; passing one is an error naming it.
 """
 
 
@@ -132,6 +135,10 @@ def cmd_sitl(args: argparse.Namespace) -> int:
                     ("--duration", args.duration)):
         if v is not None:
             positive(name, v, allowed="a number of seconds > 0")
+    for name, v in (("--max-line-bytes", args.max_line_bytes), ("--max-log-bytes", args.max_log_bytes),
+                    ("--max-plot-points", args.max_plot_points)):
+        if v <= 0:
+            raise ValueError(f"{name} = {v}; allowed: a whole number > 0")
     sd = {flag: 0.0 if v is None else nonnegative(flag, v) for flag, v in (
         ("--noise-attitude", args.noise_attitude), ("--noise-gyro", args.noise_gyro),
         ("--noise-accel", args.noise_accel), ("--noise-alt", args.noise_alt))}
@@ -146,14 +153,16 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
         program: Any = load_flight_module(args.python)
     elif args.serial is not None:
-        program = SerialTransport(args.serial, args.baud)
+        program = SerialTransport(args.serial, args.baud, max_line_bytes=args.max_line_bytes)
     else:
         program = args.program
     print(f"rocket      : {rocket.name}  ({rocket.source})")
     try:
         res = run_sitl(rocket, program, rng=np.random.default_rng(args.seed), noise=noise,
                        noise_rng=np.random.default_rng(args.noise_seed) if noise.has_noise else None, mode=args.mode,
-                       timeout_s=args.timeout, startup_timeout_s=args.startup_timeout, duration_s=args.duration)
+                       timeout_s=args.timeout, startup_timeout_s=args.startup_timeout, duration_s=args.duration,
+                       max_line_bytes=args.max_line_bytes, max_log_bytes=args.max_log_bytes,
+                       max_plot_points=args.max_plot_points)
     except SitlError as err:
         print(f"rocket-env sitl: error: {err}", file=sys.stderr)
         if err.result is not None and err.result.flight is not None:
@@ -223,10 +232,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     st.add_argument("--seed", type=int, default=0, help="seed of the gust generator (default 0, as fly)")
     st.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                     help="lockstep: simulated clock, deterministic (default); realtime: paced to the wall clock")
-    st.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for each program line (default 5)")
+    st.add_argument("--timeout", type=float, default=5.0,
+                    help="seconds to wait for each program line, and for it to read each reply (default 5)")
     st.add_argument("--startup-timeout", type=float, default=10.0,
                     help="seconds to wait for the handshake (default 10)")
     st.add_argument("--duration", type=float, help="flight duration, s (default: the rocket file's)")
+    st.add_argument("--max-line-bytes", type=int, default=MAX_LINE_BYTES, metavar="N",
+                    help=f"longest line the program may send, bytes (default {MAX_LINE_BYTES})")
+    st.add_argument("--max-log-bytes", type=int, default=MAX_LOG_BYTES, metavar="N",
+                    help=f"'# log' text kept in all, bytes (default {MAX_LOG_BYTES})")
+    st.add_argument("--max-plot-points", type=int, default=MAX_PLOT_POINTS, metavar="N",
+                    help=f"'P,NAME,VALUE' points kept in all (default {MAX_PLOT_POINTS})")
     st.add_argument("--python", metavar="FLIGHT.py", help="a Python flight module with setup(api) / loop(api)")
     st.add_argument("--serial", metavar="PORT", help="a board on a serial port (needs pyserial)")
     st.add_argument("--baud", type=int, default=1_000_000, help="serial baud rate (default 1000000)")

@@ -2,7 +2,9 @@
 
 The exported C PID, compiled with this machine's C compiler and flown through the SITL line
 protocol in lock-step, must fly the trajectory of the Python SeedPID to 1e-9 rad; misbehaving
-programs (malformed line, hang, crash) must stop the flight with a clear error and keep the log.
+programs (malformed line, hang, crash, never reading stdin, flooding stdout/stderr, a huge line,
+children left behind) must stop the flight with a clear error within the timeout + 1 s, keep the
+log, and leave no process of theirs running.
 """
 
 from __future__ import annotations
@@ -508,3 +510,290 @@ def test_arduino_sketch_compiles_and_flies_the_same(tmp_path, tvc_rocket, python
                     str(tmp_path / "pid.o"), "-lm"], check=True)
     res = run_sitl(tvc_rocket, [str(exe)], rng=np.random.default_rng(0))
     assert np.max(np.abs(res.flight.channel("theta_rad", 0) - python_pid_flight.channel("theta_rad", 0))) <= 1e-9
+
+
+# --- hardening: programs that hang, never read, flood, print huge lines, spawn children, crash ------
+#
+# Each program flies a few ticks correctly, then writes the wall-clock time of its misbehaviour to
+# a marker file and misbehaves; the test measures the time from there to the SitlError (which
+# includes stopping the program), against TIMEOUT_S + 1 s.
+
+TIMEOUT_S = 1.0
+
+MISBEHAVING = textwrap.dedent("""
+    import os, subprocess, sys, time
+    mode, n, mark = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+    def say(s):
+        sys.stdout.write(s + "\\n"); sys.stdout.flush()
+    def misbehave():
+        with open(mark + ".tmp", "w") as f:
+            f.write(repr(time.time()))
+        os.replace(mark + ".tmp", mark)
+    def child():
+        p = subprocess.Popen(["sleep", "60"])
+        with open(mark + ".child", "w") as f:
+            f.write(str(p.pid))
+    say("A")
+    for k in range(n):
+        say("R2"); sys.stdin.readline(); say("0,0")
+    say("R2"); sys.stdin.readline()
+    misbehave()
+    if mode == "hang":
+        time.sleep(60)
+    elif mode == "never_reads":
+        while True:
+            say("R2")
+    elif mode == "flood_log":
+        while True:
+            say("# " + "x" * 1000)
+    elif mode == "flood_blank":
+        while True:
+            say("")
+    elif mode == "flood_plot":  # within the lines a tick allows, but without end
+        while True:
+            for _ in range(100):
+                say("P,x,1.5")
+            say("0,0"); say("R2"); sys.stdin.readline()
+    elif mode == "flood_stderr":
+        while True:
+            sys.stderr.write("e" * 1000 + "\\n")
+    elif mode == "huge_line":
+        block = b"x" * (1 << 20)
+        for _ in range(300):
+            sys.stdout.buffer.write(block); sys.stdout.flush()
+        time.sleep(60)
+    elif mode == "child_hangs":
+        child(); time.sleep(60)
+    elif mode == "child_keeps_stdout":
+        child(); sys.exit(3)
+    elif mode == "crash":
+        sys.stderr.write("boom\\n"); sys.stderr.flush(); sys.exit(3)
+    elif mode == "killed":
+        os.kill(os.getpid(), 9)
+""")
+
+
+@pytest.fixture(scope="module")
+def misbehaving(tmp_path_factory):
+    path = tmp_path_factory.mktemp("misbehaving") / "fc.py"
+    path.write_text(MISBEHAVING)
+    return lambda mode, n, mark: [sys.executable, "-u", str(path), mode, str(n), str(mark)]
+
+
+def _gone(pid: int, within_s: float = 1.0) -> bool:
+    """The process ``pid`` has ended (no longer there, or a zombie waiting to be reaped)."""
+    deadline = time.monotonic() + within_s
+    while True:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                state = f.read().rpartition(")")[2].split()[0]
+        except FileNotFoundError:
+            return True
+        if state in ("Z", "X"):
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+
+
+def _fly_misbehaving(rocket, program, mark, label, **kw) -> tuple[SitlError, float]:
+    """Run until the SitlError; the error and the seconds from the misbehaviour to it."""
+    with pytest.raises(SitlError) as ei:
+        run_sitl(rocket, program, timeout_s=TIMEOUT_S, startup_timeout_s=TIMEOUT_S, **kw)
+    t_err = time.time()
+    dt = t_err - float(mark.read_text())
+    print(f"\nSITL misbehaviour {label}: {ei.value.kind} error after {dt:.3f} s (timeout {TIMEOUT_S:g} s)")
+    assert dt <= TIMEOUT_S + 1.0
+    return ei.value, dt
+
+
+needs_proc = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc for the children")
+
+
+@pytest.mark.parametrize(("mode", "kind", "what"), [
+    ("hang", "timeout", "no line within the 1 s timeout at t = 0.050 s (tick 5)"),
+    ("never_reads", "timeout", "it did not read its stdin: the reply to 'R2' was not taken within the 1 s timeout"),
+    ("flood_log", "limit", "its log lines passed 4194304 bytes in all (the limit max_log_bytes / --max-log-bytes)"),
+    ("flood_blank", "malformed", "10000 lines without a command"),
+    ("flood_plot", "limit", "it plotted more than 1000 points in all (the limit max_plot_points / "
+                            "--max-plot-points) at t = 0.150 s (tick 15)"),
+    ("flood_stderr", "timeout", "no line within the 1 s timeout"),
+    ("huge_line", "limit", "a line of more than 65536 bytes without a newline (the limit max_line_bytes / "
+                           "--max-line-bytes) at t = 0.050 s (tick 5)"),
+    ("crash", "exited", "exited with code 3 at t = 0.050 s (tick 5)"),
+    ("killed", "exited", "was killed by signal SIGKILL"),
+])
+def test_misbehaving_program_gives_a_clear_error_within_the_timeout(calm_tvc_rocket, misbehaving, tmp_path, mode,
+                                                                   kind, what):
+    mark = tmp_path / "mark"
+    err, _ = _fly_misbehaving(calm_tvc_rocket, misbehaving(mode, 5, mark), mark, mode, max_plot_points=1000)
+    assert err.kind == kind and what in str(err)
+    assert err.flight is not None
+    assert err.flight.channel("t_s", 0)[-1] == pytest.approx(0.15 if mode == "flood_plot" else 0.05)
+    assert err.result.exit_code is not None  # the program is stopped, not left running
+    assert len(err.result.stderr_tail) <= 8192
+    if mode == "flood_log":
+        assert sum(len(s) for s in err.result.log) <= 4 * 1024 * 1024
+    if mode == "flood_stderr":
+        assert 0 < len(err.result.stderr_tail) <= 8192 and err.result.stderr_tail.endswith("e" * 100)
+
+
+def test_a_huge_line_is_not_buffered_whole(calm_tvc_rocket, misbehaving, tmp_path):
+    """300 MB without a newline: the simulator keeps at most the line bound (plus one read) of it."""
+    import tracemalloc
+
+    mark = tmp_path / "mark"
+    tracemalloc.start()
+    try:
+        _fly_misbehaving(calm_tvc_rocket, misbehaving("huge_line", 5, mark), mark, "huge_line (tracemalloc)",
+                         max_line_bytes=4096)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 32 * 1024 * 1024  # measured: ~2 MB (the flight itself), against 300 MB sent
+
+
+@needs_proc
+@pytest.mark.parametrize(("mode", "kind", "what"), [
+    ("child_hangs", "timeout", "no line within the 1 s timeout"),
+    ("child_keeps_stdout", "exited", "exited with code 3"),  # its child still holds the pipe open
+])
+def test_the_programs_children_are_ended_with_it(calm_tvc_rocket, misbehaving, tmp_path, mode, kind, what):
+    mark = tmp_path / "mark"
+    err, _ = _fly_misbehaving(calm_tvc_rocket, misbehaving(mode, 5, mark), mark, mode)
+    assert err.kind == kind and what in str(err)
+    assert _gone(int((tmp_path / "mark.child").read_text()))
+
+
+@needs_proc
+def test_a_shell_scripts_sleep_does_not_survive_the_timeout(calm_tvc_rocket, tmp_path):
+    script = tmp_path / "fc.sh"
+    mark = tmp_path / "mark"
+    script.write_text(f"echo A\nsleep 60 &\necho $! > {tmp_path / 'mark.child'}\n"
+                      f"{sys.executable} -c 'import time; print(repr(time.time()))' > {mark}\nwait\n")
+    err, _ = _fly_misbehaving(calm_tvc_rocket, ["sh", str(script)], mark, "shell script's sleep")
+    assert err.kind == "timeout" and "at t = 0.000 s (tick 0)" in str(err)
+    assert _gone(int((tmp_path / "mark.child").read_text()))
+
+
+@needs_proc
+def test_a_child_is_ended_after_a_normal_flight_too(calm_tvc_rocket, tmp_path):
+    pidfile = tmp_path / "child"
+    code = ("import subprocess, sys\n"
+            f"p = subprocess.Popen(['sleep', '60']); open({str(pidfile)!r}, 'w').write(str(p.pid))\n"
+            "print('A', flush=True)\n"
+            "while True:\n"
+            "    print('R2', flush=True)\n"
+            "    if not sys.stdin.readline(): break\n"
+            "    print('0,0', flush=True)\n")
+    t0 = time.monotonic()
+    res = run_sitl(calm_tvc_rocket, [sys.executable, "-c", code], duration_s=0.2)
+    assert res.stop_reason == "duration" and res.exit_code == 0
+    assert time.monotonic() - t0 < 3.0
+    assert _gone(int(pidfile.read_text()))
+
+
+def test_a_program_that_never_handshakes_times_out(calm_tvc_rocket, tmp_path):
+    mark = tmp_path / "mark"
+    code = f"import time; open({str(mark)!r}, 'w').write(repr(time.time())); time.sleep(60)"
+    err, _ = _fly_misbehaving(calm_tvc_rocket, [sys.executable, "-c", code], mark, "no handshake")
+    assert err.kind == "timeout" and "waiting for the handshake" in str(err) and err.flight is None
+
+
+def test_stderr_flood_during_a_good_flight_does_not_stall_it(calm_tvc_rocket):
+    code = ("import sys\nprint('A', flush=True)\n"
+            "while True:\n"
+            "    sys.stderr.write('e' * 200000 + '\\n'); sys.stderr.flush()\n"
+            "    print('R2', flush=True)\n"
+            "    if not sys.stdin.readline(): break\n"
+            "    print('0,0', flush=True)\n")
+    res = run_sitl(calm_tvc_rocket, [sys.executable, "-c", code], duration_s=0.2, timeout_s=TIMEOUT_S)
+    assert res.stop_reason == "duration" and len(res.stderr_tail) <= 8192
+
+
+@pytest.mark.parametrize(("kw", "msg"), [
+    ({"max_line_bytes": 0}, r"^SITL: max_line_bytes = 0; allowed: a whole number > 0$"),
+    ({"max_log_bytes": 1.5}, r"^SITL: max_log_bytes = 1\.5; allowed: a whole number > 0$"),
+    ({"max_plot_points": True}, r"^SITL: max_plot_points = True; allowed: a whole number > 0$"),
+])
+def test_bad_limits_are_refused(calm_tvc_rocket, marking_program, kw, msg):
+    program, marker = marking_program
+    with pytest.raises(ValueError, match=msg):
+        run_sitl(calm_tvc_rocket, program, **kw)
+    assert not marker.exists()
+
+
+def test_cli_limits_name_the_flag(tmp_path, capsys):
+    code = ("import sys\nprint('A', flush=True)\nprint('# ' + 'x' * 3000, flush=True)\n"
+            "print('R2', flush=True); sys.stdin.readline(); print('y' * 5000, flush=True); sys.stdin.read()")
+    argv = ["sitl", "--set", "environment.gust_sd=0", "--timeout", "1"]
+    assert main([*argv, "--max-log-bytes", "1000", "--", sys.executable, "-c", code]) == 1
+    err = capsys.readouterr().err
+    assert "its log lines passed 1000 bytes in all (the limit max_log_bytes / --max-log-bytes) at t = 0.000 s" in err
+    assert main([*argv, "--max-line-bytes", "4096", "--", sys.executable, "-c", code]) == 1
+    err = capsys.readouterr().err
+    assert "a line of more than 4096 bytes without a newline (the limit max_line_bytes / --max-line-bytes)" in err
+    assert main([*argv, "--max-line-bytes", "0", "--", sys.executable, "-c", code]) == 2
+    assert "--max-line-bytes = 0; allowed: a whole number > 0" in capsys.readouterr().err
+
+
+def test_python_module_log_is_bounded(calm_tvc_rocket):
+    def loop(api):
+        api.print("x" * 1000)
+        api.command(0.0)
+
+    with pytest.raises(SitlError, match=r"its log lines passed 10000 bytes in all \(the limit max_log_bytes / "
+                       r"--max-log-bytes\) at t = 0\.100 s \(tick 10\)$") as ei:
+        run_sitl(calm_tvc_rocket, types.SimpleNamespace(setup=lambda api: None, loop=loop), max_log_bytes=10_000)
+    assert ei.value.kind == "limit" and len(ei.value.result.log) == 10
+
+
+@pytest.mark.parametrize(("source", "msg"), [
+    ("def setup(api):\n    pass\n", r"no loop\(\) function; expected setup\(api\) and loop\(api\)"),
+    ("def setup(api):\n    pass\nloop = 3\n", r"loop = 3 is not a function \(int\); expected setup\(api\)"),
+    ("def setup(api):\n    pass\ndef loop():\n    pass\n", r"loop\(\) cannot be called as loop\(api\); expected"),
+    ("def setup(api, x):\n    pass\ndef loop(api):\n    pass\n", r"setup\(api, x\) cannot be called as setup\(api\)"),
+    ("def setup(api):\n    pass\n\nimport no_such_module_xyz\n",
+     r"importing it raised ModuleNotFoundError: No module named 'no_such_module_xyz' \(line 4\)"),
+    ("def setup(api):\n    pass\ndef loop(api)\n", r"importing it raised SyntaxError: .* \(line 3\)"),
+], ids=["no_loop", "loop_not_callable", "loop_without_api", "setup_two_args", "import_error", "syntax_error"])
+def test_cli_sitl_python_module_without_a_loop_gives_one_line(tmp_path, capsys, source, msg):
+    path = tmp_path / "flight.py"
+    path.write_text(source)
+    assert main(["sitl", "--python", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert re.search(rf"flight module '{re.escape(str(path))}': {msg}", err), err
+    if "importing it" not in msg:  # the same check for a module object passed to run_sitl
+        module = types.ModuleType("flight")
+        exec(compile(source, "flight.py", "exec"), module.__dict__)
+        with pytest.raises(ValueError, match=msg):
+            run_sitl(load_rocket("tvc", CALM), module)
+
+
+def test_cli_never_reading_program_one_line_error_within_the_timeout(capsys, misbehaving, tmp_path):
+    """What the user sees: one line on stderr, within --timeout + 1 s of the program's misbehaviour."""
+    mark = tmp_path / "mark"
+    assert main(["sitl", "--set", "environment.gust_sd=0", "--timeout", "1", "--",
+                 *misbehaving("never_reads", 5, mark)]) == 1
+    dt = time.time() - float(mark.read_text())
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("rocket-env sitl: error: SITL: flight program") and "did not read its stdin" in err[0]
+    print(f"\nSITL misbehaviour never_reads (CLI): error printed after {dt:.3f} s (timeout 1 s)")
+    assert dt <= 2.0
+
+
+class _ChatteringBoard(_FakeBoard):
+    """A board that prints without ever ending its line."""
+
+    def read(self, size=1):
+        return b"y" * 512
+
+
+def test_serial_transport_bounds_the_line(monkeypatch, calm_tvc_rocket):
+    monkeypatch.setitem(sys.modules, "serial", types.SimpleNamespace(Serial=_ChatteringBoard))
+    link = SerialTransport("/dev/ttyFAKE", max_line_bytes=4096)
+    with pytest.raises(SitlError, match=r"a line of more than 4096 bytes without a newline \(the limit "
+                       r"max_line_bytes / --max-line-bytes\) at t = 0\.000 s") as ei:
+        run_sitl(calm_tvc_rocket, link, startup_timeout_s=2.0)
+    assert ei.value.kind == "limit"

@@ -566,6 +566,8 @@ MISBEHAVING = textwrap.dedent("""
         child(); time.sleep(60)
     elif mode == "child_keeps_stdout":
         child(); sys.exit(3)
+    elif mode == "closes_stdout":
+        os.close(1); time.sleep(60)
     elif mode == "crash":
         sys.stderr.write("boom\\n"); sys.stderr.flush(); sys.exit(3)
     elif mode == "killed":
@@ -620,6 +622,7 @@ needs_proc = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="re
     ("flood_stderr", "timeout", "no line within the 1 s timeout"),
     ("huge_line", "limit", "a line of more than 65536 bytes without a newline (the limit max_line_bytes / "
                            "--max-line-bytes) at t = 0.050 s (tick 5)"),
+    ("closes_stdout", "exited", "closed its stdout at t = 0.050 s (tick 5)"),
     ("crash", "exited", "exited with code 3 at t = 0.050 s (tick 5)"),
     ("killed", "exited", "was killed by signal SIGKILL"),
 ])

@@ -104,7 +104,8 @@ class ProcessTransport:
         self.pgid = self.proc.pid  # a new session: the program leads its own process group
         # all three are PIPE above, so Popen opened all three
         assert self.proc.stdin is not None and self.proc.stdout is not None and self.proc.stderr is not None
-        self._in, self._out, self._err = self.proc.stdin.fileno(), self.proc.stdout.fileno(), self.proc.stderr.fileno()
+        self._stdin, self._stdout, self._stderr_pipe = self.proc.stdin, self.proc.stdout, self.proc.stderr
+        self._in, self._out, self._err = self._stdin.fileno(), self._stdout.fileno(), self._stderr_pipe.fileno()
         for fd in (self._in, self._out, self._err):
             os.set_blocking(fd, False)
         self._lines: deque = deque()  # complete lines read, not yet returned (then _EOF / _TOO_LONG)
@@ -147,7 +148,7 @@ class ProcessTransport:
         return True
 
     @staticmethod
-    def _decode(raw: bytes) -> str:
+    def _decode(raw: bytes | bytearray) -> str:
         return raw.decode("utf-8", errors="replace").rstrip("\r")
 
     def _stop_stdout(self, mark: object) -> None:
@@ -157,10 +158,11 @@ class ProcessTransport:
             self._partial.clear()
             self._lines.append(mark)
 
-    def _read_stderr(self) -> None:
+    def _read_stderr(self, max_chunks: int = 16) -> None:
+        """Drain what stderr holds (at most ``max_chunks`` reads, so a flood cannot hold the caller)."""
         if not self._err_open:
             return
-        while True:
+        for _ in range(max_chunks):
             try:
                 chunk = os.read(self._err, self.CHUNK)
             except BlockingIOError:
@@ -232,7 +234,7 @@ class ProcessTransport:
         if not self._closed:
             self._closed = True
             try:
-                self.proc.stdin.close()  # type: ignore[union-attr]  # opened in __init__
+                self._stdin.close()
             except OSError:
                 pass
             try:
@@ -244,9 +246,8 @@ class ProcessTransport:
             self._read_stderr()
             for sel in (self._rsel, self._wsel):
                 sel.close()
-            for pipe in (self.proc.stdout, self.proc.stderr):
-                if pipe is not None:
-                    pipe.close()
+            self._stdout.close()
+            self._stderr_pipe.close()
         return self.proc.returncode
 
     def _end_group(self) -> None:
@@ -268,7 +269,7 @@ class ProcessTransport:
         except (ProcessLookupError, PermissionError):
             pass
 
-    def exit_code(self, wait_s: float = 1.0) -> int | None:
+    def exit_code(self, wait_s: float = 0.5) -> int | None:
         try:
             return self.proc.wait(timeout=wait_s)
         except subprocess.TimeoutExpired:

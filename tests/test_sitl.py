@@ -800,3 +800,18 @@ def test_serial_transport_bounds_the_line(monkeypatch, calm_tvc_rocket):
                        r"max_line_bytes / --max-line-bytes\) at t = 0\.000 s") as ei:
         run_sitl(calm_tvc_rocket, link, startup_timeout_s=2.0)
     assert ei.value.kind == "limit"
+
+
+def test_process_transport_reads_a_waiting_line_with_no_time_left_and_closes_at_once():
+    from rocket_env.sitl.transports import ProcessTransport
+
+    t = ProcessTransport([sys.executable, "-c", "print('A', flush=True); import time; time.sleep(60)"])
+    try:
+        deadline = time.monotonic() + 5.0
+        while not t._rsel.select(0.05) and time.monotonic() < deadline:  # until 'A' is in the pipe
+            pass
+        assert t.recv(0.0) == "A" and t.recv(0.0) is None
+    finally:
+        t0 = time.monotonic()
+        assert t.close(grace_s=0.0) == -15  # SIGTERM to its group
+        assert time.monotonic() - t0 < 0.5

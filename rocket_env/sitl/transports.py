@@ -199,14 +199,14 @@ class ProcessTransport:
                     raise TransportClosed()
                 return self._lines.popleft()
             remaining = deadline - time.monotonic()
-            if remaining <= 0.0:
-                return None
-            if self._wait(self._rsel, min(remaining, self.POLL_S)):
+            if self._wait(self._rsel, min(max(remaining, 0.0), self.POLL_S)):  # at least one look
                 self._read_stdout()
             elif self.proc.poll() is not None and not self._read_stdout():
                 # the program has exited and said nothing more; a process it started may still hold
                 # its stdout open, but the flight program itself is gone
                 self._stop_stdout(_EOF)
+            elif remaining <= 0.0:
+                return None
 
     # writing --------------------------------------------------------------------------------------
     def send(self, line: str, timeout_s: float | None = None) -> None:

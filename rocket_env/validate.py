@@ -203,5 +203,100 @@ def _float_item(x: Any) -> float:
     return v
 
 
-__all__ = ["STYLES", "Style", "boolean", "error", "finite", "in_range", "integer", "nonnegative", "number_or_range",
-           "one_of", "positive"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Physical plausibility: what a model or high-power rocket can have
+# ---------------------------------------------------------------------------------------------
+
+PLAUSIBLE: dict[str, tuple[float, float]] = {
+    "length_m": (0.1, 10.0),
+    "diameter_m": (0.01, 0.5),
+    "mass_kg": (0.01, 100.0),
+    "inertia_kg_m2": (1e-7, 1000.0),
+    "fin_size_m": (0.001, 10.0),
+    "fin_thickness_m": (0.0, 0.05),
+    "thrust_n": (0.0, 50_000.0),
+    "burn_time_s": (0.0, 60.0),
+    "ignition_delay_s": (0.0, 10.0),
+    "motor_diameter_m": (0.0, 0.5),
+    "motor_length_m": (0.0, 5.0),
+    "motor_mass_kg": (0.0, 100.0),
+    "wind_speed_m_s": (-30.0, 30.0),
+    "gust_sd_m_s": (0.0, 20.0),
+}
+"""Limits (SI units) on what a model or high-power rocket can have, shared by the rocket and motor
+readers, ``--set`` overrides, env kwargs and randomisation ranges:
+
+* ``length_m`` 0.1-10 m (body length), ``diameter_m`` 10 mm-0.5 m (body diameter);
+* ``mass_kg`` 10 g-100 kg (liftoff and burnout mass), ``inertia_kg_m2`` 1e-7-1000 kg m2 (pitch inertia
+  about the CG; :func:`check_inertia` also bounds it by the body's length);
+* ``fin_size_m`` 1 mm-10 m (chords and span; :func:`check_fin` also bounds them by the body),
+  ``fin_thickness_m`` 0-50 mm;
+* ``thrust_n`` 0-50 kN (a thrust-curve row, also after the thrust scale: an O motor's peak is ~30 kN),
+  ``burn_time_s`` 0-60 s (the last thrust-curve time), ``ignition_delay_s`` 0-10 s;
+* ``motor_diameter_m`` 0-0.5 m, ``motor_length_m`` 0-5 m, ``motor_mass_kg`` 0-100 kg (catalogue data,
+  0 meaning unknown);
+* ``wind_speed_m_s`` -30 to 30 m/s (aft positive; nobody launches in a gale), ``gust_sd_m_s`` 0-20 m/s.
+"""
+
+
+def plausible(name: str, value: Any, quantity: str, *, scale: float = 1.0, unit: str = "",
+              style: Style = "reason") -> float:
+    """``value`` if ``value * scale`` lies within the :data:`PLAUSIBLE` limits of ``quantity``.
+
+    ``scale`` converts the value to SI (0.001 for a value in mm) and ``unit`` names the value's unit,
+    so that the message states the range in the unit the value was written in.
+
+    Returns
+    -------
+    float
+        ``value`` (not scaled) as a float.
+    """
+    lo, hi = PLAUSIBLE[quantity]
+    shown = f"a finite number in [{lo / scale:g}, {hi / scale:g}]" + (f" {unit}" if unit else "")
+    v = in_range(name, value, allowed=shown, style=style)
+    if not lo <= v * scale <= hi:
+        raise error(name, value, shown, "out of range", style)
+    return v
+
+
+def check_cg(name: str, cg_m: float, body_length_m: float, style: Style = "reason") -> float:
+    """A CG station (m from the nose tip) inside the body: 0 < x_cg < body length."""
+    return in_range(name, cg_m, 0.0, body_length_m, lo_open=True, hi_open=True,
+                    allowed=f"inside the body, 0 < x_cg < {body_length_m:g} m", style=style)
+
+
+def check_inertia(name: str, iy_kg_m2: float, mass_kg: float, length_m: float, diameter_m: float,
+                  style: Style = "reason") -> float:
+    """A pitch inertia about the CG no larger than the body allows: at most
+    ``mass (length^2 + diameter^2) / 4`` (all the mass at the two ends of the body), and within
+    :data:`PLAUSIBLE` ``inertia_kg_m2``."""
+    lo, hi = PLAUSIBLE["inertia_kg_m2"]
+    top = min(hi, mass_kg * (length_m**2 + diameter_m**2) / 4.0)
+    return in_range(name, iy_kg_m2, lo, top, allowed=(
+        f"a finite number in [{lo:g}, {top:.4g}] kg m2 (at most mass x (length^2 + diameter^2) / 4 for "
+        f"{mass_kg:g} kg over {length_m:g} m)"), style=style)
+
+
+def check_fin(name: str, values: dict[str, float], nose_length_m: float, body_length_m: float,
+              body_diameter_m: float, style: Style = "reason") -> None:
+    """A trapezoidal fin set sized relative to the body: root LE behind the nose tip by at least
+    half the nose (``root_le_m``), chords and the tip offset no longer than the body, the span at most
+    5 body diameters, the thickness at most the root chord. ``values`` holds the fin's SI fields."""
+    checks = (
+        ("root_le_m", 0.5 * nose_length_m, body_length_m, "behind the nose"),
+        ("root_chord_m", PLAUSIBLE["fin_size_m"][0], body_length_m, "no longer than the body"),
+        ("tip_chord_m", 0.0, body_length_m, "no longer than the body"),
+        ("tip_le_offset_m", -body_length_m, body_length_m, "within a body length of the root LE"),
+        ("span_m", PLAUSIBLE["fin_size_m"][0], 5.0 * body_diameter_m, "at most 5 body diameters"),
+        ("thickness_m", 0.0, min(PLAUSIBLE["fin_thickness_m"][1], values["root_chord_m"]),
+         "at most the root chord and 50 mm"),
+    )
+    for key, lo, hi, why in checks:
+        in_range(f"{name} {key}", values[key], lo, hi, allowed=f"a finite number in [{lo:.4g}, {hi:.4g}] m ({why})",
+                 style=style)
+
+
+__all__ = ["PLAUSIBLE", "STYLES", "Style", "boolean", "check_cg", "check_fin", "check_inertia", "error", "finite",
+           "in_range", "integer", "nonnegative", "number_or_range", "one_of", "plausible", "positive"]

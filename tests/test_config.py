@@ -247,8 +247,8 @@ def test_key_given_twice_is_an_error(tmp_path, old, twice, fragments):
 STATIONS = "stations_mm = [[200, 66], [1000, 66]]"
 
 BAD_FILES = {
-    "negative mass": (TVC, "liftoff_kg = 0.65", "liftoff_kg = -0.65", ("[mass]", "liftoff_kg = -0.65", "> 0")),
-    "zero mass": (TVC, "liftoff_kg = 0.65", "liftoff_kg = 0", ("[mass]", "liftoff_kg = 0:", "> 0")),
+    "negative mass": (TVC, "liftoff_kg = 0.65", "liftoff_kg = -0.65", ("[mass]", "liftoff_kg = -0.65", ">= 0.01")),
+    "zero mass": (TVC, "liftoff_kg = 0.65", "liftoff_kg = 0", ("[mass]", "liftoff_kg = 0:", ">= 0.01")),
     "zero inertia": (TVC, "iy_liftoff_kg_m2 = 0.0662", "iy_liftoff_kg_m2 = 0.0",
                      ("[mass]", "iy_liftoff_kg_m2 = 0.0", "> 0")),
     "burnout heavier": (TVC, "burnout_kg = 0.60", "burnout_kg = 0.70",
@@ -299,7 +299,7 @@ BAD_FILES = {
     "empty stations": (TVC, STATIONS, "stations_m = []", ("[body]", "stations_m = []", "non-empty list")),
     "station not a pair": (TVC, STATIONS, "stations_m = [[0.2, 0.066, 1], [1.0, 0.066]]",
                            ("[body]", "stations_m = [0.2, 0.066, 1]", "pair")),
-    "missing liftoff mass": (TVC, "liftoff_kg = 0.65\n", "", ("[mass]", "liftoff_kg", "required", "> 0")),
+    "missing liftoff mass": (TVC, "liftoff_kg = 0.65\n", "", ("[mass]", "liftoff_kg", "required", ">= 0.01")),
     "missing nose shape": (TVC, 'nose_shape = "ogive"', "", ("[body]", "nose_shape", "required", "'ogive'")),
     "missing fin span": (ACTIVE, "span_m = 0.047\n", "", ("[fins.", "span_m|cm|mm", "required", "> 0")),
     "motor not found": (TVC, 'file = "Estes_F15"', 'file = "no_such_motor.eng"',
@@ -466,7 +466,7 @@ def test_override_mapping_and_strings():
 @pytest.mark.parametrize(
     "override, fragments",
     [
-        ("mass.liftoff_kg=-1", ("[mass]", "liftoff_kg = -1", "> 0")),
+        ("mass.liftoff_kg=-1", ("[mass]", "liftoff_kg = -1", ">= 0.01")),
         ("mass.liftoff_kg=abc", ("[mass]", "liftoff_kg = 'abc'", "must be a number")),
         ("mass.liftoff_kg=nan", ("[mass]", "liftoff_kg = nan", "finite")),
         ("mass.burnout_kg=0.7", ("[mass]", "burnout_kg = 0.7", "<= liftoff_kg")),

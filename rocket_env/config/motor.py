@@ -514,6 +514,12 @@ def _aliases() -> dict[str, Path]:
     return out
 
 
+def _short(text: str) -> str:
+    """``repr(text)``, cut to 60 characters (a 300-character file name in a message)."""
+    r = repr(text)
+    return r if len(r) <= 60 else f"{r[:40]}...({len(text)} characters)"
+
+
 def load_motor(spec: str | os.PathLike[str], base_dir: str | os.PathLike[str] | None = None) -> Motor:
     """Load a motor from a path or a built-in name (S0-RUN-2).
 
@@ -537,7 +543,12 @@ def load_motor(spec: str | os.PathLike[str], base_dir: str | os.PathLike[str] | 
         tried.append((Path(base_dir) if base_dir is not None else Path.cwd()) / p)
         tried.append(BUILTIN_MOTOR_DIR / p)
     for cand in tried:
-        if cand.is_file():
+        try:
+            found = cand.is_file()
+        except (OSError, ValueError) as exc:  # a name too long for the file system, a NUL byte
+            raise MotorFileError(f"motor {_short(text)}: not a usable file name ({type(exc).__name__}: "
+                                 f"{_short(str(exc))})") from None
+        if found:
             return read_motor(cand)
     if not p.is_absolute() and len(p.parts) == 1:
         key = _norm(p.stem if p.suffix.lower() in _READERS_BY_SUFFIX else text)

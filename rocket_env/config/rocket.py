@@ -21,6 +21,7 @@ from typing import Any, NoReturn, TypedDict
 import numpy as np
 from numpy.typing import ArrayLike
 
+from rocket_env import validate
 from rocket_env.config.motor import Motor, MotorFileError, load_motor
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
@@ -291,8 +292,8 @@ _SCHEMA: dict[str, tuple[_Key, ...]] = {
         _k("stations", "stations_m", kind="pairs", required=True),
     ),
     "mass": (
-        _k("liftoff_kg", required=True, **_POS),
-        _k("burnout_kg", **_POS),
+        _k("liftoff_kg", required=True, lo=validate.PLAUSIBLE["mass_kg"][0], hi=validate.PLAUSIBLE["mass_kg"][1]),
+        _k("burnout_kg", lo=validate.PLAUSIBLE["mass_kg"][0], hi=validate.PLAUSIBLE["mass_kg"][1]),
         _k("iy_liftoff_kg_m2", required=True, **_POS),
         _k("iy_burnout_kg_m2", **_POS),
         _k("cg_liftoff", "cg_liftoff_m", kind="length", required=True, **_POS),
@@ -302,7 +303,8 @@ _SCHEMA: dict[str, tuple[_Key, ...]] = {
         _k("file", kind="str", required=True),
         _k("mount", "mount_m", kind="length", **_POS),
         _k("thrust_scale", lo=0.0, lo_open=True, hi=10.0),
-        _k("ignition_delay_s", **_NONNEG),
+        _k("ignition_delay_s", lo=validate.PLAUSIBLE["ignition_delay_s"][0],
+           hi=validate.PLAUSIBLE["ignition_delay_s"][1]),
     ),
     "fins": (
         _k("name", kind="str"),
@@ -334,8 +336,8 @@ _SCHEMA: dict[str, tuple[_Key, ...]] = {
         _k("cd_mach", kind="pairs", pair_kinds=("float", "float")),
     ),
     "environment": (
-        _k("wind_speed_m_s", lo=-50.0, hi=50.0),
-        _k("gust_sd_m_s", lo=0.0, hi=20.0),
+        _k("wind_speed_m_s", lo=validate.PLAUSIBLE["wind_speed_m_s"][0], hi=validate.PLAUSIBLE["wind_speed_m_s"][1]),
+        _k("gust_sd_m_s", lo=validate.PLAUSIBLE["gust_sd_m_s"][0], hi=validate.PLAUSIBLE["gust_sd_m_s"][1]),
         _k("gust_period_s", lo=0.0, lo_open=True, hi=10.0),
         _k("site_altitude", "site_altitude_m", kind="length", lo=-400.0, hi=20000.0),
         _k("rail_length", "rail_length_m", kind="length", lo=0.0, hi=20.0),
@@ -405,6 +407,15 @@ class _Reader:
     def fail(self, key: str, value: Any, allowed: str) -> NoReturn:
         raise RocketFileError(f"{self.source}: [{self.section}] {key} = {value!r}: {allowed}")
 
+    def check(self, check: Any, *args: Any, **kwargs: Any) -> Any:
+        """Run a :mod:`rocket_env.validate` check, its ValueError raised as a RocketFileError with the
+        file and section."""
+        try:
+            return check(*args, **kwargs)
+        except ValueError as exc:
+            problem = str(exc)
+        raise RocketFileError(f"{self.source}: [{self.section}] {problem}")
+
     def convert(self, spec: _Key, key: str, value: Any) -> Any:
         if spec.kind == "str":
             if not isinstance(value, str):
@@ -427,11 +438,15 @@ class _Reader:
     def number(self, key: str, value: Any, integer: bool = False) -> float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             self.fail(key, value, "must be a number")
-        if not math.isfinite(value):
+        try:
+            number = float(value)
+        except OverflowError:  # an integer of hundreds of digits
+            self.fail(key, _short(value), "out of range; allowed: a finite number")
+        if not math.isfinite(number):
             self.fail(key, value, "must be finite")
         if integer and int(value) != value:
             self.fail(key, value, "must be a whole number")
-        return float(value)
+        return number
 
     def check_range(self, spec: _Key, key: str, raw: Any, si: float) -> None:
         lo_bad = spec.lo is not None and (si <= spec.lo if spec.lo_open else si < spec.lo)
@@ -457,6 +472,23 @@ class _Reader:
     def build(self, cls: type, **extra: Any) -> Any:
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in self.values.items() if k in names}, **extra)
+
+
+class _Shown:
+    """A value cut short for a message: its ``repr`` is the given text."""
+
+    def __init__(self, text: str):
+        self.text = text
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+def _short(value: Any) -> Any:
+    """``value``, or when its ``repr`` is over 60 characters (a 300-digit number, a 300-character
+    file name) a stand-in whose ``repr`` is the first 40 and the length."""
+    text = repr(value)
+    return value if len(text) <= 60 else _Shown(f"{text[:40]}...({len(text)} characters)")
 
 
 def _suffix_hint(spec: _Key) -> str:
@@ -488,6 +520,10 @@ def load_rocket(path: str | Path | None = None, overrides: Mapping[str, Any] | l
         raw = tomllib.loads(file.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise RocketFileError(f"{file}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise RocketFileError(f"{file}: not UTF-8 text (byte {exc.start}); allowed: a UTF-8 TOML file") from None
+    except (OSError, RecursionError) as exc:  # unreadable; a nesting too deep for the TOML parser
+        raise RocketFileError(f"{file}: cannot be read ({type(exc).__name__}: {exc})") from None
     source = str(file)
     if overrides:
         raw = apply_overrides(raw, overrides, source)
@@ -503,11 +539,14 @@ def resolve_rocket_path(path: str | Path | None) -> Path:
     if path is None:
         return DEFAULT_ROCKET
     p = Path(path)
-    if p.is_file():
-        return p
     builtin = ROCKETS_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
-    if p.parent == Path(".") and builtin.is_file():  # a bare name, not a missing path
-        return builtin
+    try:
+        if p.is_file():
+            return p
+        if p.parent == Path(".") and builtin.is_file():  # a bare name, not a missing path
+            return builtin
+    except (OSError, ValueError) as exc:  # a name too long for the file system, a NUL byte
+        raise RocketFileError(f"{_short(str(path))!r}: not a usable file name ({exc})") from None
     raise RocketFileError(
         f"{path}: rocket file not found; give a path to a .toml file or a built-in rocket "
         f"({', '.join(builtin_rockets())})"
@@ -597,8 +636,8 @@ def rocket_from_dict(raw: Mapping[str, Any], source: str = "<dict>", base_dir: P
     body = _body(_Reader(source, "body", table("body", True)))
     mass = _mass(_Reader(source, "mass", table("mass", True)), body)
     fins_raw = raw.get("fins", [])
-    if not isinstance(fins_raw, list):
-        raise RocketFileError(f"{source}: fins = {fins_raw!r}: must be an array of tables [[fins]]")
+    if not isinstance(fins_raw, list) or not all(isinstance(f, Mapping) for f in fins_raw):
+        raise RocketFileError(f"{source}: fins = {_short(fins_raw)!r}: must be an array of tables [[fins]]")
     fins = tuple(
         _fins(_Reader(source, "fins", f, label=f"fins.{_fin_name(f, i)}"), body, i) for i, f in enumerate(fins_raw)
     )
@@ -626,7 +665,10 @@ def _body(r: _Reader) -> Body:
         if d <= 0.0:
             r.fail(key, written, "diameter must be > 0")
         x_prev = x
-    return Body(nose_shape=r.values["nose_shape"], stations_m=stations)
+    body = Body(nose_shape=r.values["nose_shape"], stations_m=stations)
+    r.check(validate.plausible, "body length_m (last station x)", body.length_m, "length_m", unit="m")
+    r.check(validate.plausible, "body diameter_m (largest station)", body.max_diameter_m, "diameter_m", unit="m")
+    return body
 
 
 def _mass(r: _Reader, body: Body) -> MassProperties:
@@ -639,6 +681,8 @@ def _mass(r: _Reader, body: Body) -> MassProperties:
     for key in ("cg_liftoff_m", "cg_burnout_m"):
         if not 0.0 < v[key] < body.length_m:
             r.fail(key, v[key], f"CG must lie inside the body, 0 < x_cg < {body.length_m:g} m")
+    for key, kg in (("iy_liftoff_kg_m2", v["liftoff_kg"]), ("iy_burnout_kg_m2", v["burnout_kg"])):
+        r.check(validate.check_inertia, key, v[key], kg, body.length_m, body.max_diameter_m)
     return r.build(MassProperties)
 
 
@@ -660,6 +704,7 @@ def _fins(r: _Reader, body: Body, index: int) -> FinSet:
         r.fail("tip_le_offset", v["tip_le_offset_m"], "tip trailing edge must lie aft of the root LE")
     if body.radius_at(v["root_le_m"] + 0.5 * v["root_chord_m"]) <= 0.0:
         r.fail("root_le", v["root_le_m"], "fin root must sit on the body")
+    r.check(validate.check_fin, "fin", v, body.nose_length_m, body.length_m, body.max_diameter_m)
     return r.build(FinSet)
 
 
@@ -670,12 +715,17 @@ def _motor(r: _Reader, body: Body, base_dir: Path | None) -> MotorConfig:
     except MotorFileError as exc:
         motor, problem = None, str(exc)
     if problem:  # outside the except block, so the error is not chained to the reader's
-        r.fail("file", v["file"], problem)
+        r.fail("file", _short(v["file"]), problem)
     assert motor is not None  # problem is empty only when load_motor returned a Motor
     v.setdefault("mount_m", body.length_m)
     v.setdefault("thrust_scale", 1.0)
-    if v["mount_m"] > body.length_m + 1e-9:
-        r.fail("mount", v["mount_m"], f"motor mount must lie inside the body, <= {body.length_m:g} m")
+    if not body.nose_length_m <= v["mount_m"] <= body.length_m + 1e-9:
+        r.fail("mount", v["mount_m"], f"out of range; allowed: a motor mount inside the body behind the nose, "
+               f"{body.nose_length_m:g} m <= x_t <= {body.length_m:g} m")
+    thrust_max = validate.PLAUSIBLE["thrust_n"][1]
+    if motor.peak_thrust_n * v["thrust_scale"] > thrust_max:
+        r.fail("thrust_scale", v["thrust_scale"], f"out of range; allowed: peak thrust x thrust_scale <= "
+               f"{thrust_max:g} N (the motor peaks at {motor.peak_thrust_n:g} N)")
     return MotorConfig(
         motor=motor, mount_m=v["mount_m"], thrust_scale=v["thrust_scale"],
         ignition_delay_s=v.get("ignition_delay_s", 0.0),

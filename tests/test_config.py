@@ -545,8 +545,8 @@ def test_parse_setpoint():
     r = parse_setpoint("ramp:15@0.5")
     assert r.kind == "ramp" and r.t_s == 0.5
     assert r.value == pytest.approx(math.radians(15), rel=1e-12)
-    assert parse_setpoint("step:-5").t_s == 0.0
-    assert parse_setpoint("step:-5").value == pytest.approx(math.radians(-5), rel=1e-12)
+    assert parse_setpoint("step:-5@0").t_s == 0.0
+    assert parse_setpoint("step:-5@0").value == pytest.approx(math.radians(-5), rel=1e-12)
     assert s.describe() == "step 10 deg at 0.5 s"
     assert r.describe() == "ramp 15 deg/s at 0.5 s"
     assert Setpoint().describe() == "zero"
@@ -554,11 +554,17 @@ def test_parse_setpoint():
 
 @pytest.mark.parametrize(
     "text", ["step", "step:", "step:abc@1", "step:10@x", "jump:1@2", "step:10@-1", "ramp:5@-0.1", "step:inf@1",
-             "step:nan@1", "step:10@inf"],
+             "step:nan@1", "step:10@inf", "step:10", "ramp:5@", "step:200@1", "ramp:600@1", "step:10@1e5"],
 )
 def test_parse_setpoint_errors(text):
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError) as info:
         parse_setpoint(text)
+    assert "\n" not in str(info.value)
+
+
+def test_setpoint_without_time_names_the_format():
+    with pytest.raises(ValueError, match=r"'step:10': the input time @T is missing; allowed: 'step:DEG@T'"):
+        parse_setpoint("step:10")
 
 
 def test_setpoint_at():

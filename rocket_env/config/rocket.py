@@ -825,21 +825,30 @@ class Setpoint:
 
 
 def parse_setpoint(text: str) -> Setpoint:
-    """Parse ``zero``, ``step:DEG@T`` or ``ramp:DEG_PER_S@T`` (degrees at the edge, radians inside)."""
+    """Parse ``zero``, ``step:DEG@T`` or ``ramp:DEG_PER_S@T`` (degrees at the edge, radians inside).
+
+    The input time ``@T`` (s since launch) is required: a step or ramp from launch is ``@0``. A step
+    is at most 180 deg, a ramp at most 573 deg/s (10 rad/s), the time 0 to 10^4 s.
+    """
     s = text.strip().lower()
     if s in ("zero", "0", ""):
         return Setpoint()
     kind, _, rest = s.partition(":")
     if kind not in ("step", "ramp") or not rest:
         raise ValueError("setpoint must be 'zero', 'step:DEG@T' or 'ramp:DEG_PER_S@T' (e.g. step:10@0.5)")
-    amount, _, when = rest.partition("@")
+    amount, at, when = rest.partition("@")
+    if not at or not when.strip():
+        raise ValueError(f"setpoint {text!r}: the input time @T is missing; allowed: '{kind}:"
+                         f"{'DEG' if kind == 'step' else 'DEG_PER_S'}@T' with T in s (e.g. {kind}:10@0.5, @0 from launch)")
     try:
         value = math.radians(float(amount))
-        t_s = float(when) if when else 0.0
+        t_s = float(when)
     except ValueError:
         raise ValueError(f"setpoint {text!r}: amount and time must be numbers (e.g. step:10@0.5)") from None
-    if not (math.isfinite(value) and math.isfinite(t_s)) or t_s < 0.0:
-        raise ValueError(f"setpoint {text!r}: amount must be finite and the time >= 0")
+    top = math.pi if kind == "step" else 10.0
+    if not (math.isfinite(value) and math.isfinite(t_s)) or not 0.0 <= t_s <= 1e4 or abs(value) > top:
+        raise ValueError(f"setpoint {text!r}: out of range; allowed: an amount of at most "
+                         f"{math.degrees(top):.4g} {'deg' if kind == 'step' else 'deg/s'} and a time in [0, 10000] s")
     return Setpoint(kind=kind, value=value, t_s=t_s)
 
 

@@ -7,11 +7,14 @@ in the same order from the same Generator.
 
 from __future__ import annotations
 
+import difflib
+import functools
+import inspect
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -35,7 +38,18 @@ from rocket_env.physics.params import (
     P_THRUST_SCALE,
     P_WIND,
 )
-from rocket_env.validate import integer, nonnegative, number_or_range, one_of, positive
+from rocket_env.validate import (
+    PLAUSIBLE,
+    check_cg,
+    check_inertia,
+    error,
+    in_range,
+    integer,
+    nonnegative,
+    number_or_range,
+    one_of,
+    positive,
+)
 
 TASKS = ("hold", "track")
 EPISODE_ENDS = ("burnout", "apogee")
@@ -135,6 +149,66 @@ _RANDOM_LIMITS = {
 }
 
 
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _known_kwargs(fn: F) -> F:
+    """``fn`` refusing an unknown keyword argument with a one-line ValueError that lists the allowed
+    names (and the closest one), where Python would raise a bare TypeError."""
+    allowed = tuple(inspect.signature(fn).parameters)
+
+    @functools.wraps(fn)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        unknown = [k for k in kwargs if k not in allowed]
+        if unknown:
+            close = difflib.get_close_matches(unknown[0], allowed, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(f"{fn.__name__}: unknown keyword argument {unknown[0]!r}{hint}; allowed: "
+                             f"{', '.join(allowed)}")
+        return fn(*args, **kwargs)
+
+    return checked  # type: ignore[return-value]
+
+
+def _check_randomize(r: Rocket, rand: Mapping[str, tuple[float, float]]) -> None:
+    """Randomisation ranges that keep every drawn rocket within the plausibility limits of
+    :data:`rocket_env.validate.PLAUSIBLE`: masses and inertias in range, the CG inside the body, the
+    scaled peak thrust within the thrust limit."""
+    m, length, diameter = r.mass, r.body.length_m, r.body.max_diameter_m
+    mass_lo, mass_hi = rand.get("mass_scale", (1.0, 1.0))
+    if "mass_scale" in rand:
+        lo, hi = PLAUSIBLE["mass_kg"]
+        in_range("randomize['mass_scale'] (x liftoff mass)", m.liftoff_kg * mass_hi, hi=hi,
+                 allowed=f"scales keeping the mass in [{lo:g}, {hi:g}] kg: high <= {hi / m.liftoff_kg:.4g}")
+        in_range("randomize['mass_scale'] (x burnout mass)", m.burnout_kg * mass_lo, lo=lo,
+                 allowed=f"scales keeping the mass in [{lo:g}, {hi:g}] kg: low >= {lo / m.burnout_kg:.4g}")
+    if "inertia_scale" in rand:
+        i_lo, i_hi = rand["inertia_scale"]
+        for iy, kg in ((m.iy_liftoff_kg_m2, m.liftoff_kg), (m.iy_burnout_kg_m2, m.burnout_kg)):
+            check_inertia("randomize['inertia_scale'] (x high pitch inertia)", iy * i_hi, kg * mass_hi, length,
+                          diameter, style="plain")
+            check_inertia("randomize['inertia_scale'] (x low pitch inertia)", iy * i_lo, kg * mass_lo, length,
+                          diameter, style="plain")
+    if "cg_offset_m" in rand:
+        lo, hi = rand["cg_offset_m"]
+        cgs = (m.cg_liftoff_m, m.cg_burnout_m)
+        allowed = (f"offsets keeping the CG inside the body, ({-min(cgs):.4g}, {length - max(cgs):.4g}) m "
+                   "for this rocket")
+        for cg in cgs:
+            for off in (lo, hi):
+                try:
+                    check_cg("randomize['cg_offset_m']", cg + off, length)
+                except ValueError:
+                    raise error("randomize['cg_offset_m']", (lo, hi), allowed, style="plain") from None
+    if "thrust_scale" in rand:
+        top = PLAUSIBLE["thrust_n"][1]
+        peak = r.motor.motor.peak_thrust_n * r.motor.thrust_scale
+        if peak * rand["thrust_scale"][1] > top:
+            raise error("randomize['thrust_scale']", rand["thrust_scale"],
+                        f"scales keeping the peak thrust <= {top:g} N: high <= {top / peak:.4g}", style="plain")
+
+
+@_known_kwargs
 def make_task(
     name: str = "custom",
     *,
@@ -185,6 +259,9 @@ def make_task(
     """
     one_of("task", task, TASKS, style="plain")
     one_of("episode_end", episode_end, EPISODE_ENDS, style="plain")
+    if isinstance(overrides, str | bytes) or not (overrides is None or isinstance(overrides, Mapping | Sequence)):
+        raise error("overrides", overrides, "a list of 'SECTION.FIELD=VALUE' strings or a mapping of them",
+                    style="plain")
     over = dict(overrides) if isinstance(overrides, Mapping) else {}
     over_list = list(overrides) if overrides is not None and not isinstance(overrides, Mapping) else []
     if motor is not None:
@@ -236,15 +313,16 @@ def make_task(
 
     env = r.environment
     wind = number_or_range("wind_speed_m_s", env.wind_speed_m_s if wind_speed_m_s is None else wind_speed_m_s,
-                           -100.0, 100.0, style="plain")
-    gust = number_or_range("gust_sd_m_s", env.gust_sd_m_s if gust_sd_m_s is None else gust_sd_m_s, 0.0, 50.0,
-                           style="plain")
+                           *PLAUSIBLE["wind_speed_m_s"], style="plain")
+    gust = number_or_range("gust_sd_m_s", env.gust_sd_m_s if gust_sd_m_s is None else gust_sd_m_s,
+                           *PLAUSIBLE["gust_sd_m_s"], style="plain")
     rand: dict[str, tuple[float, float]] = {}
     for key, value in (randomize or {}).items():
         if key not in RANDOMIZABLE:
             raise ValueError(f"randomize key {key!r}; allowed: {', '.join(RANDOMIZABLE)} "
                              "(wind and gusts: the wind_speed_m_s and gust_sd_m_s kwargs)")
         rand[key] = number_or_range(f"randomize[{key!r}]", value, *_RANDOM_LIMITS[key], style="plain")
+    _check_randomize(r, rand)
     latency = integer("sensor_latency_steps", sensor_latency_steps, 0, 100, style="plain")
     t_max = sim.duration_s if max_time_s is None else positive("max_time_s", max_time_s, style="plain")
     from rocket_env.flight_computer.estimators import N_EST_PARAM, default_params, estimator_code

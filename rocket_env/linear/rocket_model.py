@@ -169,7 +169,12 @@ def operating_point(rocket: Rocket | RocketModel, t_s: float) -> OperatingPoint:
     nom = model.rocket
     dt = nom.simulation.controller_dt_s
     flight = simulate(model, SeedPID.for_rocket(nom), duration_s=max(round(t_s / dt) * dt, dt))
-    k = min(int(round(t_s / dt)), flight.log.shape[1] - 1)
+    k = int(round(t_s / dt))
+    last = int(flight.n_ticks[0]) - 1
+    if k > last:  # the flight ended (landed) before t_s: no operating point to linearise about
+        t_end = float(flight.channel("t_s")[0, last])
+        raise ValueError(f"t_s = {t_s!r}: past the end of the nominal flight (it ends at {t_end:g} s); "
+                         f"allowed: a time in [0, {t_end:g}] s")
 
     def ch(name: str) -> float:
         return float(flight.channel(name)[0, k])

@@ -621,3 +621,81 @@ def test_set_finds_an_unnamed_fin_set_by_its_default_name(tmp_path):
     path = write(tmp_path, text)
     r = load_rocket(path, ["fins.fins0.span_mm=30"])
     assert r.fins[0].name == "fins0" and r.fins[0].span_m == pytest.approx(0.030)
+
+
+# -- untrusted files: one-line errors naming the file, never a traceback; plausibility limits --------------------
+
+
+def one_line_error(path: Path, overrides: list[str] | None = None) -> str:
+    with pytest.raises(RocketFileError) as info:
+        load_rocket(path, overrides)
+    msg = str(info.value)
+    assert "\n" not in msg and str(path) in msg, msg
+    return msg
+
+
+def test_non_utf8_bytes_name_the_file(tmp_path):
+    path = tmp_path / "rocket.toml"
+    path.write_bytes(TVC.encode() + b"\n# \xff\xfe\n")
+    assert "not UTF-8" in one_line_error(path)
+
+
+def test_a_310_digit_integer_is_out_of_range(tmp_path):
+    msg = one_line_error(write(tmp_path, edit(TVC, "liftoff_kg = 0.65", "liftoff_kg = " + "9" * 310)))
+    assert "liftoff_kg" in msg and "out of range" in msg and len(msg) < 300
+
+
+def test_fins_that_are_not_tables(tmp_path):
+    assert "fins = [1]: must be an array of tables" in one_line_error(write(tmp_path, "fins = [1]\n" + TVC))
+
+
+def test_a_300_character_motor_file_name(tmp_path):
+    text = edit(TVC, 'file = "Estes_F15"', 'file = "' + "a" * 300 + '.eng"')
+    msg = one_line_error(write(tmp_path, text))
+    assert "[motor] file" in msg and "not a usable file name" in msg and len(msg) < 400
+
+
+def test_a_300_character_rocket_file_name():
+    with pytest.raises(RocketFileError, match="not a usable file name"):
+        load_rocket("/tmp/" + "r" * 300 + ".toml")
+
+
+@pytest.mark.parametrize(("old", "new", "fragment"), [
+    ("tip_chord_m = 0.04", "tip_chord_m = 5e236", "tip_chord_m = 5e+236: out of range; allowed: a finite number in [0, 1] m"),
+    ("span_m = 0.027", "span_m = 5e-324", "span_m = 5e-324: out of range"),
+    ("span_m = 0.027", "span_m = 3.0", "(at most 5 body diameters)"),
+    ("tip_le_offset_m = 0.02", "tip_le_offset_m = 7.7e8", "tip_le_offset_m = 770000000.0: out of range"),
+    ("root_le_m = 0.93", "root_le_m = 0.05", "(behind the nose)"),
+    ("thickness_m = 0.003", "thickness_m = 0.1", "thickness_m = 0.1: out of range"),
+    ("stations_mm = [[200, 50], [1000, 50]]", "stations_m = [[200, 50], [1000, 66]]", "body length_m"),
+    ("stations_mm = [[200, 50], [1000, 50]]", "stations_mm = [[200, 50], [1000, 900]]", "body diameter_m"),
+    ("liftoff_kg = 0.452", "liftoff_kg = 452", "liftoff_kg = 452: out of range"),
+    ("iy_liftoff_kg_m2 = 0.0662", "iy_liftoff_kg_m2 = 6.62", "at most mass x (length^2 + diameter^2) / 4"),
+])
+def test_implausible_rockets_are_refused(tmp_path, old, new, fragment):
+    assert fragment in one_line_error(write(tmp_path, edit(PASSIVE, old, new)))
+
+
+def test_mount_unit_slip_is_caught(tmp_path):
+    msg = one_line_error(write(tmp_path, edit(TVC, "mount_m = 0.90", "mount_mm = 0.90")))
+    assert "[motor] mount" in msg and "0.2 m <= x_t <= 1 m" in msg
+
+
+@pytest.mark.parametrize(("override", "fragment"), [
+    ("motor.ignition_delay_s=1e39", "ignition_delay_s = 1e+39: out of range; allowed: a number >= 0 and <= 10"),
+    ("motor.thrust_scale=10", None),  # an F15 at x10 still peaks under the thrust limit
+    ("environment.wind_speed_m_s=-100", "wind_speed_m_s = -100: out of range"),
+    ("mass.cg_liftoff_m=5", "CG must lie inside the body"),
+])
+def test_set_overrides_meet_the_same_limits(override, fragment):
+    if fragment is None:
+        load_rocket("tvc", [override])
+        return
+    with pytest.raises(RocketFileError) as info:
+        load_rocket("tvc", [override])
+    assert fragment in str(info.value) and "\n" not in str(info.value)
+
+
+def test_every_builtin_rocket_is_plausible():
+    for name in builtin_rockets():
+        load_rocket(name)

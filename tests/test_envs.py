@@ -318,7 +318,7 @@ def test_randomisation_draws_from_the_stated_ranges():
         ({"setpoint": "jump:3"}, "setpoint = 'jump:3'"),
         ({"task": "hold", "setpoint": "step:5@1"}, "use task='track'"),
         ({"wind_speed_m_s": (3.0, 1.0)}, "wind_speed_m_s = \\(3.0, 1.0\\); allowed: finite numbers with low <= high"),
-        ({"gust_sd_m_s": -1.0}, "gust_sd_m_s = -1.0; allowed: values in \\[0, 50\\]"),
+        ({"gust_sd_m_s": -1.0}, "gust_sd_m_s = -1.0; allowed: values in \\[0, 20\\]"),
         ({"randomize": {"mass": (0.9, 1.1)}}, "randomize key 'mass'; allowed: mass_scale"),
         ({"randomize": {"mass_scale": (0.0, 1.1)}}, "randomize\\['mass_scale'\\]"),
         ({"sensor_latency_steps": 1.5}, "sensor_latency_steps = 1.5"),
@@ -464,3 +464,28 @@ def test_batch_core_parallel_kernel_equals_serial(estimator):
     serial, parallel = batches
     for name in ("obs", "out", "states", "events", "ep", "est"):
         np.testing.assert_array_equal(getattr(parallel, name), getattr(serial, name), err_msg=name)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"wnd_speed_m_s": 1.0}, r"^make_task: unknown keyword argument 'wnd_speed_m_s' \(did you mean 'wind_speed_m_s'\?\); "
+                                 r"allowed: name, rocket, overrides, "),
+        ({"wind_speed_m_s": -100.0}, r"wind_speed_m_s = -100.0; allowed: values in \[-30, 30\]"),
+        ({"overrides": "a=b"}, r"overrides = 'a=b'; allowed: a list of 'SECTION.FIELD=VALUE' strings"),
+        ({"overrides": ["motor.ignition_delay_s=1e39"]}, r"ignition_delay_s = 1e\+39: out of range"),
+        ({"randomize": {"cg_offset_m": (-10.0, 10.0)}}, r"randomize\['cg_offset_m'\] = \(-10.0, 10.0\); allowed: offsets "
+                                                      r"keeping the CG inside the body, \(-0.51, 0.45\) m"),
+        ({"randomize": {"inertia_scale": (0.5, 10.0)}}, r"randomize\['inertia_scale'\] \(x high pitch inertia\)"),
+        ({"randomize": {"mass_scale": (0.1, 10.0)}, "rocket": "tvc", "motor": "Cesaroni_30795O25000-P"}, None),
+    ],
+)
+def test_make_task_refuses_implausible_kwargs(kwargs, match):
+    from rocket_env.envs.task import make_task
+
+    if match is None:  # within the limits: accepted
+        make_task(**kwargs)
+        return
+    with pytest.raises(ValueError, match=match) as info:
+        make_task(**kwargs)
+    assert "\n" not in str(info.value)

@@ -510,3 +510,36 @@ def test_missing_motor_error(tmp_path: Path) -> None:
         load_motor(tmp_path / "absent.eng")
     with pytest.raises(MotorFileError, match="empty"):
         load_motor("  ")
+
+
+# -- plausibility limits and untrusted names ---------------------------------------------------------------------
+
+_HEADER = "F15 29 114 0-4-6 0.06 0.101 Estes\n"
+
+
+@pytest.mark.parametrize(("text", "fragment"), [
+    (_HEADER + "0.1 1e308\n0.2 0\n", "thrust 1e308 N is out of range; allowed: 0 <= thrust <= 50000 N"),
+    (_HEADER + "0.1 10\n90 0\n", "time 90 s is out of range; allowed: 0 <= time <= 60 s"),
+    ("F15 2900 114 0-4-6 0.06 0.101 Estes\n0.1 10\n0.2 0\n", "diameter 2900 mm is out of range"),
+    ("F15 29 114e3 0-4-6 0.06 0.101 Estes\n0.1 10\n0.2 0\n", "length 114e3 mm is out of range"),
+    ("F15 29 114 0-4-6 0.06 1010 Estes\n0.1 10\n0.2 0\n", "total mass 1010 kg is out of range"),
+])
+def test_implausible_motor_files_are_refused(tmp_path: Path, text: str, fragment: str) -> None:
+    path = tmp_path / "m.eng"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(MotorFileError) as info:
+        read_eng(path)
+    assert fragment in str(info.value) and str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_non_utf8_motor_file(tmp_path: Path) -> None:
+    path = tmp_path / "m.eng"
+    path.write_bytes(_HEADER.encode() + b"0.1 \xff\n")
+    with pytest.raises(MotorFileError, match="not UTF-8"):
+        read_eng(path)
+
+
+def test_a_300_character_motor_name() -> None:
+    with pytest.raises(MotorFileError, match=r"not a usable file name") as info:
+        load_motor("m" * 300 + ".eng")
+    assert len(str(info.value)) < 300

@@ -163,3 +163,42 @@ def test_every_public_name_is_documented():
         obj = getattr(validate, name)
         if callable(obj) and not isinstance(obj, type) and name[0].islower():
             assert obj.__doc__, name
+
+
+# -- plausibility limits ------------------------------------------------------------------------------------------
+
+
+def test_plausible_states_the_range_in_the_given_unit():
+    assert validate.plausible("length", 900.0, "length_m", scale=1e-3, unit="mm") == 900.0
+    with pytest.raises(ValueError, match=r"^mount = 0.9: out of range; allowed: a finite number in \[100, 10000\] mm$"):
+        validate.plausible("mount", 0.9, "length_m", scale=1e-3, unit="mm")
+    with pytest.raises(ValueError, match="not finite"):
+        validate.plausible("m", math.inf, "mass_kg")
+    with pytest.raises(ValueError, match="out of range"):
+        validate.plausible("m", 1e308, "mass_kg", scale=1e10)  # overflows to inf once scaled
+
+
+@given(st.floats(allow_nan=False), st.sampled_from(sorted(validate.PLAUSIBLE)))
+def test_plausible_agrees_with_the_table(value, quantity):
+    lo, hi = validate.PLAUSIBLE[quantity]
+    if lo <= value <= hi:
+        assert validate.plausible("x", value, quantity) == value
+    else:
+        with pytest.raises(ValueError, match=r"^x = .*; allowed: a finite number in \["):
+            validate.plausible("x", value, quantity)
+
+
+def test_cg_inertia_and_fin_checks():
+    assert validate.check_cg("cg", 0.5, 1.0) == 0.5
+    with pytest.raises(ValueError, match=r"inside the body, 0 < x_cg < 1 m"):
+        validate.check_cg("cg", 1.0, 1.0)
+    assert validate.check_inertia("iy", 0.06, 0.65, 1.0, 0.066) == 0.06
+    with pytest.raises(ValueError, match=r"at most mass x \(length\^2 \+ diameter\^2\) / 4"):
+        validate.check_inertia("iy", 0.2, 0.65, 1.0, 0.066)
+    fin = {"root_le_m": 0.9, "root_chord_m": 0.07, "tip_chord_m": 0.04, "tip_le_offset_m": 0.02, "span_m": 0.03,
+           "thickness_m": 0.003}
+    validate.check_fin("fin", fin, 0.2, 1.0, 0.05)
+    for key, bad in (("root_le_m", 0.05), ("span_m", 5e-324), ("span_m", 0.3), ("tip_chord_m", 5e236),
+                     ("tip_le_offset_m", -2.0), ("thickness_m", 0.08)):
+        with pytest.raises(ValueError, match=rf"^fin {key} = .*: out of range; allowed: "):
+            validate.check_fin("fin", {**fin, key: bad}, 0.2, 1.0, 0.05)

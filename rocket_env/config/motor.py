@@ -32,7 +32,9 @@ blank line, a ``"Time (s)","Thrust (N)"`` header, then ``time,thrust`` rows. It 
 (``None``), no delays (``""``) and no dimensions: diameter and length are 0.0, meaning unknown.
 
 Every problem with a file raises :class:`MotorFileError` naming the file path, the line number
-where there is one, the offending value and what is allowed.
+where there is one, the offending value and what is allowed. Values are held to the plausibility
+limits of :data:`rocket_env.validate.PLAUSIBLE`: thrust <= 50 kN, times <= 60 s, diameter <= 0.5 m,
+length <= 5 m, masses <= 100 kg.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from rocket_env.validate import PLAUSIBLE
 
 __all__ = [
     "BUILTIN_MOTOR_DIR",
@@ -282,6 +286,13 @@ def _check_rows(
             raise MotorFileError(f"{path} line {lineno}: time {t_tok} s is negative; time must be >= 0")
         if f < 0.0:
             raise MotorFileError(f"{path} line {lineno}: thrust {f_tok} N is negative; thrust must be >= 0")
+        f_max, t_max = PLAUSIBLE["thrust_n"][1], PLAUSIBLE["burn_time_s"][1]
+        if f > f_max:
+            raise MotorFileError(f"{path} line {lineno}: thrust {f_tok} N is out of range; allowed: "
+                                 f"0 <= thrust <= {f_max:g} N")
+        if t > t_max:
+            raise MotorFileError(f"{path} line {lineno}: time {t_tok} s is out of range; allowed: "
+                                 f"0 <= time <= {t_max:g} s (the burn)")
         if times and t <= times[-1]:
             raise MotorFileError(
                 f"{path} line {lineno}: time {t_tok} s is not after the previous time {times[-1]!r} s; "
@@ -356,6 +367,9 @@ def read_eng(path: str | os.PathLike[str]) -> Motor:
         value = _number(tok, path, hline, what, "mm")
         if value < 0.0:
             raise MotorFileError(f"{path} line {hline}: {what} {tok} mm is negative; it must be >= 0")
+        top = PLAUSIBLE[f"motor_{what}_m"][1] * 1000.0
+        if value > top:
+            raise MotorFileError(f"{path} line {hline}: {what} {tok} mm is out of range; allowed: 0 to {top:g} mm")
         return value / 1000.0
 
     def mass(tok: str, what: str) -> float | None:
@@ -364,6 +378,9 @@ def read_eng(path: str | os.PathLike[str]) -> Motor:
         value = _number(tok, path, hline, what, "kg")
         if value < 0.0:
             raise MotorFileError(f"{path} line {hline}: {what} {tok} kg is negative; it must be >= 0")
+        top = PLAUSIBLE["motor_mass_kg"][1]
+        if value > top:
+            raise MotorFileError(f"{path} line {hline}: {what} {tok} kg is out of range; allowed: 0 to {top:g} kg")
         return value
 
     diameter_m = dim(dia_tok, "diameter")

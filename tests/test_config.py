@@ -661,7 +661,8 @@ def test_a_300_character_rocket_file_name():
 
 
 @pytest.mark.parametrize(("old", "new", "fragment"), [
-    ("tip_chord_m = 0.04", "tip_chord_m = 5e236", "tip_chord_m = 5e+236: out of range; allowed: a finite number in [0, 1] m"),
+    ("tip_chord_m = 0.04", "tip_chord_m = 5e236",
+     "tip_chord_m = 5e+236: out of range; allowed: a finite number in [0, 1] m"),
     ("span_m = 0.027", "span_m = 5e-324", "span_m = 5e-324: out of range"),
     ("span_m = 0.027", "span_m = 3.0", "(at most 5 body diameters)"),
     ("tip_le_offset_m = 0.02", "tip_le_offset_m = 7.7e8", "tip_le_offset_m = 770000000.0: out of range"),

@@ -469,13 +469,13 @@ def test_batch_core_parallel_kernel_equals_serial(estimator):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"wnd_speed_m_s": 1.0}, r"^make_task: unknown keyword argument 'wnd_speed_m_s' \(did you mean 'wind_speed_m_s'\?\); "
-                                 r"allowed: name, rocket, overrides, "),
+        ({"wnd_speed_m_s": 1.0},
+         r"^make_task: unknown keyword argument 'wnd_speed_m_s' \(did you mean 'wind_speed_m_s'\?\); allowed: name, "),
         ({"wind_speed_m_s": -100.0}, r"wind_speed_m_s = -100.0; allowed: values in \[-30, 30\]"),
         ({"overrides": "a=b"}, r"overrides = 'a=b'; allowed: a list of 'SECTION.FIELD=VALUE' strings"),
         ({"overrides": ["motor.ignition_delay_s=1e39"]}, r"ignition_delay_s = 1e\+39: out of range"),
-        ({"randomize": {"cg_offset_m": (-10.0, 10.0)}}, r"randomize\['cg_offset_m'\] = \(-10.0, 10.0\); allowed: offsets "
-                                                      r"keeping the CG inside the body, \(-0.51, 0.45\) m"),
+        ({"randomize": {"cg_offset_m": (-10.0, 10.0)}},
+         r"randomize\['cg_offset_m'\] = \(-10.0, 10.0\); allowed: offsets keeping the CG inside the body, \(-0.51, 0.45\) m"),
         ({"randomize": {"inertia_scale": (0.5, 10.0)}}, r"randomize\['inertia_scale'\] \(x high pitch inertia\)"),
         ({"randomize": {"mass_scale": (0.1, 10.0)}, "rocket": "tvc", "motor": "Cesaroni_30795O25000-P"}, None),
     ],

@@ -838,8 +838,9 @@ def parse_setpoint(text: str) -> Setpoint:
         raise ValueError("setpoint must be 'zero', 'step:DEG@T' or 'ramp:DEG_PER_S@T' (e.g. step:10@0.5)")
     amount, at, when = rest.partition("@")
     if not at or not when.strip():
-        raise ValueError(f"setpoint {text!r}: the input time @T is missing; allowed: '{kind}:"
-                         f"{'DEG' if kind == 'step' else 'DEG_PER_S'}@T' with T in s (e.g. {kind}:10@0.5, @0 from launch)")
+        unit = "DEG" if kind == "step" else "DEG_PER_S"
+        raise ValueError(f"setpoint {text!r}: the input time @T is missing; allowed: '{kind}:{unit}@T' with T in s "
+                         f"(e.g. {kind}:10@0.5, @0 from launch)")
     try:
         value = math.radians(float(amount))
         t_s = float(when)

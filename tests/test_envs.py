@@ -475,7 +475,8 @@ def test_batch_core_parallel_kernel_equals_serial(estimator):
         ({"overrides": "a=b"}, r"overrides = 'a=b'; allowed: a list of 'SECTION.FIELD=VALUE' strings"),
         ({"overrides": ["motor.ignition_delay_s=1e39"]}, r"ignition_delay_s = 1e\+39: out of range"),
         ({"randomize": {"cg_offset_m": (-10.0, 10.0)}},
-         r"randomize\['cg_offset_m'\] = \(-10.0, 10.0\); allowed: offsets keeping the CG inside the body, \(-0.51, 0.45\) m"),
+         r"randomize\['cg_offset_m'\] = \(-10.0, 10.0\); allowed: offsets keeping the CG inside the body, "
+         r"\(-0.51, 0.45\) m"),
         ({"randomize": {"inertia_scale": (0.5, 10.0)}}, r"randomize\['inertia_scale'\] \(x high pitch inertia\)"),
         ({"randomize": {"mass_scale": (0.1, 10.0)}, "rocket": "tvc", "motor": "Cesaroni_30795O25000-P"}, None),
     ],

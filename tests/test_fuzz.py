@@ -29,8 +29,8 @@ DEFAULT_CASES = 200
 SLOW_CASES = 10_000
 MAX_PHYSICS_STEPS = 100_000  # a fuzzed physics_dt_s of 1e-6 s would otherwise fly 10^7 steps per case
 
-FACTORS = (0.0, -1.0, 5e-324, 1e-300, 1e-30, 1e-6, 1e-3, 0.1, 0.5, 0.8, 0.9, 1.1, 1.25, 2.0, 10.0, 1e3, 1e6, 1e30, 1e300,
-           1e308)
+FACTORS = (0.0, -1.0, 5e-324, 1e-300, 1e-30, 1e-6, 1e-3, 0.1, 0.5, 0.8, 0.9, 1.1, 1.25, 2.0, 10.0, 1e3, 1e6, 1e30,
+           1e300, 1e308)
 WRONG_TYPES = st.one_of(  # fresh containers each draw: a mutation must not change the strategy's constant
     st.text(max_size=6), st.booleans(), st.builds(list), st.builds(lambda: [1]), st.builds(lambda: {"a": 1}),
     st.just(10**310),

@@ -261,6 +261,26 @@ def plausible(name: str, value: Any, quantity: str, *, scale: float = 1.0, unit:
     return v
 
 
+def check_body(name: str, stations_m: Iterable[tuple[float, float]], style: Style = "reason") -> None:
+    """Body stations ``(x_m, diameter_m)`` from the nose tip (the first is the nose shoulder) that make a
+    rocket body: its length and largest diameter within :data:`PLAUSIBLE`, the nose at least half a
+    diameter long, every station at least 1 mm aft of the one before and at least a tenth of the
+    largest diameter wide (and 1 mm)."""
+    rows = [(float(x), float(d)) for x, d in stations_m]
+    length, d_max = rows[-1][0], max(d for _, d in rows)
+    plausible(f"{name} length_m (last station x)", length, "length_m", unit="m", style=style)
+    plausible(f"{name} diameter_m (largest station)", d_max, "diameter_m", unit="m", style=style)
+    in_range(f"{name} nose length_m (first station x)", rows[0][0], 0.5 * d_max, allowed=(
+        f"a finite number >= {0.5 * d_max:.4g} m (half the largest diameter)"), style=style)
+    d_min = max(0.001, 0.1 * d_max)
+    for i, (x, d) in enumerate(rows):
+        in_range(f"{name} diameter_m of station {i}", d, d_min, allowed=(
+            f"a finite number >= {d_min:.4g} m (a tenth of the largest diameter, and 1 mm)"), style=style)
+        if i:
+            in_range(f"{name} x_m of station {i}", x - rows[i - 1][0], 0.001, allowed=(
+                f"at least 1 mm aft of station {i - 1} (x = {rows[i - 1][0]:g} m)"), style=style)
+
+
 def check_cg(name: str, cg_m: float, body_length_m: float, style: Style = "reason") -> float:
     """A CG station (m from the nose tip) inside the body: 0 < x_cg < body length."""
     return in_range(name, cg_m, 0.0, body_length_m, lo_open=True, hi_open=True,
@@ -298,5 +318,5 @@ def check_fin(name: str, values: dict[str, float], nose_length_m: float, body_le
                  style=style)
 
 
-__all__ = ["PLAUSIBLE", "STYLES", "Style", "boolean", "check_cg", "check_fin", "check_inertia", "error", "finite",
+__all__ = ["PLAUSIBLE", "STYLES", "Style", "boolean", "check_body", "check_cg", "check_fin", "check_inertia", "error", "finite",
            "in_range", "integer", "nonnegative", "number_or_range", "one_of", "plausible", "positive"]

@@ -4,6 +4,7 @@ field, the value and what is allowed, in the three message styles the project us
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -202,3 +203,16 @@ def test_cg_inertia_and_fin_checks():
                      ("tip_le_offset_m", -2.0), ("thickness_m", 0.08)):
         with pytest.raises(ValueError, match=rf"^fin {key} = .*: out of range; allowed: "):
             validate.check_fin("fin", {**fin, key: bad}, 0.2, 1.0, 0.05)
+
+
+def test_check_body():
+    validate.check_body("body", [(0.2, 0.066), (1.0, 0.066)])
+    for stations, fragment in (
+        ([(0.2, 6.6e-302), (1.0, 0.066)], "diameter_m of station 0"),
+        ([(0.01, 0.066), (1.0, 0.066)], "nose length_m (first station x)"),
+        ([(0.2, 0.066), (0.2 + 1e-9, 0.066), (1.0, 0.066)], "x_m of station 1"),
+        ([(0.2, 0.066), (1000.0, 0.066)], "length_m (last station x)"),
+        ([(0.2, 0.066), (1.0, 0.9)], "diameter_m (largest station)"),
+    ):
+        with pytest.raises(ValueError, match=rf"^body {re.escape(fragment)} = .*: out of range; allowed: "):
+            validate.check_body("body", stations)

@@ -666,8 +666,7 @@ def _body(r: _Reader) -> Body:
             r.fail(key, written, "diameter must be > 0")
         x_prev = x
     body = Body(nose_shape=r.values["nose_shape"], stations_m=stations)
-    r.check(validate.plausible, "body length_m (last station x)", body.length_m, "length_m", unit="m")
-    r.check(validate.plausible, "body diameter_m (largest station)", body.max_diameter_m, "diameter_m", unit="m")
+    r.check(validate.check_body, "body", stations)
     return body
 
 

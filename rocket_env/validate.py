@@ -318,5 +318,5 @@ def check_fin(name: str, values: dict[str, float], nose_length_m: float, body_le
                  style=style)
 
 
-__all__ = ["PLAUSIBLE", "STYLES", "Style", "boolean", "check_body", "check_cg", "check_fin", "check_inertia", "error", "finite",
-           "in_range", "integer", "nonnegative", "number_or_range", "one_of", "plausible", "positive"]
+__all__ = ["PLAUSIBLE", "STYLES", "Style", "boolean", "check_body", "check_cg", "check_fin", "check_inertia", "error",
+           "finite", "in_range", "integer", "nonnegative", "number_or_range", "one_of", "plausible", "positive"]

@@ -10,6 +10,11 @@ context in it (``"kalman_params: tau_s"``, ``"config.toml: [run] n_envs"``).
 
 A number is a real Python or numpy number (or a 0-d numpy array of one), never a bool or a
 string. A base module: it imports nothing of the project.
+
+The physical plausibility limits (:data:`PLAUSIBLE`, :func:`plausible`, :func:`check_body`,
+:func:`check_cg`, :func:`check_inertia`, :func:`check_fin`) live here too, so that the rocket and
+motor readers, ``--set`` overrides, env kwargs and randomisation ranges all hold a rocket to the same
+bounds.
 """
 
 from __future__ import annotations
@@ -228,7 +233,8 @@ PLAUSIBLE: dict[str, tuple[float, float]] = {
 """Limits (SI units) on what a model or high-power rocket can have, shared by the rocket and motor
 readers, ``--set`` overrides, env kwargs and randomisation ranges:
 
-* ``length_m`` 0.1-10 m (body length), ``diameter_m`` 10 mm-0.5 m (body diameter);
+* ``length_m`` 0.1-10 m (body length), ``diameter_m`` 10 mm-0.5 m (body diameter; :func:`check_body`
+  holds the stations to a body's shape);
 * ``mass_kg`` 10 g-100 kg (liftoff and burnout mass), ``inertia_kg_m2`` 1e-7-1000 kg m2 (pitch inertia
   about the CG; :func:`check_inertia` also bounds it by the body's length);
 * ``fin_size_m`` 1 mm-10 m (chords and span; :func:`check_fin` also bounds them by the body),

@@ -194,3 +194,12 @@ def test_cli_linearize_writes_json_and_plots(tmp_path, capsys):
     rc = main(["linearize", "--lqr", "--t", "2.0", "--json", str(j)])
     assert rc == 0 and json.loads(j.read_text())["controller"]["name"] == "scheduled LQR"
     assert main(["linearize", "--t", "-1"]) == 2
+
+
+def test_a_time_past_the_end_of_the_flight_is_refused():
+    from rocket_env.config import load_rocket
+    from rocket_env.linear.rocket_model import operating_point
+
+    with pytest.raises(ValueError, match=r"^t_s = 50.0: past the end of the nominal flight \(it ends at [0-9.]+ s\); "
+                                         r"allowed: a time in \[0, [0-9.]+\] s$"):
+        operating_point(load_rocket("tvc"), 50.0)

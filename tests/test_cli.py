@@ -182,7 +182,7 @@ def test_fly_bad_override_returns_2(capsys, tmp_path):
     rc = main(["fly", "--set", "mass.liftoff_kg=-1", "--json", str(tmp_path / "j.json"), "--plot", "none"])
     err = capsys.readouterr().err
     assert rc == 2
-    assert "liftoff_kg" in err and "-1" in err and "> 0" in err
+    assert "liftoff_kg" in err and "-1" in err and ">= 0.01" in err
     assert err.startswith("rocket-env fly: error:")
     assert not (tmp_path / "j.json").exists()
 

@@ -247,8 +247,8 @@ def test_key_given_twice_is_an_error(tmp_path, old, twice, fragments):
 STATIONS = "stations_mm = [[200, 66], [1000, 66]]"
 
 BAD_FILES = {
-    "negative mass": (TVC, "liftoff_kg = 0.65", "liftoff_kg = -0.65", ("[mass]", "liftoff_kg = -0.65", "> 0")),
-    "zero mass": (TVC, "liftoff_kg = 0.65", "liftoff_kg = 0", ("[mass]", "liftoff_kg = 0:", "> 0")),
+    "negative mass": (TVC, "liftoff_kg = 0.65", "liftoff_kg = -0.65", ("[mass]", "liftoff_kg = -0.65", ">= 0.01")),
+    "zero mass": (TVC, "liftoff_kg = 0.65", "liftoff_kg = 0", ("[mass]", "liftoff_kg = 0:", ">= 0.01")),
     "zero inertia": (TVC, "iy_liftoff_kg_m2 = 0.0662", "iy_liftoff_kg_m2 = 0.0",
                      ("[mass]", "iy_liftoff_kg_m2 = 0.0", "> 0")),
     "burnout heavier": (TVC, "burnout_kg = 0.60", "burnout_kg = 0.70",
@@ -299,7 +299,7 @@ BAD_FILES = {
     "empty stations": (TVC, STATIONS, "stations_m = []", ("[body]", "stations_m = []", "non-empty list")),
     "station not a pair": (TVC, STATIONS, "stations_m = [[0.2, 0.066, 1], [1.0, 0.066]]",
                            ("[body]", "stations_m = [0.2, 0.066, 1]", "pair")),
-    "missing liftoff mass": (TVC, "liftoff_kg = 0.65\n", "", ("[mass]", "liftoff_kg", "required", "> 0")),
+    "missing liftoff mass": (TVC, "liftoff_kg = 0.65\n", "", ("[mass]", "liftoff_kg", "required", ">= 0.01")),
     "missing nose shape": (TVC, 'nose_shape = "ogive"', "", ("[body]", "nose_shape", "required", "'ogive'")),
     "missing fin span": (ACTIVE, "span_m = 0.047\n", "", ("[fins.", "span_m|cm|mm", "required", "> 0")),
     "motor not found": (TVC, 'file = "Estes_F15"', 'file = "no_such_motor.eng"',
@@ -466,7 +466,7 @@ def test_override_mapping_and_strings():
 @pytest.mark.parametrize(
     "override, fragments",
     [
-        ("mass.liftoff_kg=-1", ("[mass]", "liftoff_kg = -1", "> 0")),
+        ("mass.liftoff_kg=-1", ("[mass]", "liftoff_kg = -1", ">= 0.01")),
         ("mass.liftoff_kg=abc", ("[mass]", "liftoff_kg = 'abc'", "must be a number")),
         ("mass.liftoff_kg=nan", ("[mass]", "liftoff_kg = nan", "finite")),
         ("mass.burnout_kg=0.7", ("[mass]", "burnout_kg = 0.7", "<= liftoff_kg")),
@@ -545,8 +545,8 @@ def test_parse_setpoint():
     r = parse_setpoint("ramp:15@0.5")
     assert r.kind == "ramp" and r.t_s == 0.5
     assert r.value == pytest.approx(math.radians(15), rel=1e-12)
-    assert parse_setpoint("step:-5").t_s == 0.0
-    assert parse_setpoint("step:-5").value == pytest.approx(math.radians(-5), rel=1e-12)
+    assert parse_setpoint("step:-5@0").t_s == 0.0
+    assert parse_setpoint("step:-5@0").value == pytest.approx(math.radians(-5), rel=1e-12)
     assert s.describe() == "step 10 deg at 0.5 s"
     assert r.describe() == "ramp 15 deg/s at 0.5 s"
     assert Setpoint().describe() == "zero"
@@ -554,11 +554,17 @@ def test_parse_setpoint():
 
 @pytest.mark.parametrize(
     "text", ["step", "step:", "step:abc@1", "step:10@x", "jump:1@2", "step:10@-1", "ramp:5@-0.1", "step:inf@1",
-             "step:nan@1", "step:10@inf"],
+             "step:nan@1", "step:10@inf", "step:10", "ramp:5@", "step:200@1", "ramp:600@1", "step:10@1e5"],
 )
 def test_parse_setpoint_errors(text):
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError) as info:
         parse_setpoint(text)
+    assert "\n" not in str(info.value)
+
+
+def test_setpoint_without_time_names_the_format():
+    with pytest.raises(ValueError, match=r"'step:10': the input time @T is missing; allowed: 'step:DEG@T'"):
+        parse_setpoint("step:10")
 
 
 def test_setpoint_at():
@@ -615,3 +621,82 @@ def test_set_finds_an_unnamed_fin_set_by_its_default_name(tmp_path):
     path = write(tmp_path, text)
     r = load_rocket(path, ["fins.fins0.span_mm=30"])
     assert r.fins[0].name == "fins0" and r.fins[0].span_m == pytest.approx(0.030)
+
+
+# -- untrusted files: one-line errors naming the file, never a traceback; plausibility limits --------------------
+
+
+def one_line_error(path: Path, overrides: list[str] | None = None) -> str:
+    with pytest.raises(RocketFileError) as info:
+        load_rocket(path, overrides)
+    msg = str(info.value)
+    assert "\n" not in msg and str(path) in msg, msg
+    return msg
+
+
+def test_non_utf8_bytes_name_the_file(tmp_path):
+    path = tmp_path / "rocket.toml"
+    path.write_bytes(TVC.encode() + b"\n# \xff\xfe\n")
+    assert "not UTF-8" in one_line_error(path)
+
+
+def test_a_310_digit_integer_is_out_of_range(tmp_path):
+    msg = one_line_error(write(tmp_path, edit(TVC, "liftoff_kg = 0.65", "liftoff_kg = " + "9" * 310)))
+    assert "liftoff_kg" in msg and "out of range" in msg and len(msg) < 300
+
+
+def test_fins_that_are_not_tables(tmp_path):
+    assert "fins = [1]: must be an array of tables" in one_line_error(write(tmp_path, "fins = [1]\n" + TVC))
+
+
+def test_a_300_character_motor_file_name(tmp_path):
+    text = edit(TVC, 'file = "Estes_F15"', 'file = "' + "a" * 300 + '.eng"')
+    msg = one_line_error(write(tmp_path, text))
+    assert "[motor] file" in msg and "not a usable file name" in msg and len(msg) < 400
+
+
+def test_a_300_character_rocket_file_name():
+    with pytest.raises(RocketFileError, match="not a usable file name"):
+        load_rocket("/tmp/" + "r" * 300 + ".toml")
+
+
+@pytest.mark.parametrize(("old", "new", "fragment"), [
+    ("tip_chord_m = 0.04", "tip_chord_m = 5e236",
+     "tip_chord_m = 5e+236: out of range; allowed: a finite number in [0, 1] m"),
+    ("span_m = 0.027", "span_m = 5e-324", "span_m = 5e-324: out of range"),
+    ("span_m = 0.027", "span_m = 3.0", "(at most 5 body diameters)"),
+    ("tip_le_offset_m = 0.02", "tip_le_offset_m = 7.7e8", "tip_le_offset_m = 770000000.0: out of range"),
+    ("root_le_m = 0.93", "root_le_m = 0.05", "(behind the nose)"),
+    ("thickness_m = 0.003", "thickness_m = 0.1", "thickness_m = 0.1: out of range"),
+    ("stations_mm = [[200, 50], [1000, 50]]", "stations_m = [[200, 50], [1000, 66]]", "body length_m"),
+    ("stations_mm = [[200, 50], [1000, 50]]", "stations_mm = [[200, 50], [1000, 900]]", "body diameter_m"),
+    ("liftoff_kg = 0.452", "liftoff_kg = 452", "liftoff_kg = 452: out of range"),
+    ("iy_liftoff_kg_m2 = 0.0662", "iy_liftoff_kg_m2 = 6.62", "at most mass x (length^2 + diameter^2) / 4"),
+])
+def test_implausible_rockets_are_refused(tmp_path, old, new, fragment):
+    assert fragment in one_line_error(write(tmp_path, edit(PASSIVE, old, new)))
+
+
+def test_mount_unit_slip_is_caught(tmp_path):
+    msg = one_line_error(write(tmp_path, edit(TVC, "mount_m = 0.90", "mount_mm = 0.90")))
+    assert "[motor] mount" in msg and "0.2 m <= x_t <= 1 m" in msg
+
+
+@pytest.mark.parametrize(("override", "fragment"), [
+    ("motor.ignition_delay_s=1e39", "ignition_delay_s = 1e+39: out of range; allowed: a number >= 0 and <= 10"),
+    ("motor.thrust_scale=10", None),  # an F15 at x10 still peaks under the thrust limit
+    ("environment.wind_speed_m_s=-100", "wind_speed_m_s = -100: out of range"),
+    ("mass.cg_liftoff_m=5", "CG must lie inside the body"),
+])
+def test_set_overrides_meet_the_same_limits(override, fragment):
+    if fragment is None:
+        load_rocket("tvc", [override])
+        return
+    with pytest.raises(RocketFileError) as info:
+        load_rocket("tvc", [override])
+    assert fragment in str(info.value) and "\n" not in str(info.value)
+
+
+def test_every_builtin_rocket_is_plausible():
+    for name in builtin_rockets():
+        load_rocket(name)

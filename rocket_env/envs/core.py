@@ -30,7 +30,14 @@ from rocket_env.flight_computer.sensors import ACCEL_FULL_SCALE_G, GYRO_FULL_SCA
 from rocket_env.physics.dynamics import motor_state
 from rocket_env.physics.params import P_DMAX, P_IGN_DELAY, P_RAIL_ANGLE, P_WIND
 from rocket_env.physics.tables import AeroTables
-from rocket_env.sim.kernel import PARALLEL_MIN_BATCH, StepOptions, actuator_angle, advance_rocket, wind_at
+from rocket_env.sim.kernel import (
+    PARALLEL_MIN_BATCH,
+    StepOptions,
+    actuator_angle,
+    advance_rocket,
+    hold_in_range,
+    wind_at,
+)
 from rocket_env.sim.laws import LAW_PER_ROW, ControlLaw, law_command
 from rocket_env.sim.state import (
     E_APOGEE,
@@ -192,7 +199,10 @@ def _observe(rows: EnvRows, i: int, tick: int, first: bool, opts: EnvOptions, co
     obs[O_AX] = m[2]
     obs[O_AZ] = m[3]
     for j in range(obs.shape[0]):
-        obs[j] = min(max(obs[j], lo[j]), hi[j])
+        v = obs[j]
+        if v != v:  # NaN passes min/max: a sensor value of a broken row becomes 0, then the clip
+            v = 0.0
+        obs[j] = min(max(v, lo[j]), hi[j])
 
 
 @njit(cache=True, _nrt=False)  # see _observe
@@ -209,15 +219,25 @@ def _step_row(rows: EnvRows, i: int, a: float, opts: EnvOptions, consts: EnvCons
     a_prev = ep[EP_LAST]
     tick = int(ep[EP_TICK])
     n_sub = opts.substeps
+    broke = False
     if st[S_ACTIVE] > 0.0:
         step_opts = StepOptions(opts.dt_s, opts.integrator, True, opts.stop_at_apogee)
         advance_rocket(st, p, gust, ev, a * p[P_DMAX], p[P_WIND], tick * n_sub, n_sub, step_opts, tables, y, prev)
+        broke = not hold_in_range(st)
     tick += 1
     ep[EP_TICK] = tick
     ep[EP_LAST] = a
     t = tick * n_sub * opts.dt_s
     sp, _ = setpoint_at(ep[EP_SPK], ep[EP_SPV], ep[EP_SPT], t)
-    total = stage_cost(sp - st[S_TH], st[S_Q], a, a_prev, cdt, w, out)
+    if broke:  # left the physical range: a failure, scored by the failure penalty alone (the state is no flight's)
+        st[S_ACTIVE] = 0.0
+        if ev[E_NONFINITE] < 0.0:
+            ev[E_NONFINITE] = t
+        for j in range(N_COST - 1):
+            out[j] = 0.0
+        total = 0.0
+    else:
+        total = stage_cost(sp - st[S_TH], st[S_Q], a, a_prev, cdt, w, out)
     failed = ev[E_TUMBLE] >= 0.0 or ev[E_CRASH] >= 0.0 or ev[E_NONFINITE] >= 0.0
     limit = ep[EP_LIMIT]
     out[N_COST - 1] = 0.0
@@ -427,7 +447,10 @@ def observation_bounds(task: Task) -> tuple[np.ndarray, np.ndarray]:
     t_hi = task.episode_time_s + 1.0
     lo = np.array([-two_pi, -gyro, -two_pi, -two_pi, -ERROR_INTEGRAL_LIMIT, -1.0, -ign, 0.0, -acc, -acc])
     hi = np.array([two_pi, gyro, two_pi, two_pi, ERROR_INTEGRAL_LIMIT, 1.0, t_hi - ign, 1.0, acc, acc])
-    # stored as float32 in the spaces: keep the float64 clip inside the float32 box
+    # stored as float32 in the spaces: keep the float64 clip inside the float32 box, and the box finite
+    # (an ignition delay beyond float32's range would give an infinite time bound)
+    f32 = float(np.finfo(np.float32).max)
+    lo, hi = np.clip(lo, -f32, f32), np.clip(hi, -f32, f32)
     return lo.astype(np.float32).astype(np.float64), hi.astype(np.float32).astype(np.float64)
 
 

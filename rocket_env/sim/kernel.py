@@ -5,7 +5,8 @@ its own period, quantise, Tustin), the gust held, then one RK4 (or seed-scheme) 
 body, then the events. Rockets are independent rows: each kernel is compiled once, serially
 over its rows and without the GIL, and its ``*_parallel`` face runs it on row chunks from worker
 threads on all cores (:mod:`rocket_env.threads`). A rocket whose state becomes non-finite keeps its
-last finite state and stops, with the ``nonfinite`` event.
+last finite state and stops, with the ``nonfinite`` event; :func:`hold_in_range` is the env's
+guard on top of that, for states that stay finite but leave the physical range.
 
 Two kinds of kernel: :func:`advance_serial` advances a batch by one flight-computer period under
 commands set from Python (the generic closed loop of :func:`~rocket_env.sim.simulate`), and
@@ -57,6 +58,10 @@ from rocket_env.sim.state import (
     E_NONFINITE,
     E_RAIL_EXIT,
     E_TUMBLE,
+    RANGE_POSITION_M,
+    RANGE_Q_RAD_S,
+    RANGE_SPEED_M_S,
+    RANGE_THETA_RAD,
     S_ACTIVE,
     S_LIFTED,
     S_MAXALT,
@@ -140,6 +145,33 @@ def state_forces(t_s: float, st: np.ndarray, p: np.ndarray, wind_m_s: float, tab
     """
     return forces(t_s, st[S_X], st[S_Z], st[S_VX], st[S_VZ], st[S_TH], st[S_Q], actuator_angle(st, p), wind_m_s,
                   st[S_ONPAD] > 0.0, st[S_ONRAIL] > 0.0, p, tables)
+
+
+@njit(cache=True, _nrt=False)
+def _pin(v: float, bound: float) -> float:
+    """``v`` held inside [-bound, bound]; NaN -> 0."""
+    if v != v:
+        return 0.0
+    return min(max(v, -bound), bound)
+
+
+@njit(cache=True, _nrt=False)
+def hold_in_range(st: np.ndarray) -> bool:
+    """True when the row's position, velocity, pitch angle and rate are finite and inside the
+    physical range (:data:`rocket_env.sim.state.RANGE_POSITION_M` and its siblings). Otherwise
+    pins each of them to the range (NaN to 0), so every value derived from the row stays finite,
+    and returns False: the row has left physics (a numerical blow-up) and is to be stopped."""
+    if (abs(st[S_X]) <= RANGE_POSITION_M and abs(st[S_Z]) <= RANGE_POSITION_M and abs(st[S_VX]) <= RANGE_SPEED_M_S
+            and abs(st[S_VZ]) <= RANGE_SPEED_M_S and abs(st[S_TH]) <= RANGE_THETA_RAD
+            and abs(st[S_Q]) <= RANGE_Q_RAD_S):
+        return True  # (a NaN fails its comparison)
+    st[S_X] = _pin(st[S_X], RANGE_POSITION_M)
+    st[S_Z] = _pin(st[S_Z], RANGE_POSITION_M)
+    st[S_VX] = _pin(st[S_VX], RANGE_SPEED_M_S)
+    st[S_VZ] = _pin(st[S_VZ], RANGE_SPEED_M_S)
+    st[S_TH] = _pin(st[S_TH], RANGE_THETA_RAD)
+    st[S_Q] = _pin(st[S_Q], RANGE_Q_RAD_S)
+    return False
 
 
 @njit(cache=True, _nrt=False)

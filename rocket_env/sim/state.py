@@ -27,6 +27,17 @@ EVENT_NAMES = ("liftoff", "rail_exit", "burnout", "mach_limit", "tumble", "apoge
 N_EVENTS = len(EVENT_NAMES)
 STOPPING_EVENTS = ("crash", "nonfinite")
 
+# The physical range of a state row (the env's guard: rocket_env.sim.kernel.hold_in_range). Far
+# outside any model or high-power rocket's flight (apogees up to ~100 km, speeds below ~Mach 5,
+# pitch rates of at most tens of rad/s before a tumble), so no real flight meets it: a row past
+# it has left physics (a numerical blow-up, e.g. a CG far outside the body), and the env ends it
+# as a failure with the ``nonfinite`` event ("non-finite or out of range"), its state held at the
+# range's edge so that every value derived from it stays finite.
+RANGE_POSITION_M = 1.0e6  # |altitude|, |downrange| (m): 1,000 km
+RANGE_SPEED_M_S = 1.0e4  # |vx|, |vz| (m/s): 10 km/s, about Mach 30
+RANGE_THETA_RAD = 1.0e5  # |theta| (rad): about 16,000 turns
+RANGE_Q_RAD_S = 5.0e3  # |q| (rad/s): about 48,000 rpm
+
 # --- logged channels (one row per flight-computer period) -----------------------------------------
 LOG_CHANNELS = (
     "t_s", "theta_rad", "q_rad_s", "alpha_rad", "actuator_rad", "actuator_cmd_rad", "servo_rad",

@@ -3,7 +3,10 @@
 A step of row i: clip the action to [-1, 1], command the actuator a x delta_max (mount or fin
 angle, before the reduction), advance the rocket by the period's physics substeps with the servo
 latch exactly as :func:`rocket_env.sim.simulate` flies it, then take the flight computer's sensor
-sample, build the observation, the shared cost (:mod:`rocket_env.envs.cost`) and the end flags. The
+sample, build the observation, the shared cost (:mod:`rocket_env.envs.cost`) and the end flags. A
+row whose state goes non-finite or leaves the physical range (:func:`rocket_env.sim.kernel.hold_in_range`)
+ends there as a failure, its state held at the range's edge, so that the observation (NaN-free,
+clipped to its finite box), the reward and the true state stay finite whatever the inputs. The
 scalar env is this core with N = 1; the vector env and the SB3 adapter use it with N rows, so all
 three are the same numbers.
 

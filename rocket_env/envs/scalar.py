@@ -60,9 +60,12 @@ class RocketEnv(gym.Env):
     ## Episode end
 
     ``terminated``: tumble (|theta| past the rocket's tumble angle before apogee), crash or a
-    non-finite state (failures), or apogee for ``episode_end="apogee"`` tasks (the task's natural
-    end, no penalty). ``truncated``: the time limit (burnout + ``after_burnout_s`` for
-    ``episode_end="burnout"``, ``max_time_s`` otherwise).
+    state that is non-finite or leaves the physical range (failures; the range,
+    :data:`rocket_env.sim.state.RANGE_POSITION_M` and its siblings, lies far outside any real
+    flight: such a row has diverged numerically, and its last step costs the failure penalty
+    alone), or apogee for ``episode_end="apogee"`` tasks (the task's natural end, no penalty).
+    ``truncated``: the time limit (burnout + ``after_burnout_s`` for ``episode_end="burnout"``,
+    ``max_time_s`` otherwise). Observations, rewards and info values are always finite.
 
     ## Arguments
 

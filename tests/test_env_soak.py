@@ -148,6 +148,22 @@ def test_sb3_adapter_soak_is_finite_and_inside_the_box(env_id):
     assert bad == 0, f"{bad} of {steps} env steps non-finite or outside the box"
 
 
+def test_sb3_residual_soak_is_finite_and_inside_the_box():
+    """Residual control over the compiled seed PID (the same step, its guard included)."""
+    kwargs = {**ENV_KWARGS["FinsTrack-v0"], **FULL}
+    task = make_task(**kwargs)
+    env = RocketSB3VecEnv(num_envs=64, base_controller=SeedPID.for_rocket(task.rocket), residual_scale=1.0, **kwargs)
+    lo, hi = env.observation_space.low, env.observation_space.high
+    rng = np.random.default_rng(5)
+    env.seed(5)
+    obs = env.reset()
+    bad = int(np.sum(~_finite_in_box(obs, lo, hi)))
+    for k in range(100):
+        obs, r, _, _ = env.step(_actions(rng, 64, k // 20).reshape(64, 1).astype(np.float32))
+        bad += int(np.sum(~(_finite_in_box(obs, lo, hi) & np.isfinite(r))))
+    assert bad == 0
+
+
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_compiled_closed_loop_soak_is_finite(env_id):
     """RocketBatch.fly (the fused rollouts) shares the step and its guard."""

@@ -9,6 +9,7 @@ The default run soaks about 10^5 env steps; ``-m slow`` adds 10^7.
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -16,30 +17,35 @@ import pytest
 
 import rocket_env  # noqa: F401  (registers the ids)
 from rocket_env.envs import ENV_IDS, RocketSB3VecEnv
+from rocket_env.envs.core import observation_bounds
 from rocket_env.envs.registration import ENV_KWARGS
 from rocket_env.envs.rollout import rollout
-from rocket_env.envs.task import RANDOMIZABLE, make_task
+from rocket_env.envs.task import RANDOMIZABLE, make_task, randomize_limits
 from rocket_env.flight_computer.controllers import SeedPID
+from rocket_env.physics.params import P_CG0, P_CG1, P_I0, P_I1
 from rocket_env.sim.state import E_NONFINITE
 
-# The ranges make_task accepts for each randomisation knob (its documented limits).
-LIMITS = {
-    "mass_scale": (0.1, 10.0), "inertia_scale": (0.1, 10.0), "cg_offset_m": (-10.0, 10.0),
-    "thrust_scale": (0.0, 10.0), "misalignment_rad": (-math.pi / 4, math.pi / 4),
-    "servo_compensation_scale": (0.05, 20.0), "air_density_scale": (0.0, 10.0),
-    "theta0_rad": (-math.pi / 2, math.pi / 2), "q0_rad_s": (-50.0, 50.0),
-}
-assert set(LIMITS) == set(RANDOMIZABLE)
-FULL = dict(randomize=LIMITS)  # drawn anywhere inside the limits
-HIGH = dict(randomize={k: (hi, hi) for k, (_, hi) in LIMITS.items()})  # every knob at its upper limit
-LOW = dict(randomize={k: (lo, lo) for k, (lo, _) in LIMITS.items()})
-# everything else at its extreme too: winds, gusts, noise, latency, a coarse clock, an estimator
-WILD = dict(randomize=LIMITS, wind_speed_m_s=(-100.0, 100.0), gust_sd_m_s=(0.0, 50.0), attitude_noise_sd_rad=1e3,
-            gyro_noise_sd_rad_s=1e3, gyro_bias_sd_rad_s=1e3, accel_noise_sd_g=1e3, sensor_latency_steps=5,
-            attitude_estimator="complementary")
-COARSE = dict(randomize=LIMITS, physics_dt_s=0.05, controller_dt_s=0.05)  # RK4 far past its stable step
-LATE = dict(overrides=["motor.ignition_delay_s=1e39"])  # time feature beyond float32, thrust never starts
-CASES = {"full": FULL, "high": HIGH, "low": LOW, "wild": WILD, "coarse": COARSE, "late": LATE}
+CASE_NAMES = ("full", "high", "low", "wild", "coarse")
+
+
+def case_kwargs(env_id: str, case: str) -> dict:
+    """The env kwargs of a soak case for ``env_id``: randomisation over the widest ranges make_task
+    accepts for its rocket (``randomize_limits``), every knob at its upper or lower limit, or that
+    plus everything else at its accepted extreme (winds, gusts, noise, latency, an estimator), or a
+    coarse clock (RK4 far past its stable step)."""
+    rocket = make_task(**ENV_KWARGS[env_id.split("/")[1]]).rocket
+    limits = randomize_limits(rocket)
+    assert set(limits) == set(RANDOMIZABLE)
+    full = dict(randomize=limits)
+    return {
+        "full": full,
+        "high": dict(randomize={k: (hi, hi) for k, (_, hi) in limits.items()}),
+        "low": dict(randomize={k: (lo, lo) for k, (lo, _) in limits.items()}),
+        "wild": dict(full, wind_speed_m_s=(-30.0, 30.0), gust_sd_m_s=(0.0, 20.0), attitude_noise_sd_rad=1e3,
+                     gyro_noise_sd_rad_s=1e3, gyro_bias_sd_rad_s=1e3, accel_noise_sd_g=1e3, sensor_latency_steps=5,
+                     attitude_estimator="complementary"),
+        "coarse": dict(full, physics_dt_s=0.05, controller_dt_s=0.05),
+    }[case]
 
 
 def _actions(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
@@ -129,28 +135,29 @@ def soak_sb3(env_id: str, kwargs: dict, n: int, steps: int, seed: int = 0) -> tu
 
 # --- the default run: about 10^5 env steps --------------------------------------------------------------
 @pytest.mark.parametrize("env_id", ENV_IDS)
-@pytest.mark.parametrize("case", ["full", "wild", "late"])
+@pytest.mark.parametrize("case", ["full", "wild", "coarse"])
 def test_scalar_env_soak_is_finite_and_inside_the_box(env_id, case):
-    steps, bad = soak_scalar(env_id, CASES[case], 1500, seed=10 * ENV_IDS.index(env_id) + sorted(CASES).index(case))
+    steps, bad = soak_scalar(env_id, case_kwargs(env_id, case), 1500,
+                             seed=10 * ENV_IDS.index(env_id) + CASE_NAMES.index(case))
     assert bad == 0, f"{bad} of {steps} steps non-finite or outside the box"
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
-@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("case", CASE_NAMES)
 def test_vector_env_soak_is_finite_and_inside_the_box(env_id, case):
-    steps, bad = soak_vector(env_id, CASES[case], 64, 60, seed=7)
+    steps, bad = soak_vector(env_id, case_kwargs(env_id, case), 64, 60, seed=7)
     assert bad == 0, f"{bad} of {steps} env steps non-finite or outside the box"
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_sb3_adapter_soak_is_finite_and_inside_the_box(env_id):
-    steps, bad = soak_sb3(env_id, FULL, 64, 100, seed=3)
+    steps, bad = soak_sb3(env_id, case_kwargs(env_id, "full"), 64, 100, seed=3)
     assert bad == 0, f"{bad} of {steps} env steps non-finite or outside the box"
 
 
 def test_sb3_residual_soak_is_finite_and_inside_the_box():
     """Residual control over the compiled seed PID (the same step, its guard included)."""
-    kwargs = {**ENV_KWARGS["FinsTrack-v0"], **FULL}
+    kwargs = {**ENV_KWARGS["FinsTrack-v0"], **case_kwargs("RocketEnv/FinsTrack-v0", "full")}
     task = make_task(**kwargs)
     env = RocketSB3VecEnv(num_envs=64, base_controller=SeedPID.for_rocket(task.rocket), residual_scale=1.0, **kwargs)
     lo, hi = env.observation_space.low, env.observation_space.high
@@ -167,7 +174,7 @@ def test_sb3_residual_soak_is_finite_and_inside_the_box():
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_compiled_closed_loop_soak_is_finite(env_id):
     """RocketBatch.fly (the fused rollouts) shares the step and its guard."""
-    task = make_task(**{**ENV_KWARGS[env_id.split("/")[1]], **FULL})
+    task = make_task(**{**ENV_KWARGS[env_id.split("/")[1]], **case_kwargs(env_id, "full")})
     ro = rollout(task, SeedPID.for_rocket(task.rocket), seeds=range(64))
     assert np.all(np.isfinite(ro.episode_cost)) and np.all(np.isfinite(ro.cost_components))
     for log in (ro.theta_rad, ro.q_rad_s, ro.setpoint_rad, ro.actuator_rad, ro.action):
@@ -175,31 +182,40 @@ def test_compiled_closed_loop_soak_is_finite(env_id):
 
 
 def test_a_cg_far_outside_the_body_ends_as_a_bounded_failure():
-    """The active-fin rocket with its CG 10 m aft and a tenth of its inertia diverges numerically
-    within a period: the row ends there as a failure (the nonfinite event) scored by the bounded
-    failure penalty alone, every output finite."""
-    randomize = {"cg_offset_m": (10.0, 10.0), "inertia_scale": (0.1, 0.1)}
-    env = gym.make("RocketEnv/FinsTrack-v0", disable_env_checker=True, randomize=randomize)
+    """make_task refuses a CG outside the body; the env guards itself anyway: the active-fin rocket
+    with its CG put 10 m aft in its drawn parameters (past every input check) and a tenth of its
+    inertia diverges numerically within a period, and the row ends there as a failure (the
+    nonfinite event) scored by the bounded failure penalty alone, every output finite."""
+    with pytest.raises(ValueError, match=r"randomize\['cg_offset_m'\] = \(10.0, 10.0\); allowed: offsets keeping"):
+        make_task(**{**ENV_KWARGS["FinsTrack-v0"], "randomize": {"cg_offset_m": (10.0, 10.0)}})
+    env = gym.make("RocketEnv/FinsTrack-v0", disable_env_checker=True)
+    batch = env.unwrapped.batch
     w_fail = env.unwrapped.task.cost_weights.failure
     for seed in range(4):
         env.reset(seed=seed)
+        batch.params[0, P_CG0] += 10.0
+        batch.params[0, P_CG1] += 10.0
+        batch.params[0, P_I0] *= 0.1
+        batch.params[0, P_I1] *= 0.1
         done = False
         while not done:
             obs, r, te, tr, info = env.step(np.array([1.0], dtype=np.float32))
             assert env.observation_space.contains(obs) and np.all(np.isfinite(obs)) and math.isfinite(r)
             done = te or tr
-        assert te and info["failure"] and env.unwrapped.batch.events[0, E_NONFINITE] >= 0.0
+        assert te and info["failure"] and batch.events[0, E_NONFINITE] >= 0.0
         assert w_fail <= -r <= 2.0 * w_fail and -r == info["cost_failure"]  # the penalty alone
         assert all(math.isfinite(v) for v in info.values() if isinstance(v, float))
         assert math.isfinite(info["episode_cost"]) and info["episode_cost"] < 2.0 * w_fail + 100.0
 
 
 def test_an_ignition_delay_beyond_float32_gives_a_finite_box():
-    env = gym.make("RocketEnv/TVCHold-v0", disable_env_checker=True, **LATE)
-    lo, hi = env.observation_space.low, env.observation_space.high
-    assert np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
-    obs, _ = env.reset(seed=0)
-    assert env.observation_space.contains(obs) and np.all(np.isfinite(obs))
+    """The reader bounds the ignition delay; the observation box stays finite even for one past float32."""
+    with pytest.raises(ValueError, match="ignition_delay_s"):
+        make_task(**ENV_KWARGS["TVCHold-v0"], overrides=["motor.ignition_delay_s=1e39"])
+    task = SimpleNamespace(rocket=SimpleNamespace(motor=SimpleNamespace(ignition_delay_s=1e39)), episode_time_s=4.0)
+    lo, hi = observation_bounds(task)
+    assert np.all(np.isfinite(lo.astype(np.float32))) and np.all(np.isfinite(hi.astype(np.float32)))
+    assert np.all(lo <= hi)
 
 
 # --- 10^7 env steps --------------------------------------------------------------------------------------
@@ -208,8 +224,8 @@ def test_an_ignition_delay_beyond_float32_gives_a_finite_box():
 def test_vector_env_long_soak(env_id):
     """About 3.3 x 10^6 env steps per id (10^7 over the three), every case."""
     total = bad = 0
-    for k, case in enumerate(sorted(CASES)):
-        s, b = soak_vector(env_id, CASES[case], 1024, 543, seed=100 + k)
+    for k, case in enumerate(CASE_NAMES):
+        s, b = soak_vector(env_id, case_kwargs(env_id, case), 1024, 652, seed=100 + k)
         total, bad = total + s, bad + b
     assert total >= 3_330_000
     assert bad == 0, f"{bad} of {total} env steps non-finite or outside the box"

@@ -170,6 +170,29 @@ def _known_kwargs(fn: F) -> F:
     return checked  # type: ignore[return-value]
 
 
+def randomize_limits(r: Rocket) -> dict[str, tuple[float, float]]:
+    """The widest randomisation range of every knob (``RANDOMIZABLE``) that :func:`make_task`
+    accepts for rocket ``r``, each knob on its own: the global limits narrowed to what keeps a drawn
+    rocket plausible (mass, pitch inertia at either mass extreme, the CG inside the body, the peak
+    thrust). For soak tests and users who want "as wide as allowed"."""
+    out = dict(_RANDOM_LIMITS)
+    m, length, diameter = r.mass, r.body.length_m, r.body.max_diameter_m
+    (m_lo, m_hi), (g_lo, g_hi) = PLAUSIBLE["mass_kg"], out["mass_scale"]
+    out["mass_scale"] = (max(g_lo, m_lo / m.burnout_kg), min(g_hi, m_hi / m.liftoff_kg))
+    i_lo, i_hi = PLAUSIBLE["inertia_kg_m2"]
+    tops = [min(i_hi, kg * out["mass_scale"][0] * (length**2 + diameter**2) / 4.0) / iy
+            for iy, kg in ((m.iy_liftoff_kg_m2, m.liftoff_kg), (m.iy_burnout_kg_m2, m.burnout_kg))]
+    lows = [i_lo / iy for iy in (m.iy_liftoff_kg_m2, m.iy_burnout_kg_m2)]
+    out["inertia_scale"] = (max(out["inertia_scale"][0], *lows), min(out["inertia_scale"][1], *tops))
+    cgs = (m.cg_liftoff_m, m.cg_burnout_m)
+    inside = 1e-6 * length  # check_cg's bounds are open
+    out["cg_offset_m"] = (max(out["cg_offset_m"][0], -min(cgs) + inside),
+                          min(out["cg_offset_m"][1], length - max(cgs) - inside))
+    peak = r.motor.motor.peak_thrust_n * r.motor.thrust_scale
+    out["thrust_scale"] = (out["thrust_scale"][0], min(out["thrust_scale"][1], PLAUSIBLE["thrust_n"][1] / peak))
+    return out
+
+
 def _check_randomize(r: Rocket, rand: Mapping[str, tuple[float, float]]) -> None:
     """Randomisation ranges that keep every drawn rocket within the plausibility limits of
     :data:`rocket_env.validate.PLAUSIBLE`: masses and inertias in range, the CG inside the body, the
@@ -511,5 +534,5 @@ def check_compatible(base: Task, other: Task) -> None:
 
 __all__ = [
     "EPISODE_ENDS", "EpisodeDraw", "EpisodeDraws", "EpisodeSampler", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS",
-    "Task", "check_compatible", "draw_episode", "make_task",
+    "Task", "check_compatible", "draw_episode", "make_task", "randomize_limits",
 ]

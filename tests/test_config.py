@@ -700,3 +700,10 @@ def test_set_overrides_meet_the_same_limits(override, fragment):
 def test_every_builtin_rocket_is_plausible():
     for name in builtin_rockets():
         load_rocket(name)
+
+
+def test_a_gust_period_too_short_to_tabulate_is_refused():
+    """Found by the reader fuzz: gust_period_s = 1e-300 was accepted and the flight's gust table
+    (duration / period samples) overflowed numpy ("Maximum allowed dimension exceeded")."""
+    with pytest.raises(ValueError, match=r"gust_period_s = 1e-300: out of range; allowed: a number >= 0.001"):
+        load_rocket("tvc", ["environment.gust_period_s=1e-300"])

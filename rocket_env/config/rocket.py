@@ -338,7 +338,7 @@ _SCHEMA: dict[str, tuple[_Key, ...]] = {
     "environment": (
         _k("wind_speed_m_s", lo=validate.PLAUSIBLE["wind_speed_m_s"][0], hi=validate.PLAUSIBLE["wind_speed_m_s"][1]),
         _k("gust_sd_m_s", lo=validate.PLAUSIBLE["gust_sd_m_s"][0], hi=validate.PLAUSIBLE["gust_sd_m_s"][1]),
-        _k("gust_period_s", lo=0.0, lo_open=True, hi=10.0),
+        _k("gust_period_s", lo=1e-3, hi=10.0),  # gusts >= 1 ms long: the gust table stays bounded
         _k("site_altitude", "site_altitude_m", kind="length", lo=-400.0, hi=20000.0),
         _k("rail_length", "rail_length_m", kind="length", lo=0.0, hi=20.0),
         _k("rail_angle", "rail_angle_rad", kind="angle", lo=-math.radians(30), hi=math.radians(30)),

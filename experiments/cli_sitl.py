@@ -32,7 +32,8 @@ protocol (one line each way; the program speaks first):
   program: SERVO_DEG,PARACHUTE     the command (servo angle = u x N_red; 1 deploys and ends the flight)
   program: P,NAME,VALUE            plot a variable;  # TEXT: a log line
   EOF on the program's stdin: the flight is over (then the program and what it started are stopped).
-limits: --timeout bounds every wait, a line and the program reading its reply; --max-line-bytes,
+limits: --timeout bounds every wait of a program or serial link, a line and the program reading its reply
+  (a --python flight module runs inside the simulator: its calls are not timed out); --max-line-bytes,
   --max-log-bytes and --max-plot-points bound what it sends; passing one is an error naming it.
 """
 
@@ -233,7 +234,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     st.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                     help="lockstep: simulated clock, deterministic (default); realtime: paced to the wall clock")
     st.add_argument("--timeout", type=float, default=5.0,
-                    help="seconds to wait for each program line, and for it to read each reply (default 5)")
+                    help="seconds to wait for each program line, and for it to read each reply (default 5; "
+                         "program and serial links: a --python module's calls are not timed out)")
     st.add_argument("--startup-timeout", type=float, default=10.0,
                     help="seconds to wait for the handshake (default 10)")
     st.add_argument("--duration", type=float, help="flight duration, s (default: the rocket file's)")

@@ -44,7 +44,7 @@ def case_kwargs(env_id: str, case: str) -> dict:
         "wild": dict(full, wind_speed_m_s=(-30.0, 30.0), gust_sd_m_s=(0.0, 20.0), attitude_noise_sd_rad=1e3,
                      gyro_noise_sd_rad_s=1e3, gyro_bias_sd_rad_s=1e3, accel_noise_sd_g=1e3, sensor_latency_steps=5,
                      attitude_estimator="complementary"),
-        "coarse": dict(full, physics_dt_s=0.05, controller_dt_s=0.05),
+        "coarse": dict(full, physics_dt_s=0.01, controller_dt_s=0.05),  # the coarsest clock make_task accepts
     }[case]
 
 

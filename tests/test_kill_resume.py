@@ -114,6 +114,10 @@ def test_a_broken_line_before_the_last_and_a_broken_search_json_name_their_file(
     path.write_text("".join(lines[:3] + ['{"x": [1.0, \n'] + lines[3:]))
     with pytest.raises(ValueError, match=r"evaluations.jsonl:4: not a checkpoint record"):
         grid(Flights(), tmp_path, budget=9)
+    for bad in ('{"x": [1.0], "cost": 1.0}\n', '{"x": [1e999, 1.0, 1.0], "cost": NaN}\n', '{"cost": 1.0}\n'):
+        path.write_text("".join(lines[:3] + [bad] + lines[3:]))  # parseable, but not a record of this search
+        with pytest.raises(ValueError, match=r"evaluations.jsonl:4: not a checkpoint record"):
+            grid(Flights(), tmp_path, budget=9)
     meta = tmp_path / "search.json"
     meta.write_text(meta.read_text()[:7])
     with pytest.raises(ValueError, match=r"search.json: not readable JSON \(JSONDecodeError") as exc:

@@ -177,6 +177,16 @@ def test_python_flight_module_exception_keeps_the_log(calm_tvc_rocket):
     assert ei.value.flight.channel("t_s", 0)[-1] == pytest.approx(0.3)
 
 
+@pytest.mark.parametrize("exc", [SystemExit(0), KeyboardInterrupt()])
+def test_sys_exit_in_a_flight_module_is_a_failed_flight(calm_tvc_rocket, exc):
+    def loop(api):
+        raise exc
+
+    with pytest.raises(SitlError, match=rf"loop\(\) raised {type(exc).__name__}") as ei:
+        run_sitl(calm_tvc_rocket, types.SimpleNamespace(setup=lambda api: None, loop=loop))
+    assert ei.value.kind == "exception"
+
+
 # --- misbehaving programs ------------------------------------------------------------------------
 
 FAKE_PROGRAM = textwrap.dedent("""

@@ -216,3 +216,23 @@ def test_check_body():
     ):
         with pytest.raises(ValueError, match=rf"^body {re.escape(fragment)} = .*: out of range; allowed: "):
             validate.check_body("body", stations)
+
+
+def test_env_and_rocket_values_found_by_review_are_one_line_errors():
+    from rocket_env.config import load_rocket
+    from rocket_env.envs.registration import ENV_KWARGS
+    from rocket_env.envs.task import make_task
+
+    hold = ENV_KWARGS["TVCHold-v0"]
+    cases = [
+        (dict(hold, randomize="mass_scale"), r"^randomize = 'mass_scale'; allowed: a mapping of"),
+        (dict(hold, physics_dt_s=1e-9), r"^physics_dt_s = 1e-09.*allowed"),
+        (dict(hold, max_time_s=1e9), r"^max_time_s = 1000000000.0.*allowed"),
+        (dict(hold, after_burnout_s=1e300), r"^after_burnout_s = 1e\+300.*allowed"),
+    ]
+    for kwargs, match in cases:
+        with pytest.raises(ValueError, match=match) as exc:
+            make_task(**kwargs)
+        assert "\n" not in str(exc.value)
+    with pytest.raises(ValueError, match=r"reduction = 1e-300.*allowed"):
+        load_rocket("tvc", ["actuator.reduction=1e-300"])

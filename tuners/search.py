@@ -87,8 +87,10 @@ class Checkpoint:
     and a smaller one stops it early on the same path.
     """
 
-    def __init__(self, folder: str | Path | None, meta: dict[str, Any] | None = None, budget: int | None = None):
+    def __init__(self, folder: str | Path | None, meta: dict[str, Any] | None = None, budget: int | None = None,
+                 dim: int | None = None):
         self.path = None if folder is None else Path(folder) / "evaluations.jsonl"
+        self.dim = dim  # parameters per record (None: not checked)
         self.done: dict[tuple, dict[str, Any]] = {}
         self.order: list[dict[str, Any]] = []
         self.plan_budget: int | None = budget
@@ -130,7 +132,7 @@ class Checkpoint:
         last_n = max((n for n, raw in enumerate(lines, 1) if raw.strip()), default=0)
         for n, raw in enumerate(lines, 1):
             last = n == last_n
-            rec = _record(raw)
+            rec = _record(raw, self.dim)
             if rec is None and raw.strip():
                 if not last:
                     raise ValueError(f"{self.path}:{n}: not a checkpoint record: "
@@ -181,15 +183,21 @@ class Checkpoint:
 _EXTENDABLE = ("budget", "plan_budget")
 
 
-def _record(raw: bytes) -> dict[str, Any] | None:
-    """A checkpoint line's record, or None when it is blank or not one (e.g. cut short)."""
+def _record(raw: bytes, dim: int | None = None) -> dict[str, Any] | None:
+    """A checkpoint line's record, or None when it is blank or not one (cut short, or not a record:
+    ``x`` must be ``dim`` finite numbers and ``cost`` a finite number)."""
     try:
         rec = json.loads(raw.decode("utf-8"))
-        Checkpoint.key(rec["x"])
-        float(rec["cost"])
+        if not isinstance(rec, dict):
+            return None
+        x, cost = rec["x"], rec["cost"]
+        Checkpoint.key(x)
+        ok = (isinstance(x, list) and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                                          for v in x) and (dim is None or len(x) == dim)
+              and isinstance(cost, int | float) and not isinstance(cost, bool) and math.isfinite(cost))
     except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError):
         return None
-    return rec if isinstance(rec, dict) else None
+    return rec if ok else None
 
 
 def read_search_settings(path: str | Path) -> dict[str, Any]:
@@ -315,7 +323,8 @@ def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budge
     if not tol > 0.0:
         raise ValueError(f"tol = {tol}; allowed: > 0 (log units)")
     stages = _poll_offsets(poll, d)
-    runner = _Runner(evaluate, Checkpoint(folder, meta, budget), budget, Progress(budget, "tune grid", progress), names)
+    checkpoint = Checkpoint(folder, meta, budget, dim=len(names))
+    runner = _Runner(evaluate, checkpoint, budget, Progress(budget, "tune grid", progress), names)
     plan = runner.plan  # a resumed search keeps the first grid of the budget it started with
     first = points or (first_grid_points(plan, d) if refine else max(2, int(math.floor(plan ** (1.0 / d) + 1e-9))))
     if first < 2:
@@ -358,7 +367,8 @@ def pattern_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], bu
         raise ValueError(f"span = {s0.tolist()}; allowed: positive, finite (log units)")
     if not tol > 0.0:
         raise ValueError(f"tol = {tol}; allowed: > 0 (log units)")
-    runner = _Runner(evaluate, Checkpoint(folder, meta, budget), budget, Progress(budget, f"tune {label}", progress),
+    checkpoint = Checkpoint(folder, meta, budget, dim=len(names))
+    runner = _Runner(evaluate, checkpoint, budget, Progress(budget, f"tune {label}", progress),
                      names)
     runner.run(np.exp(u0))
     if runner.left > 0:
@@ -428,7 +438,8 @@ def bayes_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budg
     d = len(names)
     if budget < 1 or q < 1:
         raise ValueError(f"budget = {budget}, q = {q}; allowed: >= 1")
-    runner = _Runner(evaluate, Checkpoint(folder, meta, budget), budget, Progress(budget, "tune bayes", progress),
+    checkpoint = Checkpoint(folder, meta, budget, dim=len(names))
+    runner = _Runner(evaluate, checkpoint, budget, Progress(budget, "tune bayes", progress),
                      names)
     n0 = min(runner.plan, n_init or max(2 * d + 2, q))  # a resumed search keeps the plan it started with
     threads = torch.get_num_threads()

@@ -321,7 +321,7 @@ _SCHEMA: dict[str, tuple[_Key, ...]] = {
     "actuator": (
         _k("kind", kind="str", choices=("tvc", "fin", "none")),
         _k("max_angle", "max_angle_rad", kind="angle", lo=0.0, lo_open=True, hi=math.pi / 2),
-        _k("reduction", **_POS),
+        _k("reduction", lo=0.1, hi=100.0),  # servo angle / mount or fin angle: a linkage, not a gearbox
         _k("servo_resolution", "servo_resolution_rad", kind="angle", lo=0.0, hi=math.radians(10)),
         _k("servo_period_s", lo=0.0, lo_open=True, hi=1.0),
         _k("servo_compensation", lo=0.0, lo_open=True, hi=10.0),

@@ -48,7 +48,6 @@ from rocket_env.validate import (
     nonnegative,
     number_or_range,
     one_of,
-    positive,
 )
 
 TASKS = ("hold", "track")
@@ -208,7 +207,8 @@ def _check_randomize(r: Rocket, rand: Mapping[str, tuple[float, float]]) -> None
     if "inertia_scale" in rand:
         i_lo, i_hi = rand["inertia_scale"]
         for iy, kg in ((m.iy_liftoff_kg_m2, m.liftoff_kg), (m.iy_burnout_kg_m2, m.burnout_kg)):
-            check_inertia("randomize['inertia_scale'] (x high pitch inertia)", iy * i_hi, kg * mass_hi, length,
+            # the two scales are drawn independently: the high inertia may meet the low mass
+            check_inertia("randomize['inertia_scale'] (x high pitch inertia)", iy * i_hi, kg * mass_lo, length,
                           diameter, style="plain")
             check_inertia("randomize['inertia_scale'] (x low pitch inertia)", iy * i_lo, kg * mass_lo, length,
                           diameter, style="plain")
@@ -298,10 +298,11 @@ def make_task(
         merged: list[str] = over_list + [f"{k}={v}" for k, v in over.items()]
         r = load_rocket(rocket, overrides=merged or None)
     sim_changes: dict[str, Any] = {}
+    # the clock within the rocket file's [simulation] limits (rocket_env.config.rocket)
     if physics_dt_s is not None:
-        sim_changes["physics_dt_s"] = positive("physics_dt_s", physics_dt_s, style="plain")
+        sim_changes["physics_dt_s"] = in_range("physics_dt_s", physics_dt_s, 1e-6, 0.01, style="plain")
     if controller_dt_s is not None:
-        sim_changes["controller_dt_s"] = positive("controller_dt_s", controller_dt_s, style="plain")
+        sim_changes["controller_dt_s"] = in_range("controller_dt_s", controller_dt_s, 1e-5, 1.0, style="plain")
     if integrator is not None:
         sim_changes["integrator"] = one_of("integrator", integrator, ("rk4", "seed"), style="plain")
     if sim_changes:
@@ -340,6 +341,9 @@ def make_task(
     gust = number_or_range("gust_sd_m_s", env.gust_sd_m_s if gust_sd_m_s is None else gust_sd_m_s,
                            *PLAUSIBLE["gust_sd_m_s"], style="plain")
     rand: dict[str, tuple[float, float]] = {}
+    if randomize is not None and not isinstance(randomize, Mapping):
+        raise error("randomize", randomize, f"a mapping of {', '.join(RANDOMIZABLE)} to a number or a (low, high) "
+                    "pair", style="plain")
     for key, value in (randomize or {}).items():
         if key not in RANDOMIZABLE:
             raise ValueError(f"randomize key {key!r}; allowed: {', '.join(RANDOMIZABLE)} "
@@ -347,7 +351,8 @@ def make_task(
         rand[key] = number_or_range(f"randomize[{key!r}]", value, *_RANDOM_LIMITS[key], style="plain")
     _check_randomize(r, rand)
     latency = integer("sensor_latency_steps", sensor_latency_steps, 0, 100, style="plain")
-    t_max = sim.duration_s if max_time_s is None else positive("max_time_s", max_time_s, style="plain")
+    t_max = sim.duration_s if max_time_s is None else in_range("max_time_s", max_time_s, 0.0, 600.0, lo_open=True,
+                                                                 style="plain")
     from rocket_env.flight_computer.estimators import N_EST_PARAM, default_params, estimator_code
 
     try:
@@ -366,7 +371,8 @@ def make_task(
         setpoint_step_rad=number_or_range("setpoint_step_rad", setpoint_step_rad, 0.0, math.pi, style="plain"),
         setpoint_ramp_rad_s=number_or_range("setpoint_ramp_rad_s", setpoint_ramp_rad_s, 0.0, 10.0, style="plain"),
         setpoint_time_s=number_or_range("setpoint_time_s", setpoint_time_s, 0.0, 1e4, style="plain"),
-        episode_end=episode_end, after_burnout_s=nonnegative("after_burnout_s", after_burnout_s, style="plain"),
+        episode_end=episode_end,
+        after_burnout_s=in_range("after_burnout_s", after_burnout_s, 0.0, 600.0, style="plain"),
         max_time_s=t_max,
         wind_speed_m_s=wind, gust_sd_m_s=gust, randomize=rand,
         attitude_noise_sd_rad=nonnegative("attitude_noise_sd_rad", attitude_noise_sd_rad, style="plain"),

@@ -116,7 +116,7 @@ class PythonFlight:
         except LimitExceeded as exc:
             raise SitlError(f"SITL: flight module {self.description!r}: {exc} at t = {t_s:.3f} s (tick {tick})",
                             "limit", None, t_s) from None
-        except Exception as exc:
+        except (Exception, SystemExit, KeyboardInterrupt) as exc:  # sys.exit() in a flight module is a failed flight
             tb = "".join(traceback.format_exception(exc)[-6:]).rstrip()
             raise SitlError(f"SITL: flight module {self.description!r}: {fn}() raised {type(exc).__name__}: {exc} "
                             f"at t = {t_s:.3f} s (tick {tick})\n{tb}", "exception", None, t_s) from exc
@@ -179,7 +179,7 @@ def load_flight_module(spec: str | Path) -> Any:
         sys.modules[name] = module
         try:
             mod_spec.loader.exec_module(module)
-        except Exception as exc:
+        except (Exception, SystemExit, KeyboardInterrupt) as exc:
             sys.modules.pop(name, None)
             raise ValueError(f"flight module {str(path)!r}: importing it raised {_one_line(exc, path)}") from None
     else:
@@ -187,7 +187,7 @@ def load_flight_module(spec: str | Path) -> Any:
             module = importlib.import_module(str(spec))
         except ImportError as exc:
             raise ValueError(f"flight module {str(spec)!r}: {exc}") from None
-        except Exception as exc:
+        except (Exception, SystemExit, KeyboardInterrupt) as exc:
             raise ValueError(f"flight module {str(spec)!r}: importing it raised {_one_line(exc, None)}") from None
     check_flight_module(module, str(spec))
     return module

@@ -296,6 +296,15 @@ def step_parallel(rows: EnvRows | tuple, actions: np.ndarray, opts: EnvOptions |
     run_rows(lambda a, b: step_serial(rows_of(cut, a, b), actions[a:b], opts, consts, tables), cut[0].shape[0])
 
 
+@njit(cache=True, _nrt=False)
+def _row_law_command(law: ControlLaw, i: int, tick: int, t_s: float, obs: np.ndarray) -> float:
+    """The law's command for row ``i`` at tick ``tick`` from what the flight computer sees: the sensed
+    attitude (setpoint - observed error), the observed gyro, the row's setpoint and its rate as the
+    float32 observation holds it. The one place both the fused flight and the residual step ask it."""
+    sp = obs[O_SP]
+    return law_command(law, i, tick, t_s, sp - obs[O_ERR], obs[O_GYRO], sp, float(np.float32(obs[O_SPRATE])))
+
+
 @njit(cache=True, nogil=True)
 def step_residual_serial(rows: EnvRows, actions: np.ndarray, base: ControlLaw, scale: float, bad_command_s: np.ndarray,
                          opts: EnvOptions, consts: EnvConstants, tables: AeroTables) -> None:
@@ -316,8 +325,7 @@ def step_residual_serial(rows: EnvRows, actions: np.ndarray, base: ControlLaw, s
             continue
         tick = int(ep[EP_TICK])
         t = tick * opts.controller_dt_s
-        sp = obs[O_SP]
-        cmd = law_command(base, i, tick, t, sp - obs[O_ERR], obs[O_GYRO], sp, float(np.float32(obs[O_SPRATE])))
+        cmd = _row_law_command(base, i, tick, t, obs)
         if not math.isfinite(cmd):
             bad_command_s[i] = t
             cmd = 0.0
@@ -387,9 +395,7 @@ def _fly_episode(rows: EnvRows, law: ControlLaw, i: int, clock: EpisodeClock, ou
     k = 0
     while k < clock.max_ticks and ep[EP_DONE] == 0.0:
         t = k * clock.controller_dt_s
-        sp = obs[O_SP]
-        sp_rate = float(np.float32(obs[O_SPRATE]))
-        cmd = law_command(law, i, k, t, sp - obs[O_ERR], obs[O_GYRO], sp, sp_rate)
+        cmd = _row_law_command(law, i, k, t, obs)
         if not math.isfinite(cmd):
             out.bad_command_s[i] = t
             break

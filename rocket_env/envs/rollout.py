@@ -11,10 +11,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from gymnasium.utils import seeding
 
+from rocket_env.backends import Backend, LocalBackend
 from rocket_env.envs.core import (
     EP_COST,
     EP_FAILED,
@@ -43,7 +45,7 @@ from rocket_env.envs.metrics import episode_metrics, metrics_row, step_response_
 from rocket_env.envs.task import Task, check_compatible
 from rocket_env.physics.params import P_DMAX
 from rocket_env.sim import Controller, SensedState, compiled_law
-from rocket_env.sim.laws import raise_on_bad_commands
+from rocket_env.sim.laws import ControlLaw, raise_on_bad_commands
 from rocket_env.sim.state import EVENT_NAMES
 
 
@@ -114,6 +116,7 @@ def rollout(
     fused: bool | None = None,
     logs: bool = True,
     chunk_rows: int = ROLLOUT_CHUNK_ROWS,
+    backend: Backend | None = None,
 ) -> Rollout:
     """Fly ``controller`` on ``len(seeds)`` episodes in one batch: row i is reset as a scalar env
     of ``tasks[i]`` (default ``task``) reset with ``seed=seeds[i]``.
@@ -135,6 +138,9 @@ def rollout(
     logs : keep the per-tick logs (``theta_rad`` ...); without them the rollout holds only the
         per-episode figures (cost, failure, events) and :meth:`Rollout.metrics` is unavailable.
     chunk_rows : rows per compiled call (memory bound); the per-tick path flies one batch.
+    backend : where the compiled chunks fly (:mod:`rocket_env.backends`; default this process).
+        A backend with several workers gets at least two chunks per worker. Every row's draws
+        come from its own seed, so the episodes are the same whatever flies them.
 
     Returns
     -------
@@ -158,17 +164,18 @@ def rollout(
         assert controller is not None  # compiled_law flies None as the zero law
         rngs = [seeding.np_random(int(s))[0] for s in seeds]
         return _rollout_per_tick(task, controller, row_tasks, rngs, max_ticks, parallel, logs, seeds)
+    backend = backend if backend is not None else LocalBackend()
+    rows = int(chunk_rows)
+    if backend.workers > 1:  # enough chunks to keep every worker busy
+        rows = max(1, min(rows, -(-n // (2 * backend.workers))))
+    jobs = (RolloutChunk(task=task, tasks=row_tasks[c0:c0 + rows], seeds=[int(s) for s in seeds[c0:c0 + rows]],
+                         law=law._replace(row_params=law.row_params[c0:c0 + rows], state=law.state[c0:c0 + rows]),
+                         row0=c0, max_ticks=max_ticks, logs=logs, parallel=parallel is not False)
+            for c0 in range(0, n, rows))
     figures: dict[str, list[np.ndarray]] = {k: [] for k in _EPISODE_FIGURES}
     chunk_logs = []
-    for c0 in range(0, n, int(chunk_rows)):
-        c1 = min(n, c0 + int(chunk_rows))
-        batch = RocketBatch(task, c1 - c0)
-        rngs = [seeding.np_random(int(s))[0] for s in seeds[c0:c1]]  # made per chunk: memory stays bounded
-        batch.reset_rows(np.arange(c1 - c0), rngs, row_tasks[c0:c1])
-        part = law._replace(row_params=law.row_params[c0:c1], state=law.state[c0:c1])
-        flown = batch.fly(part, max_ticks, log=logs, parallel=parallel is not False)
-        raise_on_bad_commands(flown.bad_command_s, c0, rows="rows")
-        for key, value in _episode_figures(batch).items():  # the batch itself is dropped: only these are kept
+    for flown in backend.map(fly_chunk, jobs):
+        for key, value in flown.figures.items():
             figures[key].append(value)
         if logs:
             chunk_logs.append(flown.logs)
@@ -182,6 +189,39 @@ def rollout(
         q_rad_s=log_arr[L_Q], setpoint_rad=log_arr[L_SP], actuator_rad=log_arr[L_ACT], action=log_arr[L_ACTION],
         meta={"seeds": [int(s) for s in seeds], "fused": True}, **out,
     )
+
+
+class RolloutChunk(NamedTuple):
+    """One compiled batch of a rollout: rows ``row0 ..`` with their tasks, seeds and law rows."""
+
+    task: Task
+    tasks: list[Task]
+    seeds: list[int]
+    law: ControlLaw
+    row0: int
+    max_ticks: int
+    logs: bool
+    parallel: bool
+
+
+class FlownChunk(NamedTuple):
+    """What a flown chunk sends back: the per-episode figures and (optionally) the logs."""
+
+    figures: dict[str, np.ndarray]
+    logs: np.ndarray | None
+
+
+def fly_chunk(job: RolloutChunk) -> FlownChunk:
+    """Fly one chunk of a rollout in one compiled call (picklable: a backend may run it elsewhere)."""
+    batch = RocketBatch(job.task, len(job.seeds))
+    rngs = [seeding.np_random(s)[0] for s in job.seeds]
+    batch.reset_rows(np.arange(len(job.seeds)), rngs, job.tasks)
+    law = job.law
+    if not law.state.flags.writeable:  # a backend's transport may hand over read-only arrays: the law state is written
+        law = law._replace(state=law.state.copy())
+    flown = batch.fly(law, job.max_ticks, log=job.logs, parallel=job.parallel)
+    raise_on_bad_commands(flown.bad_command_s, job.row0, rows="rows")
+    return FlownChunk(figures=_episode_figures(batch), logs=flown.logs if job.logs else None)
 
 
 _EPISODE_FIGURES = ("steps", "episode_cost", "cost_components", "failed", "terminated", "events", "setpoint_program")

@@ -173,11 +173,11 @@ def rollout(
                          row0=c0, max_ticks=max_ticks, logs=logs, parallel=parallel is not False)
             for c0 in range(0, n, rows))
     figures: dict[str, list[np.ndarray]] = {k: [] for k in _EPISODE_FIGURES}
-    chunk_logs = []
+    chunk_logs: list[np.ndarray] = []
     for flown in backend.map(fly_chunk, jobs):
         for key, value in flown.figures.items():
             figures[key].append(value)
-        if logs:
+        if flown.logs is not None:
             chunk_logs.append(flown.logs)
     out = {k: np.concatenate(v) for k, v in figures.items()}
     k = int(np.max(out["steps"]))

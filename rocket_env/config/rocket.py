@@ -147,14 +147,42 @@ class Actuator:
 
 @dataclass(frozen=True)
 class Aero:
-    """Switches and constants of the aerodynamic model (S0-BODY-2/4/5, S0-DRAG)."""
+    """Switches and constants of the aerodynamic model (S0-BODY-2/4/5, S0-DRAG).
 
+    ``model``: ``"seed"`` (the seed's specification, the default) or ``"extended"`` (body lift at
+    the planform centroid, slender-body sin(alpha)cos(alpha), thin-airfoil fin slope with
+    mid-chord sweep, Prandtl-Glauert scaling, fin friction and protuberance drag; see
+    docs/aero_extended.md and :mod:`rocket_env.physics.aero_extended`).
+    """
+
+    model: str = "seed"
     body_pitch_damping: bool = True
     pitch_damping_scale: float = 0.2
     galejs_k: float = 1.1
     surface_roughness_m: float = 60e-6
     cd0: float | None = None
     cd_mach: tuple[tuple[float, float], ...] | None = None
+
+
+AERO_MODELS = ("seed", "extended")  # the values of [aero] model
+PROTUBERANCE_KINDS = ("launch_lug", "rail_button")
+
+
+@dataclass(frozen=True)
+class Protuberance:
+    """A launch lug or rail button(s) on the body: drag only, applied by the ``extended`` aero model.
+
+    ``station_m``: fore end (m from the nose tip); ``length_m``: lug length or button height (m);
+    diameters in m (``inner_diameter_m`` 0 for a rail button); ``count`` identical ones.
+    """
+
+    name: str
+    kind: str
+    station_m: float
+    length_m: float
+    outer_diameter_m: float
+    inner_diameter_m: float
+    count: int
 
 
 @dataclass(frozen=True)
@@ -224,6 +252,7 @@ class Rocket:
     simulation: Simulation
     controller: ControllerConfig
     source: str = "<memory>"
+    protuberances: tuple[Protuberance, ...] = ()
 
     @property
     def control_fins(self) -> FinSet | None:
@@ -328,12 +357,22 @@ _SCHEMA: dict[str, tuple[_Key, ...]] = {
         _k("misalignment", "misalignment_rad", kind="angle", lo=-math.radians(10), hi=math.radians(10)),
     ),
     "aero": (
+        _k("model", kind="str", choices=AERO_MODELS),
         _k("body_pitch_damping", kind="bool"),
         _k("pitch_damping_scale", lo=0.0, hi=10.0),
         _k("galejs_k", lo=0.0, hi=3.0),
         _k("surface_roughness", "surface_roughness_m", kind="length", lo=0.0, lo_open=True, hi=0.01),
         _k("cd0", lo=0.0, lo_open=True, hi=5.0),
         _k("cd_mach", kind="pairs", pair_kinds=("float", "float")),
+    ),
+    "protuberance": (
+        _k("name", kind="str"),
+        _k("kind", kind="str", choices=PROTUBERANCE_KINDS, required=True),
+        _k("station", "station_m", kind="length", required=True, **_NONNEG),
+        _k("length", "length_m", kind="length", required=True, lo=0.0, lo_open=True, hi=1.0),
+        _k("outer_diameter", "outer_diameter_m", kind="length", required=True, lo=0.0, lo_open=True, hi=0.2),
+        _k("inner_diameter", "inner_diameter_m", kind="length", lo=0.0, hi=0.2),
+        _k("count", kind="int", lo=1, hi=8),
     ),
     "environment": (
         _k("wind_speed_m_s", lo=validate.PLAUSIBLE["wind_speed_m_s"][0], hi=validate.PLAUSIBLE["wind_speed_m_s"][1]),
@@ -573,13 +612,13 @@ def apply_overrides(
             fins = out.get("fins", [])
             table = _find_fin(fins, parts[1], dotted)
             key = parts[2]
-        elif len(parts) == 2 and parts[0] in _SCHEMA and parts[0] != "fins":
+        elif len(parts) == 2 and parts[0] in _SCHEMA and parts[0] not in _ARRAY_SECTIONS:
             table = out.setdefault(parts[0], {})
             key = parts[1]
         else:
             raise RocketFileError(
                 f"{source}: --set {dotted}: expected SECTION.FIELD (sections: "
-                f"{', '.join(s for s in _SCHEMA if s != 'fins')}) or fins.NAME.FIELD"
+                f"{', '.join(s for s in _SCHEMA if s not in _ARRAY_SECTIONS)}) or fins.NAME.FIELD"
             )
         section = "fins" if parts[0] == "fins" else parts[0]
         spec = next((s for s in _SCHEMA[section] if key in _keys_of(s)), None)
@@ -588,6 +627,9 @@ def apply_overrides(
                 table.pop(other, None)
         table[key] = value
     return out
+
+
+_ARRAY_SECTIONS = ("fins", "protuberance")  # arrays of tables, not addressed by SECTION.FIELD
 
 
 def _split_override(text: str) -> tuple[str, str]:
@@ -646,13 +688,41 @@ def rocket_from_dict(raw: Mapping[str, Any], source: str = "<dict>", base_dir: P
     motor = _motor(_Reader(source, "motor", table("motor", True)), body, base_dir)
     actuator = _actuator(_Reader(source, "actuator", table("actuator")), fins)
     aero = _aero(_Reader(source, "aero", table("aero")))
+    protuberances = _protuberances(source, raw.get("protuberance", []), body)
     env = _Reader(source, "environment", table("environment")).build(Environment)
     sim = _simulation(_Reader(source, "simulation", table("simulation")))
     ctrl = _controller(_Reader(source, "controller", table("controller")))
     return Rocket(
         name=name, body=body, fins=fins, mass=mass, motor=motor, actuator=actuator, aero=aero,
-        environment=env, simulation=sim, controller=ctrl, source=source,
+        environment=env, simulation=sim, controller=ctrl, source=source, protuberances=protuberances,
     )
+
+
+def _protuberances(source: str, raw: Any, body: Body) -> tuple[Protuberance, ...]:
+    """The ``[[protuberance]]`` tables: launch lugs and rail buttons on the body."""
+    if not isinstance(raw, list) or not all(isinstance(t, Mapping) for t in raw):
+        raise RocketFileError(f"{source}: protuberance = {_short(raw)!r}: must be an array of tables "
+                              "[[protuberance]]")
+    out = []
+    for i, t in enumerate(raw):
+        name = t.get("name") if isinstance(t.get("name"), str) and t.get("name") else f"protuberance{i}"
+        r = _Reader(source, "protuberance", t, label=f"protuberance.{name}")
+        v = r.values
+        v["name"] = name
+        v.setdefault("count", 1)
+        v.setdefault("inner_diameter_m", 0.0)
+        if v["kind"] == "rail_button" and v["inner_diameter_m"] != 0.0:
+            r.fail("inner_diameter", v["inner_diameter_m"], "a rail button has no bore; allowed: 0")
+        if v["inner_diameter_m"] >= v["outer_diameter_m"]:
+            r.fail("inner_diameter", v["inner_diameter_m"],
+                   f"out of range; allowed: 0 <= inner < outer diameter ({v['outer_diameter_m']:g} m)")
+        if v["station_m"] + v["length_m"] > body.length_m + 1e-9 and v["kind"] == "launch_lug":
+            r.fail("station", v["station_m"], f"out of range; allowed: the lug on the body, station + length "
+                   f"<= {body.length_m:g} m")
+        if v["station_m"] > body.length_m:
+            r.fail("station", v["station_m"], f"out of range; allowed: 0 <= station <= {body.length_m:g} m")
+        out.append(r.build(Protuberance))
+    return tuple(out)
 
 
 def _body(r: _Reader) -> Body:
@@ -863,7 +933,8 @@ def with_changes(rocket: Rocket, **sections: Mapping[str, Any]) -> Rocket:
 
 __all__ = [
     "DATA_DIR", "ROCKETS_DIR", "resolve_rocket_path",
-    "Actuator", "Aero", "Body", "ControllerConfig", "DEFAULT_ROCKET", "Environment", "FinSet",
+    "AERO_MODELS", "Actuator", "Aero", "Body", "PROTUBERANCE_KINDS", "Protuberance",
+    "ControllerConfig", "DEFAULT_ROCKET", "Environment", "FinSet",
     "MassProperties", "MotorConfig", "Rocket", "RocketFileError", "Setpoint", "Simulation",
     "apply_overrides", "builtin_rockets", "load_rocket", "parse_setpoint", "radius_profile", "rocket_from_dict",
     "with_changes",

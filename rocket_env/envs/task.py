@@ -18,7 +18,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from rocket_env.config import Rocket, Setpoint, load_rocket, parse_setpoint, with_changes
+from rocket_env.config import AERO_MODELS, Rocket, Setpoint, load_rocket, parse_setpoint, with_changes
 from rocket_env.envs.cost import CostWeights
 from rocket_env.flight_computer.sensors import SensorSpec
 from rocket_env.physics.model import RocketModel, build_model
@@ -258,6 +258,7 @@ def make_task(
     physics_dt_s: float | None = None,
     controller_dt_s: float | None = None,
     integrator: str | None = None,
+    aero_model: str | None = None,
     cost_weights: CostWeights | Mapping[str, float] | None = None,
     attitude_estimator: str = "true",
     estimator_params: np.ndarray | None = None,
@@ -279,6 +280,8 @@ def make_task(
     or an estimator fed only by the sensed gyro and accelerometer (:mod:`rocket_env.flight_computer.estimators`:
     ``"gyro"`` integration, ``"complementary"``, ``"kalman"``); ``estimator_params`` replaces its
     default parameter row. With an estimator the observation's gyro is its bias-corrected rate.
+    ``aero_model``: the aerodynamic model, ``"seed"`` or ``"extended"`` (None: the rocket file's
+    ``[aero] model``).
     """
     one_of("task", task, TASKS, style="plain")
     one_of("episode_end", episode_end, EPISODE_ENDS, style="plain")
@@ -307,6 +310,8 @@ def make_task(
         sim_changes["integrator"] = one_of("integrator", integrator, ("rk4", "seed"), style="plain")
     if sim_changes:
         r = with_changes(r, simulation=sim_changes)
+    if aero_model is not None:  # "seed" or "extended" (rocket_env.physics.aero_extended)
+        r = with_changes(r, aero={"model": one_of("aero_model", aero_model, AERO_MODELS, style="plain")})
     sim = r.simulation
     ratio = sim.controller_dt_s / sim.physics_dt_s
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:

@@ -18,11 +18,12 @@ from rocket_env.physics.atmosphere import isa
 from rocket_env.physics.body import barrowman_cn, galejs_cn, split_component
 from rocket_env.physics.constants import MACH_FLOOR, V2_EPS
 from rocket_env.physics.drag import AXIAL_FACTOR, AXIAL_FACTOR_ALPHA_RAD, body_cd0
-from rocket_env.physics.fins import fin_coefficients, interp_table
+from rocket_env.physics.fins import fin_coefficients_model, interp_table
 from rocket_env.physics.params import (
     CD_COMPUTED,
     CD_CONSTANT,
     MODE_FIN,
+    P_AERO_EXT,
     P_AREF,
     P_BASE_RATIO,
     P_CD0,
@@ -110,11 +111,20 @@ def motor_state(t_s: float, p: np.ndarray, tables: AeroTables) -> tuple[float, f
 @njit(cache=True, _nrt=False)
 def _piece(u: float, w: float, q: float, x_c: float, x_cg: float, v2: float, plan: float, d_area: float,
            p: np.ndarray) -> float:
-    """C_N of one body piece at its own local angle of attack (S0-BODY-1..3, procedure steps 5-7, 11)."""
+    """C_N of one body piece at its own local angle of attack (S0-BODY-1..3, procedure steps 5-7, 11).
+
+    In the extended aerodynamic model the Barrowman term is the slender-body 2 dA/A_ref sin(a) cos(a)
+    (rocket_env.physics.aero_extended); the seed's is 2 dA/A_ref sin(a) (S0-BODY-1). Neither scales
+    it with Mach: slender-body theory's body slope does not depend on it (OpenRocket
+    SymmetricComponentCalc and RocketPy NoseCone do the same).
+    """
     wi = w + q * (x_c - x_cg)
     ai = math.atan2(wi, u)
     aa = abs(ai)
-    cn = barrowman_cn(d_area, p[P_AREF], aa) + galejs_cn(p[P_GALEJS], plan, p[P_AREF], aa)
+    cnb = barrowman_cn(d_area, p[P_AREF], aa)
+    if p[P_AERO_EXT] != 0.0:
+        cnb *= math.cos(aa)
+    cn = cnb + galejs_cn(p[P_GALEJS], plan, p[P_AREF], aa)
     cn *= (u * u + wi * wi + V2_EPS) / (v2 + V2_EPS)  # V_i^2 / V_cg^2 on both terms (S0-BODY-3 [REC])
     return -cn if ai > 0.0 else cn
 
@@ -131,14 +141,21 @@ def aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, ma
     interference, the control fin's rotation into C_N and C_A, V^2 scaling, C_M = sum C_N,i
     (x_i - x_cg)/d with no CP division (S0-FIN-12 [REC]), body C_A from C_D0 (S0-DRAG).
     """
-    return _aerodynamics(u, w, q, delta_fin, x_cg, mach, rho, mu, p, tables.components, tables.fins, tables.cd_mach)
+    return _aerodynamics(u, w, q, delta_fin, x_cg, mach, rho, mu, p, tables.components, tables.fins, tables.cd_mach,
+                         tables.protuberance_cd)
 
 
 @njit(cache=True, _nrt=False)
 def _aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, mach: float, rho: float, mu: float,
-                  p: np.ndarray, comps: np.ndarray, fins: np.ndarray, cdm: np.ndarray) -> AeroCoefficients:
-    """:func:`aerodynamics` on the three tables it reads. :func:`forces` calls this one directly:
-    four times per RK4 step, and the compiled call passing three arrays costs less than the bundle."""
+                  p: np.ndarray, comps: np.ndarray, fins: np.ndarray, cdm: np.ndarray,
+                  prot: np.ndarray) -> AeroCoefficients:
+    """:func:`aerodynamics` on the four tables it reads. :func:`forces` calls this one directly:
+    four times per RK4 step, and the compiled call passing arrays costs less than the bundle.
+
+    The aerodynamic model (seed or extended, ``P_AERO_EXT``) is in the data: the component and
+    fin tables' rows and columns, the friction factor and the protuberance table
+    (rocket_env.physics.aero_extended); the only test on it here is one per body piece.
+    """
     v2 = u * u + w * w
     cn = 0.0
     cn_x = 0.0
@@ -165,7 +182,7 @@ def _aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, m
                 ai -= 2.0 * math.pi
             elif ai < -math.pi:
                 ai += 2.0 * math.pi
-        cnf, caf = fin_coefficients(ai, fins[i, 2], fins[i, 3], mach)
+        cnf, caf = fin_coefficients_model(ai, fins[i, 2], fins[i, 3], mach, fins[i, 6], fins[i, 7], fins[i, 8])
         cnf *= fins[i, 1] * fins[i, 4] * (u * u + wi * wi + V2_EPS) / (v2 + V2_EPS)  # S0-FIN-9..11
         ca += caf * fins[i, 1]
         if is_control:  # procedure step 10
@@ -179,6 +196,8 @@ def _aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, m
         speed = math.sqrt(v2)
         re = rho * speed * p[P_L] / mu
         cd0 = body_cd0(re, mach, p[P_ROUGH], p[P_FRIC], p[P_PRESS_CD], p[P_BASE_RATIO], abs(alpha) > 0.5 * math.pi)
+        if prot.shape[0] > 1:  # launch lugs and rail buttons (extended model only)
+            cd0 += interp_table(mach, prot[:, 0], prot[:, 1])
     elif mode == CD_CONSTANT:
         cd0 = p[P_CD0]
     else:
@@ -230,7 +249,7 @@ def forces(t_s: float, x: float, z: float, vx: float, vz: float, theta: float, q
         delta_thrust = actuator + p[P_MISALIGN]
         delta_fin = 0.0
     cn, ca, cm, cn_x, alpha = _aerodynamics(u, w, q, delta_fin, x_cg, mach, rho, mu, p, tables.components,
-                                            tables.fins, tables.cd_mach)
+                                            tables.fins, tables.cd_mach, tables.protuberance_cd)
     x_cp = cn_x / cn if abs(cn) > 1e-9 else p[P_STATIC_CP]
     qdyn = 0.5 * rho * v2
     qs = qdyn * p[P_AREF]

@@ -16,11 +16,14 @@ from functools import cached_property
 import numpy as np
 
 from rocket_env.config import Rocket, radius_profile
+from rocket_env.physics import aero_extended as ext
 from rocket_env.physics import body as body_mod
 from rocket_env.physics.drag import drag_geometry
 from rocket_env.physics.dynamics import aerodynamics
 from rocket_env.physics.fins import N_FIN_COLS, FinGeometry, fin_geometry
 from rocket_env.physics.params import (
+    AERO_EXTENDED,
+    AERO_SEED,
     CD_COMPUTED,
     CD_CONSTANT,
     CD_TABLE,
@@ -28,6 +31,7 @@ from rocket_env.physics.params import (
     MODE_NONE,
     MODE_TVC,
     N_PARAMS,
+    P_AERO_EXT,
     P_AREF,
     P_BASE_RATIO,
     P_BURN_TIME,
@@ -86,6 +90,7 @@ class RocketModel:
     motor_f: np.ndarray  # (n,) N
     motor_impulse: np.ndarray  # (n,) N s delivered up to motor_t
     cd_mach: np.ndarray  # (n, 2) Mach -> C_D0 (one dummy row when unused)
+    protuberance_cd: np.ndarray  # (n, 2) Mach -> lug / button C_D (one zero row when unused)
 
     @cached_property
     def tables(self) -> AeroTables:
@@ -93,6 +98,7 @@ class RocketModel:
         return AeroTables(
             components=self.components, fins=self.fins, pitch_damping=self.pitch_damping, motor_t=self.motor_t,
             motor_f=self.motor_f, motor_impulse=self.motor_impulse, cd_mach=self.cd_mach,
+            protuberance_cd=self.protuberance_cd,
         )
 
     @property
@@ -155,6 +161,13 @@ def _build(rocket: Rocket) -> RocketModel:
     r = radius(xs)
     wetted = float(np.sum(2.0 * np.pi * 0.5 * (r[1:] + r[:-1]) * np.hypot(np.diff(r), np.diff(xs))))
     friction, pressure, base_ratio = drag_geometry(comps, wetted, length, d, a_ref)
+    extended = rocket.aero.model == "extended"
+    prot = np.zeros((1, 2))
+    if extended:  # rocket_env.physics.aero_extended; the drag geometry above is the same in both models
+        comps = ext.extended_components(comps, radius)
+        friction += ext.fin_friction_area(rocket.fins, a_ref)
+        prot = ext.protuberance_cd_table(rocket.protuberances, a_ref, rocket.aero.surface_roughness_m,
+                                         rocket.environment.site_altitude_m)
 
     geoms = []
     fin_rows = []
@@ -163,8 +176,14 @@ def _build(rocket: Rocket) -> RocketModel:
         g = fin_geometry(f.root_le_m, f.root_chord_m, f.tip_le_offset_m, f.tip_chord_m, f.span_m, f.attached, r_t)
         geoms.append(g)
         # (count/2) A_fin / A_ref generalises the seed's 2 A_fin/A_ref for 4 fins (S0-GEO-6, S0-FIN-9).
-        fin_rows.append([g.cp_m, 0.5 * f.count * g.area_m2 / a_ref, g.aspect_ratio, math.cos(g.sweep_rad),
-                         g.k_tb, 1.0 if f.role == "control" else 0.0])
+        row = [g.cp_m, 0.5 * f.count * g.area_m2 / a_ref, g.aspect_ratio, math.cos(g.sweep_rad),
+               g.k_tb, 1.0 if f.role == "control" else 0.0]
+        if extended:  # thin-airfoil slope, mid-chord sweep, Prandtl-Glauert held at Mach 0.8
+            row[3] = math.cos(ext.midchord_sweep_rad(f.root_chord_m, f.tip_le_offset_m, f.tip_chord_m, f.span_m))
+            row += [ext.SECTION_SLOPE_SCALE, 1.0, ext.PG_MACH_CAP]
+        else:  # the seed's S0-FIN-5/8: the table's slope, 1 - M^2 cos^2(sweep), no cap
+            row += [1.0, row[3], ext.NO_MACH_CAP]
+        fin_rows.append(row)
     fins = np.array(fin_rows, dtype=np.float64).reshape(-1, N_FIN_COLS)
 
     motor = rocket.motor.motor
@@ -210,13 +229,14 @@ def _build(rocket: Rocket) -> RocketModel:
     p[P_IMPULSE] = mi[-1]
     p[P_BURN_TIME] = mt[-1]
     p[P_TUMBLE] = sim.tumble_angle_rad
+    p[P_AERO_EXT] = AERO_EXTENDED if extended else AERO_SEED
     # read-only before static_cp flies them: the compiled aerodynamics is then typed once, for
     # read-only tables, as every kernel sees them
-    for arr in (comps, fins, mq, mt, mf, mi, cdm):
+    for arr in (comps, fins, mq, mt, mf, mi, cdm, prot):
         arr.flags.writeable = False
     model = RocketModel(
         rocket=rocket, params=p, components=comps, fins=fins, fin_geometry=tuple(geoms), pitch_damping=mq,
-        motor_t=mt, motor_f=mf, motor_impulse=mi, cd_mach=cdm,
+        motor_t=mt, motor_f=mf, motor_impulse=mi, cd_mach=cdm, protuberance_cd=prot,
     )
     p[P_STATIC_CP] = static_cp(model)
     return model

@@ -26,6 +26,8 @@ class AeroTables(NamedTuple):
     motor_f : (n,) thrust (N) at ``motor_t``.
     motor_impulse : (n,) impulse delivered up to ``motor_t`` (N s).
     cd_mach : (n, 2) Mach -> zero-lift C_D0 (one dummy row when the design does not use it).
+    protuberance_cd : (n, 2) Mach -> C_D of launch lugs and rail buttons, added to the computed
+        C_D0 (one zero row in the seed's aerodynamic model or without protuberances).
     """
 
     components: np.ndarray
@@ -35,6 +37,7 @@ class AeroTables(NamedTuple):
     motor_f: np.ndarray
     motor_impulse: np.ndarray
     cd_mach: np.ndarray
+    protuberance_cd: np.ndarray
 
 
 __all__ = ["AeroTables"]

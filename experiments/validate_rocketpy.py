@@ -10,7 +10,8 @@ at the site (:func:`drag_curve`): RocketPy takes it as ``power_off_drag`` and ``
 our flight as ``[aero] cd_mach`` (less the fins' 2-D section C_A, which our model adds on top).
 
 Rockets: ``passive`` as it is; ``active_fins`` with its canards attached (RocketPy has no
-detached-fin aspect ratio) at zero deflection and no misalignment.
+detached-fin aspect ratio) at zero deflection and no misalignment; OpenRocket's example "A simple
+model rocket" as imported (tests/data/ork_simple_model_rocket.toml, three fins and a launch lug).
 
     python -m experiments.validate_rocketpy [-o tests/data/rocketpy_reference.json]
 """
@@ -42,17 +43,21 @@ DRAG_MACH = tuple(round(m, 3) for m in np.arange(0.0, 1.2001, 0.02))
 RAIL_LENGTH_M = 1.0
 # rail angles from the vertical: the active-fins rocket is statically unstable without its
 # controller (CP 5 mm ahead of the CG), so only its vertical flight is a comparison of the codes
-RAIL_ANGLES_DEG = {"passive": (0.0, 5.0), "active_fins": (0.0,)}
-CASES: dict[str, list[str]] = {
-    "passive": [],
-    "active_fins": ["fins.canards.attached=true", "actuator.misalignment_deg=0"],
+RAIL_ANGLES_DEG = {"passive": (0.0, 5.0), "active_fins": (0.0,), "ork_simple_model_rocket": (0.0, 5.0)}
+ORK_ROCKET = Path(__file__).resolve().parents[1] / "tests" / "data" / "ork_simple_model_rocket.toml"
+# case -> (rocket file or built-in name, overrides)
+CASES: dict[str, tuple[str, list[str]]] = {
+    "passive": ("passive", []),
+    "active_fins": ("active_fins", ["fins.canards.attached=true", "actuator.misalignment_deg=0"]),
+    "ork_simple_model_rocket": (str(ORK_ROCKET), []),
 }
 COMMON = ["environment.wind_speed_m_s=0", "environment.gust_sd_m_s=0"]
 
 
 def case_rocket(name: str, model: str = "extended", extra: list[str] | None = None) -> Rocket:
-    """Rocket ``name`` as compared with RocketPy, in aerodynamic model ``model``."""
-    return load_rocket(name, overrides=CASES[name] + COMMON + [f"aero.model={model}"] + (extra or []))
+    """The rocket of case ``name`` as compared with RocketPy, in aerodynamic model ``model``."""
+    file, overrides = CASES[name]
+    return load_rocket(file, overrides=overrides + COMMON + [f"aero.model={model}"] + (extra or []))
 
 
 def normal_slope(rocket: Rocket, mach: float, alpha_rad: float = 1e-6) -> tuple[float, float]:
@@ -80,20 +85,17 @@ def drag_curve(rocket: Rocket) -> tuple[list[list[float]], float]:
     return rows, fin_ca
 
 
-def our_apogee(rocket: Rocket, rail_angle_deg: float, model: str) -> float:
-    """Apogee (m above the site) of our flight with the drag curve of :func:`drag_curve` (extended model's)."""
-    rows, fin_ca = drag_curve(case_rocket(_name_of(rocket), "extended"))
+def our_apogee(name: str, rail_angle_deg: float, model: str) -> float:
+    """Apogee (m above the site) of case ``name``'s flight in ``model`` with the drag curve of
+    :func:`drag_curve` (the extended model's)."""
+    rows, fin_ca = drag_curve(case_rocket(name, "extended"))
     table = "[" + ",".join(f"[{mach:g},{cd - fin_ca:.10g}]" for mach, cd in rows) + "]"
-    r = case_rocket(_name_of(rocket), model, [f"aero.cd_mach={table}", f"environment.rail_length_m={RAIL_LENGTH_M}",
+    r = case_rocket(name, model, [f"aero.cd_mach={table}", f"environment.rail_length_m={RAIL_LENGTH_M}",
                                                f"environment.rail_angle_deg={rail_angle_deg}",
                                                "simulation.stop_at_apogee=true", "simulation.duration_s=60"])
     apogee = simulate(r).summary()["apogee_m"]
     assert isinstance(apogee, float)
     return apogee
-
-
-def _name_of(rocket: Rocket) -> str:
-    return Path(rocket.source).stem
 
 
 def reference(name: str) -> dict[str, Any]:
@@ -149,8 +151,9 @@ def ours(name: str) -> dict[str, Any]:
         cna, cp = {}, {}
         for mach in MACHS:
             cna[f"{mach:g}"], cp[f"{mach:g}"] = normal_slope(r, mach)
-        out[model] = {"cn_alpha": cna, "cp_m": cp,
-                      "apogee_m": {f"{a:g}": our_apogee(r, a, model) for a in RAIL_ANGLES_DEG[name]}}
+        rows, _ = drag_curve(r)
+        out[model] = {"cn_alpha": cna, "cp_m": cp, "ca_mach_0.2": next(cd for mach, cd in rows if mach == 0.2),
+                      "apogee_m": {f"{a:g}": our_apogee(name, a, model) for a in RAIL_ANGLES_DEG[name]}}
     return out
 
 

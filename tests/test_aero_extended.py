@@ -154,7 +154,7 @@ def test_extended_apogee_matches_rocketpy_with_the_same_drag_curve(name):
     rocket = vr.case_rocket(name, "extended")
     assert np.allclose(ref["drag_curve"], vr.drag_curve(rocket)[0], rtol=1e-9, atol=0.0)
     for angle, apogee in ref["apogee_m"].items():
-        assert vr.our_apogee(rocket, float(angle), "extended") == pytest.approx(apogee, rel=0.005), angle
+        assert vr.our_apogee(name, float(angle), "extended") == pytest.approx(apogee, rel=0.005), angle
 
 
 def test_seed_model_fins_are_below_rocketpy_as_the_issue_says():

@@ -172,3 +172,17 @@ def test_linear_layer_follows_the_model():
     extd = linear_model(load_rocket("active_fins", overrides=["aero.model=extended"]), 1.0)
     a_s, a_e = np.asarray(seed.A), np.asarray(extd.A)
     assert a_s.shape == a_e.shape and not np.allclose(a_s, a_e)
+
+
+def test_extended_flights_stay_finite_through_large_angles():
+    # a tumbling passive rocket in wind: every fin and body angle up to 180 deg goes through the extended terms
+    r = load_rocket("passive", overrides=["aero.model=extended", "environment.wind_speed_m_s=8"])
+    f = simulate(r, n=3, rng=np.random.default_rng(1), params={"theta0_rad": np.array([0.0, 1.5, 3.0])})
+    assert np.all(np.isfinite(f.log)) and np.all(np.isfinite(f.final_state))
+    alpha = np.abs(f.channel("alpha_rad"))
+    assert alpha[:, 20:].max() > math.radians(45.0)  # in flight, not only on the pad
+    # in calm air the models differ by the extended drag terms only (C_A +6 % at Mach 0.2): ~2 % of apogee
+    calm = ["environment.wind_speed_m_s=0", "environment.gust_sd_m_s=0"]
+    seed = simulate(load_rocket("passive", overrides=calm)).summary()["apogee_m"]
+    extd = simulate(load_rocket("passive", overrides=calm + ["aero.model=extended"])).summary()["apogee_m"]
+    assert 0.97 * seed < extd < 0.995 * seed

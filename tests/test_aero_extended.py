@@ -38,8 +38,16 @@ def _seed_hash(name: str, integrator: str) -> str:
 @pytest.mark.parametrize("name", ["passive", "active_fins", "tvc"])
 @pytest.mark.parametrize("integrator", ["rk4", "seed"])
 def test_seed_model_flights_are_bit_for_bit_those_before_the_switch(name, integrator):
+    import platform
+
+    import numba
+
     stored = json.loads((DATA / "seed_flight_hashes.json").read_text())
-    assert _seed_hash(name, integrator) == stored[f"{name}/{integrator}"]
+    here = {"machine": platform.machine(), "system": platform.system(), "numba": numba.__version__,
+            "numpy": np.__version__, "python": platform.python_version()}
+    if here != stored["platform"]:  # other libm / compiler: the bits may differ, the physics not
+        pytest.skip(f"hashes were taken on {stored['platform']}, this is {here}")
+    assert _seed_hash(name, integrator) == stored["hashes"][f"{name}/{integrator}"]
 
 
 def test_seed_is_the_default_and_explicit_seed_is_the_same_model():

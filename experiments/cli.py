@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import importlib.metadata
 import math
 import sys
 from pathlib import Path
@@ -173,10 +174,22 @@ def cmd_perf(args: argparse.Namespace) -> int:
 # --- parser ----------------------------------------------------------------------------------------
 
 
+def package_version() -> str:
+    """The installed distribution's version (``rocket-env``), or the package's ``__version__`` when
+    it runs from a checkout that was never installed."""
+    try:
+        return importlib.metadata.version("rocket-env")
+    except importlib.metadata.PackageNotFoundError:
+        from rocket_env import __version__
+
+        return __version__
+
+
 def build_parser(command_modules: bool = True) -> argparse.ArgumentParser:
     """The ``rocket-env`` parser; ``command_modules=False`` leaves out the sub-commands of
     ``COMMAND_MODULES`` (a built-in command parses the same without them, and starts faster)."""
     ap = argparse.ArgumentParser(prog="rocket-env", description="Model-rocket attitude-control simulator and tuner")
+    ap.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
 
     fly = sub.add_parser("fly", help="fly one flight with the seed PID and print the summary")
@@ -245,7 +258,8 @@ BUILTIN_COMMANDS: tuple[str, ...] = ("fly", "servo-test", "perf")
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    builtin = bool(argv) and argv[0] in BUILTIN_COMMANDS
+    # (--version needs no command module either)
+    builtin = bool(argv) and argv[0] in (*BUILTIN_COMMANDS, "--version")
     if not builtin:  # tuning, design and margins: small-matrix linear algebra (the built-ins do none)
         from rocket_env.threads import single_thread_blas
 

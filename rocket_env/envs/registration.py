@@ -9,13 +9,17 @@ that never uses Gymnasium (``rocket-env fly``) does not pay for importing it.
 
 from __future__ import annotations
 
+import copy
 import importlib.abc
 import math
 import sys
 from collections.abc import Sequence
 from importlib.machinery import ModuleSpec
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # annotations only: importing this module does not import Gymnasium
+    from gymnasium.envs.registration import EnvSpec
 
 NAMESPACE = "RocketEnv"
 _DEG = math.pi / 180.0
@@ -59,6 +63,24 @@ def register_envs() -> None:
             vector_entry_point="rocket_env.envs.vector:make_vector_env",
             kwargs=kwargs,
         )
+
+
+def spec_with_time_limit(spec: EnvSpec | None, episode_ticks: int) -> EnvSpec | None:
+    """A copy of ``spec`` whose ``max_episode_steps`` is the task's own time limit (steps).
+
+    The ids are registered without ``max_episode_steps``: Gymnasium would wrap every env in a
+    ``TimeLimit`` of one fixed length, although the length follows the make kwargs (motor, burn
+    time, ``after_burnout_s``, ``controller_dt_s``, ...) and the env truncates itself at exactly
+    ``episode_ticks`` steps. The envs instead report their own limit through ``spec`` (what
+    ``gymnasium.make`` / ``make_vec`` set on them passes through here), so
+    ``env.spec.max_episode_steps`` is the episode's step count; an env re-made from that spec gets
+    a ``TimeLimit`` of the same length, which ends its episodes on the same step as the env does.
+    """
+    if spec is None:
+        return None
+    out = copy.copy(spec)
+    out.max_episode_steps = int(episode_ticks)
+    return out
 
 
 ENV_IDS = tuple(f"{NAMESPACE}/{k}" for k in ENV_KWARGS)

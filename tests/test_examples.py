@@ -71,3 +71,32 @@ def test_ppo_cleanrl(tmp_path):
     m = re.search(r"iteration 1/1: 1024 steps, (\d+) episodes, mean return \(last 100\) (-?[0-9.]+)", out)
     # 256 steps of an untrained policy: every sub-env tumbles at least once, so episodes end in the rollout
     assert m and int(m.group(1)) >= 4 and float(m.group(2)) < 0.0, out
+
+
+def readme_python_snippet() -> str:
+    """The first python block of the README's "Use it from Python" section."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split("\n## Use it from Python\n", 1)[1].split("\n## ", 1)[0]
+    m = re.search(r"```python\n(.*?)```", section, re.S)
+    assert m, "no python block in the README's 'Use it from Python' section"
+    return m.group(1)
+
+
+@pytest.mark.slow
+def test_readme_python_snippet_runs(tmp_path):
+    code = readme_python_snippet()
+    assert "gym.make(" in code and "gym.make_vec(" in code and "PPO(" in code
+    assert len(code.strip().splitlines()) <= 14  # the "ten lines" a newcomer reads
+    # the same code on a tiny budget: fewer SB3 envs and steps (each substitution must hit)
+    small = code
+    for old, new in (("total_timesteps=100_000", "total_timesteps=256"), ("n_envs=32", "n_envs=2"),
+                     ("num_envs=64", "num_envs=4")):
+        assert old in small, old
+        small = small.replace(old, new)
+    small += "\nassert model.num_timesteps >= 256 and envs.num_envs == 4 and obs.shape == (4, 10)\n"
+    script = tmp_path / "readme_snippet.py"
+    script.write_text(small, encoding="utf-8")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+    proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr

@@ -2,8 +2,8 @@
 
 A Bayesian search over kp, ki and kd on a built-in scenario set, scored by the shared cost with
 the stability-margin constraints along the burn, as ``rocket-env tune`` does; prints the gains,
-the cost and the margins. ``--budget`` is the small-budget flag (evaluations; the CLI's default
-is 48).
+the cost and the margins (16 evaluations on tvc_default: about 12 s of search). ``--budget`` is
+the small-budget flag (evaluations; the CLI's default is 48).
 
     python examples/tune_pid.py [--scenarios tvc_default] [--budget 16] [--method bayes|grid] [--seed 0]
 """
@@ -33,7 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.method} search, {result['evaluations']} evaluations in {result['wall_time_s']:.1f} s "
           f"on {scenarios.name}")
     print("tuned PID: " + "  ".join(f"{k} {v:.4g}" for k, v in gains.items()) + "  (rad in, rad out)")
-    print(f"tuning cost {result['cost']:.4f}; validation cost {result['validation_cost']:.4f} "
+    # the search's objective: the tuning episodes' cost plus the penalty for margins short of the constraints
+    print(f"search objective {result['cost']:.4f}; validation cost {result['validation_cost']:.4f} "
           f"(the seed's example gains: {result['baseline_cost']:.4f})")
     if result["stable_across_burn"]:
         print(f"margins along the burn: phase {result['phase_margin_deg']:.1f} deg, "

@@ -13,7 +13,7 @@ rollout start, right after an update, where the model and the step counter agree
   of ``eval.csv``, and on a new best its ``callback_on_new_best`` (as SB3's ``EvalCallback``);
 - :class:`SaveBestPolicyCallback`: that callback, the policy folder ``best/``;
 - :class:`EpisodeCostCallback`: the training episodes' mean cost and failure rate in the log;
-- SB3's ``ProgressBarCallback`` when tqdm and rich are installed, else :class:`ProgressLinesCallback`.
+- :class:`ProgressCallback`: the run's progress (a bar on a terminal, plain lines in a log).
 
 This module imports SB3; :mod:`agents.train` imports it only when a run starts.
 """
@@ -21,13 +21,12 @@ This module imports SB3; :mod:`agents.train` imports it only when a run starts.
 from __future__ import annotations
 
 import csv
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from stable_baselines3.common.callbacks import BaseCallback, EventCallback, ProgressBarCallback
+from stable_baselines3.common.callbacks import BaseCallback, EventCallback
 
 from agents.run_dir import BEST, PICKLE_REPLAY_BUFFER, REPLAY_BUFFER, checkpoint_dir, checkpoint_dirs, write_policy_dir
 
@@ -181,37 +180,43 @@ class EpisodeCostCallback(BaseCallback):
             self.costs, self.failed = [], []
 
 
-class ProgressLinesCallback(BaseCallback):
-    """A progress report without tqdm: a line on stderr every 5 % of the run (steps done of the
-    run's total, and the rate of this call)."""
+class ProgressCallback(BaseCallback):
+    """The run's progress through :class:`rocket_env.progress.Progress`: a bar on a terminal, plain
+    lines in a log; steps done of the run's total (a resumed run counts its earlier steps), clamped
+    to 100 % when SB3 rounds the run up to whole rollouts, and the rate of this call."""
 
-    def __init__(self) -> None:
+    def __init__(self, label: str = "train") -> None:
         super().__init__()
-        self.total = self.start_steps = self.next_print = 0
+        self.label = label
+        self.bar: Any = None
+        self.start_steps = 0
         self.t0 = 0.0
 
     def _on_training_start(self) -> None:
-        self.total = int(self.locals["total_timesteps"])  # the run's total, counting a resumed run's steps
-        self.start_steps = self.next_print = self.model.num_timesteps
-        self.t0 = time.time()
+        from rocket_env.progress import Progress
+
+        total = int(self.locals["total_timesteps"])  # the run's total, counting a resumed run's steps
+        self.start_steps = self.model.num_timesteps
+        self.t0 = time.perf_counter()
+        self.bar = Progress(total, self.label, every_pct=5.0, unit="steps")
+        self.bar.update(self.start_steps)
 
     def _on_step(self) -> bool:
-        n = self.model.num_timesteps
-        if n >= self.next_print:
-            rate = (n - self.start_steps) / max(time.time() - self.t0, 1e-9)
-            print(f"  {n:,} / {self.total:,} steps ({100.0 * n / self.total:.0f} %, {rate:,.0f} steps/s)",
-                  file=sys.stderr, flush=True)
-            self.next_print = n + max(self.total // 20, 1)
+        if self.bar is not None:
+            n = self.model.num_timesteps
+            rate = (n - self.start_steps) / max(time.perf_counter() - self.t0, 1e-9)
+            self.bar.update(n, f"{rate:,.0f} steps/s")
         return True
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def progress_callback() -> BaseCallback:
-    """SB3's ``ProgressBarCallback`` when tqdm and rich are installed, else :class:`ProgressLinesCallback`."""
-    try:
-        return ProgressBarCallback()
-    except ImportError:
-        return ProgressLinesCallback()
+    """The training run's progress display (:class:`ProgressCallback`)."""
+    return ProgressCallback()
 
 
 __all__ = ["EVAL_CSV_HEADER", "CostEvalCallback", "EpisodeCostCallback", "PolicyCheckpointCallback",
-           "ProgressLinesCallback", "SaveBestPolicyCallback", "progress_callback"]
+           "ProgressCallback", "SaveBestPolicyCallback", "progress_callback"]

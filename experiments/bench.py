@@ -128,6 +128,7 @@ def run_bench(
     from rocket_env.envs.scenarios import load_scenarios
     from rocket_env.flight_computer.controllers import SeedPID
     from rocket_env.linear.burn_margins import burn_plant, pid_burn_margins, state_feedback_burn_margins
+    from rocket_env.progress import Progress
     from tuners.robust import design_robust
     from tuners.tune import SEED_EXAMPLE
 
@@ -185,7 +186,7 @@ def run_bench(
         controllers.append((label, ctrl, info))
         linear[label] = fam.linear_controller(x)
     t0 = time.perf_counter()
-    robust = design_robust(rocket)
+    robust = design_robust(rocket, progress=progress)
     timings["robust_design_s"] = time.perf_counter() - t0
     if robust.feasible:
         rc = robust.controller()
@@ -194,20 +195,27 @@ def run_bench(
     t0 = time.perf_counter()
     plant = burn_plant(rocket)
     margins = {}
-    for name, lc in linear.items():
-        margins[name] = (pid_burn_margins(plant, lc) if isinstance(lc, SeedPID) else
-                         state_feedback_burn_margins(plant, lc))
+    with Progress(len(linear), "margins along the burn", progress) as bar:
+        for name, lc in linear.items():
+            bar.update(bar.done, name)
+            margins[name] = (pid_burn_margins(plant, lc) if isinstance(lc, SeedPID) else
+                             state_feedback_burn_margins(plant, lc))
+            bar.advance()
     timings["margins_s"] = time.perf_counter() - t0
     if rl_row is not None:
         controllers.append(rl_row)
     t0 = time.perf_counter()
     results: dict[str, list[dict[str, Any]]] = {}
     rollouts: dict[str, Any] = {}
+    n_episodes = sum(len(sset.rows("validation")[1]) for _, sset in sets) * len(controllers)
+    flights = Progress(n_episodes, "validation flights", progress, unit="episodes")
     for set_name, sset in sets:
         tasks, seeds, index = sset.rows("validation")
         rows: list[dict[str, Any]] = []
         for name, ctrl, info in controllers:
+            flights.update(flights.done, f"{name} ({set_name} set)")
             ro = rollout(tasks[0], ctrl, seeds, tasks=tasks)
+            flights.advance(len(seeds))
             extra = dict(info)
             if name in margins:
                 extra.update(_margin_fields(margins[name]))
@@ -219,6 +227,7 @@ def run_bench(
         if not policy:
             rows.append({"name": "RL policy", "available": False, "why": why_no_policy})
         results[set_name] = rows
+    flights.close("")
     timings["validation_flights_s"] = time.perf_counter() - t0  # every controller's flights and their figures
     doc: dict[str, Any] = {
         "rocket": rocket.name, "scenarios": scen.name, "scenario_file": str(scen_path),

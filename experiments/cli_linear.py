@@ -38,7 +38,7 @@ def _controller(args: argparse.Namespace, rocket, model):
         else:
             from tuners.robust import design_robust
 
-            res = design_robust(model, servo_delay=not args.no_servo_delay)
+            res = design_robust(model, servo_delay=not args.no_servo_delay, progress=True)
             if not res.feasible:
                 raise ValueError(f"the robust LMIs are infeasible ({res.status}); no gain to analyse")
             ctrl, name, extra = res.controller(), "robust LMI gain", res.as_dict()

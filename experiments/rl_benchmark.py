@@ -117,12 +117,15 @@ def train_all(out: Path, variants: list[str], seeds: list[int], timesteps: int |
     todo = [(v, s) for v in variants for s in seeds if not _finished(_run_dir(out, v, s), timesteps)]
     env = dict(os.environ, NUMBA_NUM_THREADS="1") if jobs > 1 else dict(os.environ)
     running: list[tuple[str, int, subprocess.Popen, Any]] = []
+    from rocket_env.progress import Progress
+
+    bar = Progress(len(todo), "training runs", unit="runs", heartbeat_s=300.0)
     try:
         while todo or running:
             while todo and len(running) < jobs:
                 v, s = todo.pop(0)
                 log = open(out / f"{v}_seed{s}.log", "a")  # noqa: SIM115 (closed when the run ends)
-                print(f"training {v} seed {s} ...", file=sys.stderr, flush=True)
+                bar.write(f"training {v} seed {s} ... (log: {out / f'{v}_seed{s}.log'})")
                 p = subprocess.Popen(_train_command(out, v, s, timesteps, pid_result), stdout=log,
                                      stderr=subprocess.STDOUT, env=env)
                 running.append((v, s, p, log))
@@ -135,7 +138,8 @@ def train_all(out: Path, variants: list[str], seeds: list[int], timesteps: int |
                     if p.returncode != 0:
                         raise RuntimeError(f"training {v} seed {s} failed (exit {p.returncode}); see "
                                            f"{out / f'{v}_seed{s}.log'}")
-                    print(f"  {v} seed {s} done", file=sys.stderr, flush=True)
+                    bar.advance(1, f"{v} seed {s} done")
+        bar.close()
     finally:  # a failed run or an interrupt ends the others too (each resumes from its checkpoint next time)
         for _, _, p, log in running:
             p.terminate()

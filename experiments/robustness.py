@@ -21,7 +21,6 @@ finned rocket both on FinsTrack-v0); all points of one controller fly in one bat
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -35,6 +34,7 @@ from rocket_env.envs.rollout import rollout
 from rocket_env.envs.scenarios import Z95
 from rocket_env.envs.task import Task, make_task
 from rocket_env.physics.servo import servo_step_response, step_metrics
+from rocket_env.progress import Progress
 from rocket_env.sim import Controller
 
 ROBUSTNESS_SEED = 200_000  # away from every scenario set's tuning (0...) and validation (100000...) seeds
@@ -125,7 +125,7 @@ def robustness_curves(
     controllers : (name, controller) pairs; each flies every point in one batched rollout.
     episodes_per_point : E, episodes per (axis value, task): seeds ``seed .. seed + E - 1``.
     seed : the first seed.
-    progress : print one line per controller to stderr.
+    progress : show the flights' progress on stderr (:class:`rocket_env.progress.Progress`).
     axes : which of :data:`AXIS_NAMES` to sweep (default all).
     values : replaces an axis's values (its unit: m/s, deg, scale).
     tasks : "hold" and / or "step".
@@ -178,13 +178,13 @@ def robustness_curves(
             {k: list(v) for k, v in START_RANDOMIZATION.items()}, "episodes_per_controller": len(row_tasks),
     }
     flown: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    bar = Progress(len(controllers) * len(row_seeds), "robustness curves", progress, unit="episodes")
     for name, ctrl in controllers:
-        t0 = time.perf_counter()
+        bar.update(bar.done, name)
         ro = rollout(row_tasks[0], ctrl, row_seeds, tasks=row_tasks, logs=False)
         flown[name] = (ro.episode_cost, ro.failed)
-        if progress:
-            print(f"robustness: {name}: {len(row_seeds)} episodes in {time.perf_counter() - t0:.1f} s",
-                  file=sys.stderr)
+        bar.advance(len(row_seeds))
+    bar.close("")
     for axis in axes:
         label = next(lab for n, lab, _ in AXES if n == axis)
         entry: dict[str, Any] = {"name": axis, "label": label, "values": list(grid[axis]), "controllers": {}}

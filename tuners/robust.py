@@ -65,6 +65,7 @@ from rocket_env.linear.rocket_model import (
 )
 from rocket_env.physics.constants import SERVO_FIT_MIN_RAD
 from rocket_env.physics.model import RocketModel
+from rocket_env.progress import Progress
 from tuners.lqr import MEASUREMENT_SD, PROCESS_SD, Schedule, dlqr, lqr_weights
 
 # (low, high) of each polytope axis (keywords of linear_model): the spread of the robustness preset, and the
@@ -685,6 +686,7 @@ def design_robust(
     n_check: int = 1000,
     bisect_steps: int = 0,
     rng: np.random.Generator | None = None,
+    progress: bool = False,
 ) -> RobustResult:
     """Gains and observers per burn segment, each certified on its polytope (module docstring).
 
@@ -693,7 +695,8 @@ def design_robust(
     certificate aims at 0.3 x its worst vertex's own decay, then ``bisect_steps`` solves bisect above what was
     proved. ``initial_tilt_rad``: the tilt the cost bound starts from (state and estimate tilted alike, as the
     controller's first tick initialises them). ``n_check`` interior models (uniform in every axis and the
-    time within each segment) check the certificates (:func:`interior_check`). A request some segment cannot
+    time within each segment) check the certificates (:func:`interior_check`). ``progress``: a bar over
+    the segments' solves on stderr (:class:`rocket_env.progress.Progress`). A request some segment cannot
     certify gives ``feasible=False`` with the reason in ``status`` and each segment's certificate (no
     controller to fly).
     """
@@ -701,13 +704,14 @@ def design_robust(
 
     with threadpool_limits(limits=1, user_api="blas"):  # 6x6 to 12x12 matrices: BLAS threads only contend
         return _design(rocket, segments_s, n_segments, polytope, weights, decay_per_s, initial_tilt_rad, gust_m_s,
-                       servo_delay, n_check, bisect_steps, rng)
+                       servo_delay, n_check, bisect_steps, rng, progress)
 
 
 def _design(rocket: Rocket | RocketModel, segments_s: np.ndarray | None, n_segments: int,
             polytope: dict[str, tuple[float, float]] | None, weights: CostWeights | None, decay_per_s: float,
             initial_tilt_rad: float, gust_m_s: float, servo_delay: bool, n_check: int, bisect_steps: int,
-            rng: np.random.Generator | None) -> RobustResult:
+            rng: np.random.Generator | None, progress: bool = False) -> RobustResult:
+
     w = weights or CostWeights()
     poly = dict(DEFAULT_POLYTOPE if polytope is None else polytope)
     check_polytope(poly)
@@ -760,7 +764,10 @@ def _design(rocket: Rocket | RocketModel, segments_s: np.ndarray | None, n_segme
     picks = [i for i in range(n_syn) if extreme(where[i])]
     synthesis_subset = picks + [i + n_syn for i in picks]
     segs: list[SegmentCertificate] = []
-    for s in range(bounds.shape[0] - 1):
+    n_seg = bounds.shape[0] - 1
+    bar = Progress(n_seg + (1 if n_check else 0), "robust design", progress, unit="segments")
+    for s in range(n_seg):
+        bar.update(s, f"segment {bounds[s]:.2f}-{bounds[s + 1]:.2f} s")
         t0s, t1s = float(bounds[s]), float(bounds[s + 1])
         sel = slice(s * n_corners, (s + 2) * n_corners)
         tm = round(0.5 * (t0s + t1s) / dt) * dt
@@ -791,8 +798,10 @@ def _design(rocket: Rocket | RocketModel, segments_s: np.ndarray | None, n_segme
                           initial_tilt_rad=initial_tilt_rad, gust_m_s=gust_m_s, interior_check={}, solve_time_s=0.0,
                           state_names=names, schedule=sched)
     if n_check and segs:
+        bar.update(n_seg, f"interior check ({n_check} models)")
         result.interior_check = interior_check(model, result, servo_delay, n_check,
                                                rng or np.random.default_rng(0), points)
+    bar.close(status)
     result.solve_time_s = time.perf_counter() - t_start
     return result
 

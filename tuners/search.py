@@ -28,10 +28,13 @@ import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from rocket_env.progress import Progress
 
 Evaluate = Callable[[np.ndarray], dict[str, np.ndarray]]
 
@@ -218,26 +221,16 @@ def _diff(old: dict, new: dict) -> str:
     return ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in keys[:4])
 
 
-class Progress:
-    """A one-line progress bar on stderr (no dependency)."""
+def _progress(total: int, label: str, enabled: bool) -> Progress:
+    from rocket_env.progress import Progress  # lazy: importing rocket_env registers the envs
 
-    def __init__(self, total: int, label: str, enabled: bool = True):
-        self.total, self.label, self.enabled = total, label, enabled and total > 0
-        self.t0 = time.perf_counter()
+    return Progress(total, label, enabled)
 
-    def update(self, done: int, best: float, x: Iterable[float] | None = None, names: Sequence[str] = ()) -> None:
-        if not self.enabled:
-            return
-        frac = min(done / self.total, 1.0)
-        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        gains = " ".join(f"{n} {v:.4g}" for n, v in zip(names, x, strict=False)) if x is not None else ""
-        sys.stderr.write(f"\r{self.label} [{bar}] {done}/{self.total} best {best:.4g} {gains} "
-                         f"({time.perf_counter() - self.t0:.0f} s)")
-        sys.stderr.flush()
 
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
+def _best_note(best: float, x: Iterable[float] | None, names: Sequence[str]) -> str:
+    """The bar's postfix: the best cost so far and its parameters."""
+    gains = " ".join(f"{n} {v:.3g}" for n, v in zip(names, x, strict=False)) if x is not None else ""
+    return f"best {best:.4g} {gains}".rstrip()
 
 
 class _Runner:
@@ -275,7 +268,7 @@ class _Runner:
             self.hist.extra.append({k: v for k, v in rec.items() if k not in ("x", "cost")})
             out.append(rec["cost"])
         bx, bc = self.hist.best()
-        self.progress.update(self.hist.n, bc, bx, self.names)
+        self.progress.update(self.hist.n, _best_note(bc, bx, self.names))
         return np.array(out)
 
     @property
@@ -324,7 +317,7 @@ def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budge
         raise ValueError(f"tol = {tol}; allowed: > 0 (log units)")
     stages = _poll_offsets(poll, d)
     checkpoint = Checkpoint(folder, meta, budget, dim=len(names))
-    runner = _Runner(evaluate, checkpoint, budget, Progress(budget, "tune grid", progress), names)
+    runner = _Runner(evaluate, checkpoint, budget, _progress(budget, "tune grid", progress), names)
     plan = runner.plan  # a resumed search keeps the first grid of the budget it started with
     first = points or (first_grid_points(plan, d) if refine else max(2, int(math.floor(plan ** (1.0 / d) + 1e-9))))
     if first < 2:
@@ -368,7 +361,7 @@ def pattern_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], bu
     if not tol > 0.0:
         raise ValueError(f"tol = {tol}; allowed: > 0 (log units)")
     checkpoint = Checkpoint(folder, meta, budget, dim=len(names))
-    runner = _Runner(evaluate, checkpoint, budget, Progress(budget, f"tune {label}", progress),
+    runner = _Runner(evaluate, checkpoint, budget, _progress(budget, f"tune {label}", progress),
                      names)
     runner.run(np.exp(u0))
     if runner.left > 0:
@@ -439,7 +432,7 @@ def bayes_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budg
     if budget < 1 or q < 1:
         raise ValueError(f"budget = {budget}, q = {q}; allowed: >= 1")
     checkpoint = Checkpoint(folder, meta, budget, dim=len(names))
-    runner = _Runner(evaluate, checkpoint, budget, Progress(budget, "tune bayes", progress),
+    runner = _Runner(evaluate, checkpoint, budget, _progress(budget, "tune bayes", progress),
                      names)
     n0 = min(runner.plan, n_init or max(2 * d + 2, q))  # a resumed search keeps the plan it started with
     threads = torch.get_num_threads()

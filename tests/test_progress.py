@@ -1,0 +1,109 @@
+"""The progress display: a bar updated in place on a terminal, bounded plain lines elsewhere."""
+
+from __future__ import annotations
+
+import io
+import re
+
+from rocket_env.progress import Progress, is_terminal
+
+
+class FakeTerminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+PCT = re.compile(r"(\d+) %")
+
+
+def test_log_output_has_no_carriage_return_and_few_lines():
+    s = io.StringIO()
+    bar = Progress(1000, "tune grid", stream=s)
+    assert not bar.tty
+    for k in range(1, 1001):
+        bar.update(k, f"best {1.0 / k:.3g}")
+    bar.close()
+    text = s.getvalue()
+    assert "\r" not in text
+    lines = text.splitlines()
+    assert 10 <= len(lines) <= 11  # one per 10 % (the 100 % line is the final one) and the final line
+    assert lines[-1].startswith("tune grid |####################| 1000/1000 100 %")
+    assert "best 0.001" in lines[-1]
+    pcts = [int(PCT.search(line).group(1)) for line in lines]
+    assert pcts == sorted(pcts) and max(pcts) == 100
+
+
+def test_log_lines_heartbeat_when_slow(monkeypatch):
+    clock = iter(float(t) for t in range(0, 10_000, 30))  # 30 s between calls
+    monkeypatch.setattr("rocket_env.progress.time.perf_counter", lambda: next(clock))
+    s = io.StringIO()
+    bar = Progress(1000, "slow", stream=s, heartbeat_s=60.0)
+    for k in range(1, 11):  # 1 % in 300 s: no percent step, a line every minute
+        bar.update(k)
+    lines = s.getvalue().splitlines()
+    assert 4 <= len(lines) <= 6
+
+
+def test_terminal_bar_updates_in_place(monkeypatch):
+    clock = iter(float(t) for t in range(10_000))  # 1 s between calls: every update redraws
+    monkeypatch.setattr("rocket_env.progress.time.perf_counter", lambda: next(clock))
+    s = FakeTerminal()
+    bar = Progress(5, "tune bayes", stream=s)
+    assert bar.tty
+    for k in range(1, 6):
+        bar.update(k, "best 0.5")
+    bar.close()
+    text = s.getvalue()
+    assert text.count("\n") == 1 and text.endswith("\n")  # one line, redrawn
+    frames = [f for f in text.rstrip("\n").split("\r") if f]
+    assert len(frames) >= 5
+    assert "5/5 100 %" in frames[-1] and "[" in frames[-1] and "<" in frames[-1]
+
+
+def test_terminal_shorter_line_blanks_the_longer_one():
+    s = FakeTerminal()
+    bar = Progress(3, "x", stream=s)
+    bar.update(1, "a long postfix here")
+    bar.update(3, "b")
+    frames = s.getvalue().split("\r")
+    assert len(frames[-1]) >= len(frames[-2])
+
+
+def test_percent_never_exceeds_100():
+    s = io.StringIO()
+    bar = Progress(100, "train", stream=s, unit="steps")
+    for k in (50, 100, 101, 128, 2048):
+        bar.update(k)
+        assert bar.percent() <= 100.0
+    bar.close()
+    assert all(int(m) <= 100 for m in PCT.findall(s.getvalue()))
+    t = FakeTerminal()
+    tb = Progress(100, "train", stream=t)
+    tb.update(101)
+    tb.close()
+    assert "101 %" not in t.getvalue() and "100 %" in t.getvalue()
+
+
+def test_disabled_and_empty_write_nothing():
+    for bar in (Progress(10, "q", enabled=False, stream=io.StringIO()), Progress(0, "e", stream=io.StringIO())):
+        bar.update(5)
+        bar.write("note")
+        bar.close()
+        assert bar.stream.getvalue() == ""
+
+
+def test_close_once_and_context_manager():
+    s = io.StringIO()
+    with Progress(4, "ctx", stream=s) as bar:
+        bar.advance(2)
+        bar.write("a note")
+        bar.advance(2)
+    bar.close()
+    lines = s.getvalue().splitlines()
+    assert "a note" in lines and lines[-1].startswith("ctx |") and "4/4" in lines[-1]
+    assert sum("4/4" in line for line in lines) == 1
+
+
+def test_is_terminal_without_isatty():
+    assert not is_terminal(object())
+    assert is_terminal(FakeTerminal())

@@ -118,7 +118,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
             w.writerow(series.keys())
             w.writerows(np.column_stack(list(series.values())).tolist())
         png = plot_flight(series, summary["events_s"], f"{rocket.name}: seed PID, {setpoint.describe()}",
-                          out_dir / "flight.png")
+                          out_dir / "flight.png", body_length_m=rocket.body.length_m)
         print(f"plots, log  : {png}, {out_dir / 'flight.csv'}")
     return 0
 

@@ -192,7 +192,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         out_dir = Path(args.plot)
         out_dir.mkdir(parents=True, exist_ok=True)
         png = plot_flight(series, res.summary()["events_s"], f"{res.rocket.name}: SITL {res.program}",
-                          out_dir / "sitl_flight.png")
+                          out_dir / "sitl_flight.png", body_length_m=res.rocket.body.length_m)
         print(f"plot        : {png}")
     return 0
 

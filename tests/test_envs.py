@@ -404,9 +404,16 @@ def test_episode_gif_export_headless(tmp_path):
 
     env = gym.make("RocketEnv/TVCTrack-v0", render_mode="rgb_array", render_size=(96, 96), max_time_s=0.3)
     res = record_episode(env, tmp_path / "ep.gif", policy=lambda obs: np.array([0.5], dtype=np.float32), seed=0)
-    assert res["frames"] == 31
+    assert res["frames"] == 31  # t = 0 to 0.3 s every 10 ms
     with Image.open(res["path"]) as im:
-        assert im.n_frames == 31 and im.size == (96, 96)
+        # at 100 frames/s every other frame is kept, 20 ms each: the GIF plays in real time
+        assert im.n_frames == 16 and im.size == (96, 96)
+        delays = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            delays.append(im.info["duration"])
+    assert set(delays) == {20}
+    assert abs(sum(delays) - 300) <= 20  # the episode's 0.3 s, to one frame
     with pytest.raises(ValueError, match="render_mode='rgb_array'"):
         record_episode(gym.make("RocketEnv/TVCHold-v0"), tmp_path / "x.gif")
 

@@ -251,6 +251,40 @@ def _frames(outline, n: int = 5) -> list[np.ndarray]:
     return [draw_frame(outline, _state(theta_rad=0.1 * i, t_s=0.02 * i), 96, 96) for i in range(n)]
 
 
+def _gif_delays(path) -> list[int]:
+    with Image.open(path) as im:
+        out = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            out.append(im.info["duration"])
+    return out
+
+
+@pytest.mark.parametrize("fps, n, step", [(100.0, 101, 2), (50.0, 50, 1), (30.0, 30, 1), (250.0, 100, 5),
+                                           (60.0, 61, 2), (2.0, 3, 1)])
+def test_gif_timing_plays_in_real_time_at_most_50_fps(fps, n, step):
+    got_step, delays = drawing.gif_timing(n, fps)
+    assert got_step == step
+    assert len(delays) == len(range(0, n, step))
+    assert all(d % 10 == 0 and d >= 20 for d in delays)  # whole centiseconds, none a browser stretches
+    real_ms = 1000.0 * len(delays) * step / fps
+    assert abs(sum(delays) - real_ms) <= 5.0
+
+
+def test_gif_at_100_fps_keeps_every_other_frame_at_20_ms(outlines, tmp_path):
+    frames = [draw_frame(outlines["tvc"], _state(theta_rad=0.01 * i, t_s=0.01 * i), 64, 64) for i in range(101)]
+    path = write_video(frames, tmp_path / "v.gif", fps=100.0)  # 1 s of a 10 ms controller
+    delays = _gif_delays(path)
+    assert len(delays) == 51 and set(delays) == {20}
+    assert abs(sum(delays) - 1000) <= 20  # the episode's 1 s, to one frame
+
+
+def test_gif_at_30_fps_keeps_the_real_clock(outlines, tmp_path):
+    path = write_video(_frames(outlines["tvc"], 30), tmp_path / "v.gif", fps=30.0)
+    delays = _gif_delays(path)
+    assert len(delays) == 30 and set(delays) <= {30, 40} and sum(delays) == 1000
+
+
 def test_gif_export_is_a_readable_multi_frame_gif(outlines, tmp_path):
     frames = _frames(outlines["active_fins"])
     path = tmp_path / "sub" / "dir" / "flight.gif"

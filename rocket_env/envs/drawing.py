@@ -45,6 +45,7 @@ FORCE_ZERO_N = 1e-3
 MIN_FRAME_PX = 64
 _COMPACT_BELOW_PX = 240
 VIDEO_SUFFIXES = (".gif", ".mp4")
+GIF_MAX_FPS = 50.0  # 20 ms a frame: browsers stretch shorter GIF delays to about 100 ms
 
 # colours (RGB)
 SKY_TOP = (196, 224, 250)
@@ -444,8 +445,9 @@ def draw_frame(outline: RocketOutline, state: FrameState, width: int = 400, heig
 def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float = 50.0) -> Path:
     """Write RGB frames (each (H, W, 3) uint8, all the same shape) to ``path`` and return it.
 
-    ``.gif`` uses Pillow; ``.mp4`` pipes raw frames to ``ffmpeg`` (RuntimeError if it is not on
-    PATH). Parent folders are created.
+    ``.gif`` uses Pillow and plays in real time at ``fps`` up to :data:`GIF_MAX_FPS`, above it
+    with every k-th frame (:func:`gif_timing`); ``.mp4`` pipes raw frames to ``ffmpeg`` at ``fps``
+    (RuntimeError if it is not on PATH). Parent folders are created.
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -474,10 +476,26 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float = 50.
         return path
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    images = [Image.fromarray(a, "RGB") for a in arrays]
-    duration_ms = max(1, round(1000.0 / fps))
-    images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=duration_ms, loop=0)
+    step, durations_ms = gif_timing(len(arrays), fps)
+    images = [Image.fromarray(a, "RGB") for a in arrays[::step]]
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=durations_ms, loop=0)
     return path
+
+
+def gif_timing(n_frames: int, fps: float) -> tuple[int, list[int]]:
+    """(keep every ``step``-th frame, each kept frame's delay in ms) that plays ``n_frames`` at
+    ``fps`` in real time as a GIF.
+
+    GIF delays are whole centiseconds and browsers show delays under 20 ms as about 100 ms, so a
+    rate above :data:`GIF_MAX_FPS` keeps every ``ceil(fps / GIF_MAX_FPS)``-th frame; the delays are
+    whole centiseconds chosen so that the running total stays on the real clock (30 fps: 30, 40, 30
+    ms, ...), and the whole GIF lasts the kept frames' real time.
+    """
+    step = max(1, math.ceil(fps / GIF_MAX_FPS - 1e-9))
+    kept = len(range(0, n_frames, step))
+    interval_cs = 100.0 * step / fps
+    ends = [round((i + 1) * interval_cs) for i in range(kept)]
+    return step, [10 * (b - a) for a, b in zip([0, *ends[:-1]], ends, strict=True)]
 
 
 def _pipe_to_ffmpeg(ffmpeg: str, frames: list[np.ndarray], path: Path, fps: float) -> None:
@@ -582,6 +600,6 @@ class HumanViewer:
 
 
 __all__ = [
-    "FORCE_ZERO_N", "ROCKET_FRACTION", "FrameState", "HumanViewer", "RocketOutline", "draw_frame", "rocket_outline",
-    "write_video",
+    "FORCE_ZERO_N", "GIF_MAX_FPS", "ROCKET_FRACTION", "FrameState", "HumanViewer", "RocketOutline", "draw_frame",
+    "gif_timing", "rocket_outline", "write_video",
 ]

@@ -1,0 +1,77 @@
+"""The figures: matplotlib's object API only (no backend switch, no pyplot), and the flight figure's window."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from experiments.plots import burn_window_s, plot_flight
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _series(n: int = 400, dt: float = 0.025) -> dict[str, np.ndarray]:
+    t = np.arange(n) * dt
+    burn = t < 3.45
+    keys = ("theta_deg", "setpoint_deg", "actuator_deg", "actuator_cmd_deg", "q_deg_s", "alpha_deg", "altitude_m",
+            "downrange_m", "cn", "ca", "cm")
+    s: dict[str, np.ndarray] = {k: np.zeros(n) for k in keys}
+    s["t_s"] = t
+    s["theta_deg"] = np.where(burn, 2.0 * np.sin(t), -400.0 * (t - 3.45))  # a tumble after burnout
+    s["airspeed_m_s"] = 15.0 * t
+    s["cp_m"] = np.where(t > 5.0, 1e3, 0.3)  # spikes far off the body
+    s["cg_m"] = np.full(n, 0.55)
+    s["thrust_n"] = np.where(burn, 15.0, 0.0)
+    return s
+
+
+def test_burn_window_is_burnout_plus_a_margin():
+    s = _series()
+    assert burn_window_s(s, {"burnout": 3.45}) == 3.45 + 0.5175
+    assert burn_window_s(s, {"burnout": 3.45}, margin_s=0.2) == 3.45 + 0.2
+    assert burn_window_s(s, {}) == s["t_s"][-1]  # no burnout: the whole log
+    assert burn_window_s(s, {"burnout": 9.9}) == s["t_s"][-1]
+
+
+def test_flight_figure_written(tmp_path):
+    events = {"liftoff": 0.1, "burnout": 3.45, "tumble": 4.3, "apogee": 5.8}
+    p = plot_flight(_series(), events, "synthetic", tmp_path / "f" / "flight.png", body_length_m=0.8)
+    assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
+
+
+def test_plotting_leaves_the_backend_alone_and_pyplot_unimported(tmp_path):
+    """A notebook's backend (here svg, chosen before the import) survives importing and plotting."""
+    code = (
+        "import sys, matplotlib\n"
+        "matplotlib.use('svg')\n"
+        "from pathlib import Path\n"
+        "import numpy as np\n"
+        "from experiments import plots, bench_plots, tune_plots\n"
+        "r = np.column_stack([np.linspace(0, 0.2, 20), np.ones(20) * 0.03, np.linspace(0, 0.03, 20)])\n"
+        f"plots.plot_servo(r, 'servo', Path({str(tmp_path)!r}) / 's.png')\n"
+        "assert 'matplotlib.pyplot' not in sys.modules\n"
+        "from experiments import margin_plots, robustness  # python-control imports pyplot: harmless\n"
+        "assert matplotlib.get_backend() == 'svg', matplotlib.get_backend()\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_no_module_switches_the_backend_or_uses_pyplot_state():
+    offenders = []
+    for pkg in ("rocket_env", "tuners", "agents", "experiments"):
+        for f in (ROOT / pkg).rglob("*.py"):
+            text = f.read_text(encoding="utf-8")
+            if "matplotlib.use(" in text:
+                offenders.append(f"{f}: matplotlib.use")
+            # the one pyplot user is the human render mode's window (it needs an interactive backend)
+            if "pyplot" in text and f.name != "drawing.py" and "no pyplot" not in text:
+                offenders.append(f"{f}: pyplot")
+    assert offenders == []

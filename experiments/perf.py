@@ -158,7 +158,36 @@ def physics_benchmark(batch: int = 1024, quick: bool = False, startup: bool = Tr
     return res
 
 
-def format_physics(res: dict[str, float]) -> str:
+# the load rule: a run's figures are taken to be depressed by other work when the 1-minute load average
+# at the start (before this run's own threads) exceeds half the cores, or at the end exceeds the cores
+# (this run uses at most one thread a core, so more than that is someone else's)
+BUSY_START_FRACTION = 0.5
+
+
+def machine_busy(figures: dict | None) -> bool:
+    """Whether the load rule above says other work shared the machine (False without load figures)."""
+    if not figures or "load_average" not in figures:
+        return False
+    (start, end), cores = figures["load_average"], figures.get("cpu_count") or 1
+    return start > BUSY_START_FRACTION * cores or end > cores
+
+
+def load_text(figures: dict) -> str:
+    """``load 3.10 on 2 cores``: the larger 1-minute load average of the start and the end."""
+    return f"load {max(figures['load_average']):.2f} on {figures.get('cpu_count') or 1} cores"
+
+
+def floors_line(ok: bool, figures: dict | None = None) -> str:
+    """``  floors: met`` / ``NOT MET``, naming the load when :func:`machine_busy` says it explains the miss."""
+    if ok:
+        return "  floors: met"
+    if machine_busy(figures):
+        assert figures is not None
+        return f"  floors: NOT MET ({load_text(figures)}: the load likely explains it; rerun on an idle machine)"
+    return "  floors: NOT MET"
+
+
+def format_physics(res: dict[str, float], figures: dict | None = None) -> str:
     lines = [
         "physics substep benchmark (default rocket, full model, RK4 at the physics step)",
         f"  single rocket      : {res['single_substeps_per_s']:>12,.0f} substeps/s   (floor {FLOOR_SINGLE:,})",
@@ -179,7 +208,7 @@ def format_physics(res: dict[str, float]) -> str:
     elif "cached_startup_s" in res:
         lines.append(f"  start-up to flying : {res['cached_startup_s']:.2f} s cached (empty-cache compile not timed)")
     ok = res["single_substeps_per_s"] >= FLOOR_SINGLE and res["batch_substeps_per_s"] >= FLOOR_BATCH
-    lines.append("  floors: " + ("met" if ok else "NOT MET"))
+    lines.append(floors_line(ok, figures))
     return "\n".join(lines)
 
 
@@ -259,7 +288,7 @@ def env_benchmark(env_id: str = "RocketEnv/TVCHold-v0", num_envs: int = 1024,
     }
 
 
-def format_env(res: dict) -> str:
+def format_env(res: dict, figures: dict | None = None) -> str:
     n = int(res["vector_num_envs"])
     ok = res["scalar_steps_per_s"] >= FLOOR_SCALAR_ENV and res["vector_env_steps_per_s"] >= FLOOR_VECTOR_ENV
     return "\n".join([
@@ -271,7 +300,7 @@ def format_env(res: dict) -> str:
         f"{FLOOR_VECTOR_ENV:,}; x{res['vector_over_cartpole']:.2f} CartPole; {int(res['threads'])} threads)",
         f"  SB3 adapter, {n:<5d} rockets : {res['sb3_vec_env_steps_per_s']:>10,.0f} env-steps/s",
         f"  CartPole-v1 (gymnasium.make): {res['cartpole_steps_per_s']:>10,.0f} steps/s      (reference, same run)",
-        "  floors: " + ("met" if ok else "NOT MET"),
+        floors_line(ok, figures),
     ])
 
 
@@ -333,12 +362,12 @@ def perf_all(quick: bool = False, batch: int = 1024, startup: bool = True) -> di
     return res
 
 
-def format_all(res: dict) -> str:
+def format_all(res: dict, figures: dict | None = None) -> str:
     p, t = res["physics"], res["tuner"]
-    lines = [format_physics(p),
+    lines = [format_physics(p, figures),
              f"  plain Python+numpy : {p['plain_python_substeps_per_s']:>12,.0f} substeps/s   (the same code, JIT off;"
              f" compiled single rocket x{p['single_over_plain_python']:.0f})",
-             "", format_env(res["env"]), "",
+             "", format_env(res["env"], figures), "",
              "tuner objective (one generation of PID candidates x the default set's tuning episodes, one batch)",
              f"  {int(t['tuner_candidates'])} candidates x {int(t['tuner_episodes_per_candidate'])} episodes in "
              f"{t['tuner_generation_s']:.2f} s: {t['tuner_evaluations_per_s']:.1f} candidate evaluations/s, "
@@ -432,7 +461,7 @@ def rollout_memory(episodes: int = 100_000) -> dict[str, float]:
             "rollout_rss_before_mib": r["rss_before_kib"] / 1024.0}
 
 
-def format_memory(res: dict) -> str:
+def format_memory(res: dict, figures: dict | None = None) -> str:
     return "\n".join([
         f"rollout memory ({int(res['rollout_episodes']):,} TVCHold-v0 episodes, seed PID, compiled closed loop, "
         f"no logs, chunks of {int(res['rollout_chunk_rows'])})",
@@ -545,7 +574,7 @@ def run_perf(what: str = "all", quick: bool = False, batch: int = 1024, startup:
 
 def format_targets(res: dict) -> str:
     """The targets block: each ratio beside its target, met / NOT MET, and one line on the load
-    when something is missed on a machine busier than its core count."""
+    when something is missed on a busy machine (:func:`machine_busy`)."""
     if not res["targets"]:
         return ""
     lines = ["targets (ratios of figures of this run)"]
@@ -558,15 +587,23 @@ def format_targets(res: dict) -> str:
                          + ("met" if t["met"] else "NOT MET"))
     fig = res["figures"]
     missed = not res["floors_met"] or any(t["met"] is False for t in res["targets"])
-    load, cores = max(fig["load_average"]), fig["cpu_count"]
-    if missed and load > cores:
-        lines.append(f"  load average {load:.2f} on {cores} cores: figures are low because the machine is busy;"
-                     " rerun when quiet")
+    if missed and machine_busy(fig):
+        lines.append(f"  {load_text(fig)}: the load likely explains what is missed; rerun on an idle machine")
     return "\n".join(lines)
 
 
 def format_perf(what: str, res: dict) -> str:
     """The text of one :func:`run_perf` result."""
-    body = {"all": format_all, "physics": format_physics, "env": format_env, "memory": format_memory}[what](res)
+    fig = res.get("figures")
+    body = {"all": format_all, "physics": format_physics, "env": format_env, "memory": format_memory}[what](res, fig)
     targets = format_targets(res)
-    return body + ("\n\n" + targets if targets else "")
+    text = body + ("\n\n" + targets if targets else "")
+    return text + ("\n\n" + machine_line(fig) if fig and "load_average" in fig else "")
+
+
+def machine_line(figures: dict) -> str:
+    """``machine: 2 cores, load average (1 min) 0.52 at the start, 0.70 at the end``, with a note
+    when :func:`machine_busy`."""
+    (start, end), cores = figures["load_average"], figures.get("cpu_count") or 1
+    busy = " (busy: figures may be low)" if machine_busy(figures) else ""
+    return f"machine: {cores} cores, load average (1 min) {start:.2f} at the start, {end:.2f} at the end{busy}"

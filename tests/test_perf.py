@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from experiments import perf
 from experiments.perf import FIGURE_KEYS, TARGETS, figures_of, flown_substeps, format_targets, targets_of
 from rocket_env.config import load_rocket
 from rocket_env.flight_computer.controllers import SeedPID
@@ -54,11 +55,11 @@ def test_the_load_line_only_when_a_target_is_missed_on_a_busy_machine():
         fig = _figures(**over)
         return format_targets({"figures": fig, "targets": targets_of(fig), "floors_met": floors_met})
 
-    busy = "load average 3.10 on 2 cores: figures are low because the machine is busy; rerun when quiet"
-    assert "NOT MET" in text() and "load average" not in text()  # missed, but the machine is quiet
+    busy = "load 3.10 on 2 cores: the load likely explains what is missed; rerun on an idle machine"
+    assert "NOT MET" in text() and "load " not in text()  # missed, but the machine is quiet
     assert busy in text(load_average=[1.0, 3.1])
     met = {"batch_substeps_per_s": 400.0, "load_average": [3.1, 1.0]}
-    assert "NOT MET" not in text(**met) and "load average" not in text(**met)
+    assert "NOT MET" not in text(**met) and "load " not in text(**met)
     assert busy in text(floors_met=False, **met)  # a missed floor counts as well
     assert "cold start (s)" in text(cold_start_s=None) and "not measured" in text(cold_start_s=None)
 
@@ -75,3 +76,36 @@ def test_figures_of_flattens_the_sections():
     assert fig["objective_env_steps_per_s"] == 7.0 and fig["sb3_env_steps_per_s"] == 5.0
     assert set(figures_of({"env": env})) == {"vector_env_steps_per_s", "sb3_env_steps_per_s", "cartpole_steps_per_s",
                                              "physics_substeps_per_env_step"}
+
+
+PHYSICS = {"single_substeps_per_s": 1.0, "batch_substeps_per_s": 2.0, "batch_size": 8, "threads": 2,
+           "batch_serial_substeps_per_s": 1.0, "parallel_speedup": 2.0, "simulate_substeps_per_s": 1.0,
+           "simulate_substeps": 10, "simulate_flight_s": 10.0, "simulate_build_model_s": 0.1}
+
+
+@pytest.mark.parametrize("load, cores, busy", [((3.1, 3.3), 2, True), ((0.4, 1.9), 2, False),
+                                                ((1.2, 1.0), 2, True), ((0.2, 2.5), 2, True), ((1.5, 3.0), 4, False)])
+def test_perf_reports_the_load_and_says_when_it_explains_a_missed_floor(monkeypatch, load, cores, busy):
+    """The rule: start load > half the cores, or end load > the cores (the run's own threads are at most
+    one a core). The physics figures here are far below the floors."""
+    loads = iter(load)
+    monkeypatch.setattr(perf.os, "getloadavg", lambda: (next(loads), 0.0, 0.0))
+    monkeypatch.setattr(perf.os, "cpu_count", lambda: cores)
+    monkeypatch.setattr(perf, "physics_benchmark", lambda **kw: dict(PHYSICS))
+    res = perf.run_perf("physics", quick=True, startup=False)
+    assert res["figures"]["load_average"] == list(load) and res["figures"]["cpu_count"] == cores
+    assert res["floors_met"] is False
+    text = perf.format_perf("physics", res)
+    assert f"machine: {cores} cores, load average (1 min) {load[0]:.2f} at the start, {load[1]:.2f} at the end" in text
+    note = f"floors: NOT MET (load {max(load):.2f} on {cores} cores: the load likely explains it; rerun on an idle"
+    assert (note in text) is busy
+    assert "floors: NOT MET" in text
+
+
+def test_perf_floors_met_says_nothing_of_the_load(monkeypatch):
+    loads = iter((5.0, 5.0))
+    monkeypatch.setattr(perf.os, "getloadavg", lambda: (next(loads), 0.0, 0.0))
+    fast = dict(PHYSICS, single_substeps_per_s=1e9, batch_substeps_per_s=1e9, simulate_substeps_per_s=1e9)
+    monkeypatch.setattr(perf, "physics_benchmark", lambda **kw: fast)
+    text = perf.format_perf("physics", perf.run_perf("physics", quick=True, startup=False))
+    assert "floors: met" in text and "likely explains" not in text and "machine:" in text

@@ -73,29 +73,52 @@ def plot_bode(L: Any, path: str | Path, *, omega: Sequence[float] | np.ndarray |
     w, v = np.asarray(resp.omega), np.ravel(resp.complex)
     ok = np.isfinite(v) & (v != 0)
     hz, v = w[ok] / (2 * math.pi), v[ok]
-    fig, (ax1, ax2) = _figure(2, (7.0, 6.0))
-    ax1.semilogx(hz, 20 * np.log10(np.abs(v)), "b-")
+    fig, (ax1, ax2) = _figure(2, (7.5, 6.5))
+    mag_db = 20 * np.log10(np.abs(v))
+    phase = np.degrees(np.unwrap(np.angle(v)))
+    ax1.semilogx(hz, mag_db, "b-", label="|L|")
     ax1.axhline(0.0, color="k", lw=0.7)
     ax1.set_ylabel("|L| (dB)")
-    ax2.semilogx(hz, np.degrees(np.unwrap(np.angle(v))), "b-")
+    ax2.semilogx(hz, phase, "b-", label="phase of L")
     ax2.set_ylabel("phase L (deg)")
     ax2.set_xlabel("frequency (Hz)")
-    for c in m.crossovers:
+    lhz = np.log(hz)
+
+    def at(curve: np.ndarray, f_hz: float) -> float:
+        return float(np.interp(math.log(f_hz), lhz, curve))
+
+    for i, c in enumerate(m.crossovers):
         for ax in (ax1, ax2):
-            ax.axvline(c.freq_hz, color="g", ls="--", lw=0.8)
-    for g in m.gain_candidates:
-        if 0 < g.freq_hz < math.inf:
-            ax1.plot([g.freq_hz], [-g.gain_db], "rv")
+            ax.axvline(c.freq_hz, color="g", ls="--", lw=0.8, label="gain crossover (|L| = 0 dB)" if i == 0 else None)
+        if math.isfinite(c.phase_margin_deg) and hz.size and hz[0] <= c.freq_hz <= hz[-1]:
+            ph = at(phase, c.freq_hz)
+            ref = ph - c.phase_margin_deg  # the -180 deg (mod 360) line the margin is measured to
+            best = c.freq_hz == m.crossover_hz
+            ax2.plot([c.freq_hz, c.freq_hz], [ref, ph], "g-", lw=2.5 if best else 1.2,
+                     label=f"phase margin {c.phase_margin_deg:.3g}° at {c.freq_hz:.3g} Hz")
+            ax2.plot([c.freq_hz], [ph], "go", ms=5)
+            ax2.axhline(ref, color="0.4", ls=":", lw=0.9, label=f"{ref:+.0f}° (-180° mod 360°)" if i == 0 else None)
+    cand = [g for g in m.gain_candidates if 0 < g.freq_hz < math.inf]
+    if cand:
+        ax1.plot([g.freq_hz for g in cand], [-g.gain_db for g in cand], "rv", ms=6, ls="none",
+                 label="phase crossings (gain-margin candidates)")
+    for gm, w_gm, name in ((m.gain_margin_db, m.gain_margin_rad_s, "gain margin"),
+                           (m.gain_margin_lower_db, m.gain_margin_lower_rad_s, "lower gain margin")):
+        f = w_gm / (2 * math.pi) if math.isfinite(w_gm) else math.nan
+        if math.isfinite(gm) and math.isfinite(f) and f > 0:
+            ax1.plot([f, f], [-gm, 0.0], "r-", lw=2.0 if name == "gain margin" else 1.0,
+                     label=f"{name} {gm:+.3g} dB at {f:.3g} Hz")
     if m.dt:
         for ax in (ax1, ax2):
-            ax.axvline(0.5 / m.dt, color="r", lw=0.8)
+            ax.axvline(0.5 / m.dt, color="tab:purple", ls="-.", lw=0.9, label=f"Nyquist frequency {0.5 / m.dt:g} Hz")
     ax1.set_title(
         f"PM {_fmt(m.phase_margin_deg, '°')} at {_fmt(m.crossover_hz, ' Hz')}, "
         f"GM {_fmt(m.gain_margin_db, ' dB')} / {_fmt(m.gain_margin_lower_db, ' dB')}, "
         f"{'stable' if m.stable else 'UNSTABLE'}"
     )
-    for ax in (ax1, ax2):
+    for ax, where in ((ax1, "lower left"), (ax2, "lower center")):
         ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc=where, fontsize=7.5, framealpha=0.85)
     return _save(fig, path)
 
 

@@ -250,8 +250,15 @@ def run_bench(
     t0 = time.perf_counter()
     from experiments.bench_plots import plot_costs, plot_responses
 
-    doc["plots"] = [str(plot_responses(rollouts, scen, out / "responses.png")),
-                    str(plot_costs(results["main"], out / "costs.png")), *doc.get("plots", [])]
+    burnout_s = rocket.motor.ignition_delay_s + rocket.motor.motor.burn_time_s
+    n_val = doc["validation_episodes"]
+    doc["plots"] = [str(plot_responses(rollouts, scen, out / "responses.png", burnout_s=burnout_s,
+                                       title=f"{rocket.name} on {scen.name}: pitch angle in the first validation "
+                                             "episode of each scenario")),
+                    str(plot_costs(results["main"], out / "costs.png",
+                                   title=f"{rocket.name} on {scen.name}: cost of all {n_val} validation episodes "
+                                         "(the same for every controller)")),
+                    *doc.get("plots", [])]
     timings["plots_s"] = time.perf_counter() - t0
     doc["table_markdown"] = markdown_table(results["main"])
     doc["wall_time_s"] = time.perf_counter() - t_start  # the whole run, plots included

@@ -1,57 +1,108 @@
-"""Plots of ``rocket-env bench``: overlaid responses per scenario, cost distributions. Degrees here."""
+"""Plots of ``rocket-env bench``: overlaid responses per scenario, cost distributions. Degrees here.
+
+matplotlib's object API on an Agg canvas (:func:`experiments.plots.new_figure`): no pyplot, no
+backend change."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-
-def _figure(rows: int, cols: int, size: tuple[float, float]):
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, constrained_layout=True)
-    return fig, fig.subplots(rows, cols, squeeze=False)
+from experiments.plots import new_figure
 
 
-def plot_responses(rollouts: dict[str, Any], scen, path: Path) -> Path:
-    """The first validation episode of every scenario, every controller overlaid (same seed)."""
+def _fit_ylim(ax: Any, values: list[np.ndarray], pad: float = 0.12, floor_deg: float = 1.0) -> None:
+    v = np.concatenate([np.ravel(x) for x in values]) if values else np.zeros(0)
+    v = v[np.isfinite(v)]
+    if v.size:
+        lo, hi = float(v.min()), float(v.max())
+        span = max(hi - lo, floor_deg)
+        ax.set_ylim(lo - pad * span, hi + pad * span)
+
+
+def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float | None = None,
+                   title: str | None = None) -> Path:
+    """The first validation episode of every scenario, every controller overlaid (same seed).
+
+    With ``burnout_s`` (s since launch) each panel's pitch scale is that of the burn, and the coast
+    after it (where attitude control ends) is shaded; the curves may leave the panel there."""
     n = len(scen.scenarios)
-    fig, axes = _figure(n, 1, (9.0, 2.3 * n + 0.5))
+    fig = new_figure((10.0, 2.15 * n + 1.1), layout="constrained")
+    axes = fig.subplots(n, 1, squeeze=False, sharex=False)
     first = 0
+    handles: list[Any] = []
+    labels: list[str] = []
     for k, sc in enumerate(scen.scenarios):
         ax = axes[k, 0]
         ref = None
+        burn_vals = []
         for name, ro in rollouts.items():
             steps = int(ro.steps[first])
-            ax.plot(ro.t_s[: steps + 1], np.degrees(ro.theta_rad[first, : steps + 1]), lw=1.2, label=name)
+            t, th = ro.t_s[: steps + 1], np.degrees(ro.theta_rad[first, : steps + 1])
+            ax.plot(t, th, lw=1.3, label=name)
+            burn_vals.append(th[t <= burnout_s] if burnout_s else th)
             ref = ro
         assert ref is not None  # bench always passes at least one controller's rollout
         steps = int(ref.steps[first])
-        ax.plot(ref.t_s[: steps + 1], np.degrees(ref.setpoint_rad[first, : steps + 1]), "k:", lw=1.0, label="setpoint")
-        ax.set_title(sc.name, fontsize=9)
-        ax.set_ylabel("theta (deg)")
+        t = ref.t_s[: steps + 1]
+        sp = np.degrees(ref.setpoint_rad[first, : steps + 1])
+        ax.plot(t, sp, "k:", lw=1.2, label="setpoint")
+        burn_vals.append(sp[t <= burnout_s] if burnout_s else sp)
+        if burnout_s and burnout_s < t[-1]:
+            ax.axvspan(burnout_s, float(t[-1]), color="0.5", alpha=0.12, lw=0,
+                       label="after burnout (coast; not to scale)")
+            _fit_ylim(ax, burn_vals)
+        ax.set_xlim(0.0, float(t[-1]))
+        seed = sc.validation_seeds[0] if len(sc.validation_seeds) else None
+        ax.set_title(f"{sc.name}" + (f" (validation seed {seed})" if seed is not None else ""), fontsize=10,
+                     loc="left")
+        ax.set_ylabel("pitch (deg)", fontsize=9)
+        ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3)
         if k == 0:
-            ax.legend(fontsize=7, ncol=3)
+            handles, labels = ax.get_legend_handles_labels()
         first += len(sc.validation_seeds)
-    axes[-1, 0].set_xlabel("t (s)")
+    axes[-1, 0].set_xlabel("t since launch (s)")
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(5, len(labels)), fontsize=8.5, frameon=False)
+    fig.suptitle(title or "pitch angle in the first validation episode of each scenario, every controller",
+                 fontsize=11)
     fig.savefig(path, dpi=90)
     return path
 
 
-def plot_costs(rows: list[dict[str, Any]], path: Path) -> Path:
-    """Episode-cost distributions per controller (log scale)."""
+def plot_costs(rows: list[dict[str, Any]], path: Path, title: str | None = None) -> Path:
+    """Episode-cost distributions per controller (log scale): a box per controller (median line,
+    quartile box, whiskers to 1.5 IQR, outliers as circles) and its scenario-weighted mean with the
+    95 % CI (the table's ``mean_cost`` and ``cost_ci95``)."""
     avail = [r for r in rows if r.get("available", True)]
-    fig, axes = _figure(1, 1, (9.0, 4.0))
-    ax = axes[0, 0]
-    data = [np.maximum(np.array(r["episode_costs"]), 1e-6) for r in avail]
-    ax.boxplot(data, showfliers=True)
-    ax.set_xticks(range(1, len(avail) + 1), [r["name"] for r in avail], rotation=15, fontsize=8)
+    fig = new_figure((10.0, 4.8), layout="constrained")
+    ax = fig.subplots()
+    data = [np.maximum(np.array(r["episode_costs"], dtype=float), 1e-6) for r in avail]
+    ax.boxplot(data, showfliers=True, medianprops={"color": "tab:orange", "lw": 1.8},
+               flierprops={"marker": "o", "ms": 3.5, "alpha": 0.6})
+    # the table's figure: the scenario-weighted mean and its 95 % CI (experiments.bench_metrics)
+    means = [float(r.get("mean_cost", np.mean(d))) for r, d in zip(avail, data, strict=True)]
+    ci = np.array([r.get("cost_ci95", [m, m]) for r, m in zip(avail, means, strict=True)], dtype=float)
+    err = np.abs(np.vstack([np.array(means) - ci[:, 0], ci[:, 1] - np.array(means)]))
+    ax.errorbar(range(1, len(avail) + 1), means, yerr=err, fmt="D", color="tab:blue", ms=6, capsize=3,
+                label="weighted mean cost, 95 % CI (the table's figure)")
+    for x, m in enumerate(means, start=1):
+        ax.annotate(f"{m:.3g}", (x, m), xytext=(7, 0), textcoords="offset points", va="center", fontsize=8,
+                    color="tab:blue")
+    ax.plot([], [], color="tab:orange", lw=1.8, label="median")
+    ax.set_xticks(range(1, len(avail) + 1), [r["name"] for r in avail], rotation=15, fontsize=9)
     ax.set_yscale("log")
-    ax.set_ylabel("episode cost")
+    ax.set_ylabel("episode cost (log scale; lower is better)")
     ax.grid(alpha=0.3, which="both", axis="y")
-    ax.set_title("cost of every validation episode (same episodes for every controller)", fontsize=9)
+    n = min((len(d) for d in data), default=0)
+    ax.set_title(title or f"cost of every validation episode ({n} episodes, the same for every controller)",
+                 fontsize=11)
+    fig.legend(loc="outside lower center", ncol=2, fontsize=8.5, frameon=False)
+    lo = min((float(d.min()) for d in data if d.size), default=math.nan)
+    if math.isfinite(lo):
+        ax.set_ylim(bottom=0.5 * lo)
     fig.savefig(path, dpi=90)
     return path

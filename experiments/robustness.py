@@ -218,15 +218,15 @@ def robustness_curves(
     return curves
 
 
-def plot_robustness(curves: dict[str, Any], path: str | Path) -> Path:
+def plot_robustness(curves: dict[str, Any], path: str | Path, title: str | None = None) -> Path:
     """One column per axis: mean cost (log scale, 95 % CI band) above, failure rate below; one
-    colour per controller, the hold solid and the step dashed."""
-    from matplotlib.figure import Figure
+    colour per controller, the hold solid and the step dashed; one legend above the panels."""
+    from experiments.plots import new_figure
 
     axes_list = curves["axes"]
     n = len(axes_list)
-    fig = Figure(figsize=(4.0 * n + 1.0, 6.5), constrained_layout=True)
-    ax = fig.subplots(2, n, squeeze=False)
+    fig = new_figure((3.9 * n + 1.0, 6.8), layout="constrained")
+    ax = fig.subplots(2, n, squeeze=False, gridspec_kw={"height_ratios": [2.4, 1.0]})
     styles = {"hold": "-", "step": "--"}
     names = list(axes_list[0]["controllers"]) if axes_list else []
     colours = {name: f"C{i % 10}" for i, name in enumerate(names)}
@@ -240,26 +240,34 @@ def plot_robustness(curves: dict[str, Any], path: str | Path) -> Path:
                 ci = np.asarray(d["cost_ci95"], dtype=float)
                 positive = mean[mean > 0.0]
                 lowest = min(lowest, float(positive.min()) if positive.size else math.inf)
-                ax[0, j].plot(x, mean, styles.get(kind, "-"), color=colours[name], marker="o", ms=3, lw=1.2,
+                ax[0, j].plot(x, mean, styles.get(kind, "-"), color=colours[name], marker="o", ms=3, lw=1.3,
                               label=lab)
-                ax[0, j].fill_between(x, np.maximum(ci[:, 0], 1e-9), ci[:, 1], color=colours[name], alpha=0.12,
+                ax[0, j].fill_between(x, np.maximum(ci[:, 0], 1e-9), ci[:, 1], color=colours[name], alpha=0.10,
                                       lw=0)
                 ax[1, j].plot(x, 100.0 * np.asarray(d["failure_rate"]), styles.get(kind, "-"), color=colours[name],
-                              marker="o", ms=3, lw=1.2, label=lab)
+                              marker="o", ms=3, lw=1.2)
         ax[0, j].set_yscale("log")
         if math.isfinite(lowest):  # the means set the scale; a CI reaching 0 runs off the bottom
             ax[0, j].set_ylim(bottom=0.5 * lowest)
-        ax[0, j].set_title(entry["label"], fontsize=9)
-        ax[0, j].set_ylabel("mean episode cost (95 % CI)")
-        ax[1, j].set_ylabel("failure rate (%)")
+        ax[0, j].set_title(entry["label"], fontsize=10)
         ax[1, j].set_ylim(-3.0, 103.0)
-        ax[1, j].set_xlabel(entry["label"], fontsize=8)
+        ax[1, j].set_xlabel(entry["label"], fontsize=9)
         for a in (ax[0, j], ax[1, j]):
             a.grid(alpha=0.3, which="both")
+            a.tick_params(labelsize=8)
     if n:
-        ax[1, 0].legend(fontsize=7, ncol=1)
-    fig.suptitle(f"robustness: {curves['episodes_per_point']} episodes per point, hold solid, step dashed",
-                 fontsize=10)
+        ax[0, 0].set_ylabel("mean episode cost (log; 95 % CI band)")
+        ax[1, 0].set_ylabel("failure rate (%)")
+        handles, labels = ax[0, 0].get_legend_handles_labels()
+        from matplotlib.lines import Line2D
+
+        handles += [Line2D([], [], color="k", ls="-"), Line2D([], [], color="k", ls="--")]
+        labels += ["hold task", f"step task ({curves['step_setpoint']})" if curves.get("step_setpoint") else
+                   "step task"]
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 9), fontsize=8.5,
+                   frameon=False)
+    fig.suptitle(title or f"robustness: each controller along one axis at a time, the rest nominal; "
+                          f"{curves['episodes_per_point']} episodes per point", fontsize=11)
     p = Path(path)
     fig.savefig(p, dpi=90)
     return p

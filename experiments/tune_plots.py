@@ -11,11 +11,17 @@ import numpy as np
 
 
 def _figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (9.0, 5.0)):
-    from matplotlib.figure import Figure
+    from experiments.plots import new_figure
 
-    fig = Figure(figsize=size, constrained_layout=True)
+    fig = new_figure(size, layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
     return fig, axes
+
+
+def _what(result: dict[str, Any]) -> str:
+    """``PID (Bayesian search) on tvc_default``: the tune's controller family, method and scenario set."""
+    method = {"bayes": "Bayesian", "grid": "grid"}.get(result.get("method", ""), result.get("method", "?"))
+    return f"{result.get('family', 'pid').upper()} ({method} search) on {result.get('scenarios', '?')}"
 
 
 def plot_responses(result: dict[str, Any], path: Path) -> Path:
@@ -37,30 +43,48 @@ def plot_responses(result: dict[str, Any], path: Path) -> Path:
         ax.set_title(f"{sc['name']}: cost {sc['cost']:.3g} tuned vs "
                      f"{result['baseline']['scenarios'][k]['cost']:.3g} seed", fontsize=9)
         ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=8)
         if k == 0:
-            ax.legend(fontsize=8, loc="best")
+            handles, labels = ax.get_legend_handles_labels()
+            fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=9, frameon=False)
         row += int(sc["episodes"])
-    axes[-1, 0].set_xlabel("t (s)")
+    axes[-1, 0].set_xlabel("t since launch (s)")
+    fig.suptitle(f"{result.get('rocket', '')}: {_what(result)}: first validation episode of each scenario",
+                 fontsize=11)
     fig.savefig(path, dpi=90)
     return path
 
 
 def plot_convergence(result: dict[str, Any], path: Path) -> Path:
+    """Every evaluation's tuning cost and the best so far, against evaluations and wall time (log
+    cost), beside the validation costs of the tuned and the untuned reference parameters."""
     conv = result["convergence"]
-    best = np.array(conv["best_cost"])
-    wall = np.array(conv["wall_s"])
-    fig, axes = _figure(1, 2, (10.0, 3.8))
-    axes[0, 0].plot(np.arange(1, best.size + 1), best)
-    axes[0, 0].set_xlabel("evaluations")
-    axes[0, 1].plot(wall, best)
-    axes[0, 1].set_xlabel("wall time (s)")
-    for ax in axes[0]:
-        ax.set_ylabel("best cost")
+    best = np.array(conv["best_cost"], dtype=float)
+    wall = np.array(conv["wall_s"], dtype=float)
+    hist = result.get("_history")
+    each = np.asarray(hist.cost, dtype=float) if hist is not None and len(hist.cost) == best.size else None
+    fig, axes = _figure(1, 2, (11.0, 4.2))
+    for ax, x, xlabel in ((axes[0, 0], np.arange(1, best.size + 1), "evaluations"),
+                          (axes[0, 1], wall, "wall time (s)")):
+        if each is not None:
+            ax.plot(x, np.maximum(each, 1e-9), ".", color="0.6", ms=4, label="each evaluation (tuning split)")
+        ax.plot(x, best, "-", color="tab:blue", lw=2.0, label="best so far (tuning split)")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("cost (log scale)")
         ax.set_yscale("log")
         ax.grid(alpha=0.3, which="both")
-        ax.axhline(result["baseline_cost"], color="r", ls="--", lw=0.8, label="untuned reference (validation)")
-        ax.legend(fontsize=8)
-    fig.suptitle(f"{result['method']} search on {result['scenarios']}", fontsize=10)
+        if "baseline_cost" in result:
+            ax.axhline(result["baseline_cost"], color="tab:red", ls="--", lw=1.0,
+                       label=f"untuned reference, validation split ({result['baseline_cost']:.3g})")
+        if "validation_cost" in result:
+            ax.axhline(result["validation_cost"], color="tab:green", ls="--", lw=1.0,
+                       label=f"tuned, validation split ({result['validation_cost']:.3g})")
+        if best.size and np.all(best > 0):
+            lo = float(best.min())
+            ax.set_ylim(0.7 * lo, max(3.0 * float(best[0]), 1.5 * result.get("baseline_cost", lo)))
+    axes[0, 1].legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"{_what(result)}: convergence, best tuning cost {best[-1]:.3g} after {best.size} evaluations"
+                 if best.size else _what(result), fontsize=11)
     fig.savefig(path, dpi=90)
     return path
 
@@ -89,7 +113,8 @@ def plot_landscape(objective, result: dict[str, Any], path: Path, n: int = 9) ->
     ax.set_xlabel("kd (rad/(rad/s))")
     ax.set_ylabel("kp (rad/rad)")
     others = [f"{k} = {result['gains'][k]:.3g}" for k in names if k not in ("kp", "kd")]
-    ax.set_title("cost slice" + (f" at {', '.join(others)}" if others else ""), fontsize=9)
+    ax.set_title("log10 cost on the tuning split over kp, kd" + (f"\nat {', '.join(others)}" if others else ""),
+                 fontsize=9)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=90)
     return path
@@ -108,7 +133,11 @@ def plot_margins(result: dict[str, Any], path: Path) -> Path:
     for ax in axes[0]:
         ax.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
-    fig.suptitle("tuned PID on the linear model along the burn (servo and sample delays included)", fontsize=10)
+    axes[0, 0].set_title("phase margin", fontsize=10)
+    axes[0, 1].set_title("gain margins (0 dB: the loop is at its limit)", fontsize=10)
+    axes[0, 1].axhline(0.0, color="k", lw=0.8)
+    fig.suptitle(f"{_what(result)}: margins of the tuned loop along the burn (linear model, servo and sample "
+                 "delays included)", fontsize=10)
     fig.savefig(path, dpi=90)
     return path
 

@@ -13,6 +13,7 @@ No dependency (tqdm's output in a log is one endless ``\\r`` line unless told ot
 
 from __future__ import annotations
 
+import shutil
 import sys
 import time
 from typing import IO, Any
@@ -139,6 +140,9 @@ class Progress:
 
     def _draw(self, now: float) -> None:
         text = self.line(now)
+        cols = shutil.get_terminal_size((100, 24)).columns - 1  # a wrapped line cannot be redrawn with \r
+        if len(text) > cols:
+            text = text[: max(cols - 3, 0)] + "..."
         pad = " " * max(self._width - len(text), 0)
         self.stream.write(f"\r{text}{pad}")
         self.stream.flush()

@@ -107,3 +107,14 @@ def test_close_once_and_context_manager():
 def test_is_terminal_without_isatty():
     assert not is_terminal(object())
     assert is_terminal(FakeTerminal())
+
+
+def test_terminal_line_fits_the_terminal(monkeypatch):
+    import os
+
+    monkeypatch.setattr("rocket_env.progress.shutil.get_terminal_size", lambda fallback: os.terminal_size((40, 24)))
+    s = FakeTerminal()
+    bar = Progress(10, "tune bayes", stream=s)
+    bar.update(10, "best 1.8 actuator_weight 77.2 actuator_rate_weight 1e-06 integral_weight 1e+05")
+    frames = [f for f in s.getvalue().split("\r") if f]
+    assert frames and all(len(f) <= 39 for f in frames) and frames[-1].endswith("...")

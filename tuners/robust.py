@@ -801,6 +801,7 @@ def _design(rocket: Rocket | RocketModel, segments_s: np.ndarray | None, n_segme
         bar.update(n_seg, f"interior check ({n_check} models)")
         result.interior_check = interior_check(model, result, servo_delay, n_check,
                                                rng or np.random.default_rng(0), points)
+    bar.update(bar.total)
     bar.close(status)
     result.solve_time_s = time.perf_counter() - t_start
     return result

@@ -14,7 +14,8 @@ import numpy as np
 from experiments.plots import new_figure
 
 
-def _fit_ylim(ax: Any, values: list[np.ndarray], pad: float = 0.12, floor_deg: float = 1.0) -> None:
+def fit_ylim(ax: Any, values: list[np.ndarray], pad: float = 0.12, floor_deg: float = 1.0) -> None:
+    """Y limits that fit ``values`` (the burn's part of each curve), padded; curves beyond may leave the panel."""
     v = np.concatenate([np.ravel(x) for x in values]) if values else np.zeros(0)
     v = v[np.isfinite(v)]
     if v.size:
@@ -54,7 +55,7 @@ def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float 
         if burnout_s and burnout_s < t[-1]:
             ax.axvspan(burnout_s, float(t[-1]), color="0.5", alpha=0.12, lw=0,
                        label="after burnout (coast; not to scale)")
-            _fit_ylim(ax, burn_vals)
+            fit_ylim(ax, burn_vals)
         ax.set_xlim(0.0, float(t[-1]))
         seed = sc.validation_seeds[0] if len(sc.validation_seeds) else None
         ax.set_title(f"{sc.name}" + (f" (validation seed {seed})" if seed is not None else ""), fontsize=10,

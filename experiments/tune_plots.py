@@ -24,30 +24,45 @@ def _what(result: dict[str, Any]) -> str:
     return f"{result.get('family', 'pid').upper()} ({method} search) on {result.get('scenarios', '?')}"
 
 
-def plot_responses(result: dict[str, Any], path: Path) -> Path:
-    """The first validation episode of every scenario, seed gains against tuned gains."""
+def plot_responses(result: dict[str, Any], path: Path, burnout_s: float | None = None) -> Path:
+    """The first validation episode of every scenario, seed gains against tuned gains; with
+    ``burnout_s`` (s since launch) each panel is scaled to the burn and the coast after it shaded."""
+    from experiments.bench_plots import fit_ylim
+
     tuned, base = result["_rollouts"]["tuned"], result["_rollouts"]["baseline"]
     scen = result["validation"]["scenarios"]
     n = len(scen)
     fig, axes = _figure(n, 1, (9.0, 2.2 * n + 0.5))
     row = 0
+    handles: list[Any] = []
+    labels: list[str] = []
     for k, sc in enumerate(scen):
         ax = axes[k, 0]
         t = tuned.t_s
+        shown = []
         for ro, label, style in ((base, "seed gains", "--"), (tuned, "tuned", "-")):
             steps = int(ro.steps[row])
-            ax.plot(t[: steps + 1], np.degrees(ro.theta_rad[row, : steps + 1]), style, label=f"theta, {label}")
+            th = np.degrees(ro.theta_rad[row, : steps + 1])
+            ax.plot(t[: steps + 1], th, style, label=f"pitch, {label}")
+            shown.append(th[t[: steps + 1] <= burnout_s] if burnout_s else th)
         steps = int(tuned.steps[row])
-        ax.plot(t[: steps + 1], np.degrees(tuned.setpoint_rad[row, : steps + 1]), ":", color="k", label="setpoint")
-        ax.set_ylabel("deg")
+        sp = np.degrees(tuned.setpoint_rad[row, : steps + 1])
+        ax.plot(t[: steps + 1], sp, ":", color="k", label="setpoint")
+        shown.append(sp[t[: steps + 1] <= burnout_s] if burnout_s else sp)
+        t_end = float(t[steps])
+        if burnout_s and burnout_s < t_end:
+            ax.axvspan(burnout_s, t_end, color="0.5", alpha=0.12, lw=0, label="after burnout (coast; not to scale)")
+            fit_ylim(ax, shown)
+        ax.set_xlim(0.0, t_end)
+        ax.set_ylabel("pitch (deg)")
         ax.set_title(f"{sc['name']}: cost {sc['cost']:.3g} tuned vs "
                      f"{result['baseline']['scenarios'][k]['cost']:.3g} seed", fontsize=9)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=8)
-        if k == 0:
+        if k == 0 or (burnout_s and not any("burnout" in lab for lab in labels)):
             handles, labels = ax.get_legend_handles_labels()
-            fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=9, frameon=False)
         row += int(sc["episodes"])
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=9, frameon=False)
     axes[-1, 0].set_xlabel("t since launch (s)")
     fig.suptitle(f"{result.get('rocket', '')}: {_what(result)}: first validation episode of each scenario",
                  fontsize=11)
@@ -67,10 +82,10 @@ def plot_convergence(result: dict[str, Any], path: Path) -> Path:
     for ax, x, xlabel in ((axes[0, 0], np.arange(1, best.size + 1), "evaluations"),
                           (axes[0, 1], wall, "wall time (s)")):
         if each is not None:
-            ax.plot(x, np.maximum(each, 1e-9), ".", color="0.6", ms=4, label="each evaluation (tuning split)")
-        ax.plot(x, best, "-", color="tab:blue", lw=2.0, label="best so far (tuning split)")
+            ax.plot(x, np.maximum(each, 1e-9), ".", color="0.6", ms=4, label="each evaluation")
+        ax.plot(x, best, "-", color="tab:blue", lw=2.0, label="best so far (tuning split, penalties included)")
         ax.set_xlabel(xlabel)
-        ax.set_ylabel("cost (log scale)")
+        ax.set_ylabel("cost + constraint penalties (log)")
         ax.set_yscale("log")
         ax.grid(alpha=0.3, which="both")
         if "baseline_cost" in result:
@@ -79,11 +94,13 @@ def plot_convergence(result: dict[str, Any], path: Path) -> Path:
         if "validation_cost" in result:
             ax.axhline(result["validation_cost"], color="tab:green", ls="--", lw=1.0,
                        label=f"tuned, validation split ({result['validation_cost']:.3g})")
-        if best.size and np.all(best > 0):
-            lo = float(best.min())
-            ax.set_ylim(0.7 * lo, max(3.0 * float(best[0]), 1.5 * result.get("baseline_cost", lo)))
+        shown = [float(best.min())] if best.size else []
+        shown += [float(result[k]) for k in ("baseline_cost", "validation_cost") if k in result]
+        shown = [v for v in shown if v > 0 and math.isfinite(v)]
+        if shown and best.size:
+            ax.set_ylim(0.6 * min(shown), 2.0 * max(float(best[0]), max(shown)))
     axes[0, 1].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"{_what(result)}: convergence, best tuning cost {best[-1]:.3g} after {best.size} evaluations"
+    fig.suptitle(f"{_what(result)}: best tuning objective {best[-1]:.3g} after {best.size} evaluations"
                  if best.size else _what(result), fontsize=11)
     fig.savefig(path, dpi=90)
     return path
@@ -115,7 +132,7 @@ def plot_landscape(objective, result: dict[str, Any], path: Path, n: int = 9) ->
     others = [f"{k} = {result['gains'][k]:.3g}" for k in names if k not in ("kp", "kd")]
     ax.set_title("log10 cost on the tuning split over kp, kd" + (f"\nat {', '.join(others)}" if others else ""),
                  fontsize=9)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="lower left")
     fig.savefig(path, dpi=90)
     return path
 
@@ -124,14 +141,14 @@ def plot_margins(result: dict[str, Any], path: Path) -> Path:
     rows = result["margins_across_burn"]
     t = [r["t_s"] for r in rows]
     fig, axes = _figure(1, 2, (10.0, 3.6))
-    axes[0, 0].plot(t, [r["phase_margin_deg"] for r in rows], "o-")
+    axes[0, 0].plot(t, [r["phase_margin_deg"] for r in rows], ".-", ms=3)
     axes[0, 0].set_ylabel("phase margin (deg)")
-    axes[0, 1].plot(t, [r["gain_margin_db"] for r in rows], "o-", label="upper")
-    axes[0, 1].plot(t, [r["gain_margin_lower_db"] for r in rows], "s-", label="lower (gain reduction)")
+    axes[0, 1].plot(t, [r["gain_margin_db"] for r in rows], ".-", ms=3, label="upper")
+    axes[0, 1].plot(t, [r["gain_margin_lower_db"] for r in rows], ".-", ms=3, label="lower (gain reduction)")
     axes[0, 1].set_ylabel("gain margin (dB)")
     axes[0, 1].legend(fontsize=8)
     for ax in axes[0]:
-        ax.set_xlabel("t (s)")
+        ax.set_xlabel("t since launch (s)")
         ax.grid(alpha=0.3)
     axes[0, 0].set_title("phase margin", fontsize=10)
     axes[0, 1].set_title("gain margins (0 dB: the loop is at its limit)", fontsize=10)
@@ -145,7 +162,12 @@ def plot_margins(result: dict[str, Any], path: Path) -> Path:
 def tune_plots(result: dict[str, Any], objective, folder: str | Path, landscape: bool = True) -> list[Path]:
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
-    paths = [plot_responses(result, out / "responses.png"), plot_convergence(result, out / "convergence.png"),
+    r = getattr(objective, "rocket", None)
+    r = getattr(r, "rocket", r)  # a RocketModel carries its Rocket
+    motor = getattr(r, "motor", None)
+    burnout_s = motor.ignition_delay_s + motor.motor.burn_time_s if motor is not None else None
+    paths = [plot_responses(result, out / "responses.png", burnout_s),
+             plot_convergence(result, out / "convergence.png"),
              plot_margins(result, out / "margins.png")]
     if landscape and "kp" in objective.names and "kd" in objective.names:
         paths.append(plot_landscape(objective, result, out / "landscape.png"))

@@ -75,3 +75,48 @@ def test_no_module_switches_the_backend_or_uses_pyplot_state():
             if "pyplot" in text and f.name != "drawing.py" and "no pyplot" not in text:
                 offenders.append(f"{f}: pyplot")
     assert offenders == []
+
+
+def _rollout(n_rows: int, n_t: int = 80, dt: float = 0.05):
+    from types import SimpleNamespace
+
+    t = np.arange(n_t) * dt
+    theta = np.radians(np.tile(np.where(t < 3.45, np.sin(t), -40.0 * (t - 3.45)), (n_rows, 1)))
+    return SimpleNamespace(t_s=t, steps=np.full(n_rows, n_t - 1), theta_rad=theta, setpoint_rad=np.zeros_like(theta))
+
+
+def test_tune_figures_written(tmp_path):
+    from types import SimpleNamespace
+
+    from experiments.tune_plots import tune_plots
+
+    ro = _rollout(2)
+    result = {
+        "rocket": "demo", "scenarios": "tiny", "family": "pid", "method": "bayes", "baseline_cost": 4.0,
+        "validation_cost": 1.5, "convergence": {"best_cost": [40.0, 20.0, 13.0], "wall_s": [1.0, 2.0, 3.0]},
+        "_history": SimpleNamespace(cost=[40.0, 80.0, 13.0]),
+        "_rollouts": {"tuned": ro, "baseline": ro},
+        "validation": {"scenarios": [{"name": "a", "cost": 1.0, "episodes": 1}, {"name": "b", "cost": 2.0,
+                                                                                  "episodes": 1}]},
+        "baseline": {"scenarios": [{"cost": 3.0}, {"cost": 5.0}]},
+        "margins_across_burn": [{"t_s": 0.5 * k, "phase_margin_deg": 30.0 + k, "gain_margin_db": 6.0,
+                                 "gain_margin_lower_db": -10.0} for k in range(5)],
+    }
+    objective = SimpleNamespace(names=("kp", "ki", "kd"), rocket=None)
+    paths = tune_plots(result, objective, tmp_path, landscape=False)
+    assert [p.name for p in paths] == ["responses.png", "convergence.png", "margins.png"]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
+
+
+def test_bench_figures_written(tmp_path):
+    from types import SimpleNamespace
+
+    from experiments.bench_plots import plot_costs, plot_responses
+
+    scen = SimpleNamespace(scenarios=[SimpleNamespace(name="hold", validation_seeds=[7])])
+    p = plot_responses({"PID": _rollout(1), "LQR": _rollout(1)}, scen, tmp_path / "r.png", burnout_s=3.45)
+    rng = np.random.default_rng(0)
+    rows = [{"name": n, "episode_costs": rng.lognormal(0.0, 1.5, 40).tolist(), "mean_cost": 2.0,
+             "cost_ci95": [1.5, 2.5]} for n in ("PID", "LQR")] + [{"name": "RL", "available": False}]
+    c = plot_costs(rows, tmp_path / "c.png", title="demo on tiny")
+    assert p.read_bytes()[:4] == b"\x89PNG" and c.read_bytes()[:4] == b"\x89PNG"

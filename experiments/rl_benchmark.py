@@ -112,14 +112,14 @@ def _finished(run: Path, timesteps: int | None) -> bool:
 
 
 def train_all(out: Path, variants: list[str], seeds: list[int], timesteps: int | None, pid_result: str,
-              jobs: int) -> None:
+              jobs: int, progress: bool = True) -> None:
     """Train (or resume) every variant x seed run, ``jobs`` processes at a time, each on one core."""
     todo = [(v, s) for v in variants for s in seeds if not _finished(_run_dir(out, v, s), timesteps)]
     env = dict(os.environ, NUMBA_NUM_THREADS="1") if jobs > 1 else dict(os.environ)
     running: list[tuple[str, int, subprocess.Popen, Any]] = []
     from rocket_env.progress import Progress
 
-    bar = Progress(len(todo), "training runs", unit="runs", heartbeat_s=300.0)
+    bar = Progress(len(todo), "training runs", progress, unit="runs", heartbeat_s=300.0)
     try:
         while todo or running:
             while todo and len(running) < jobs:
@@ -226,7 +226,7 @@ def run_benchmark(seeds: list[int], timesteps: int | None, variants: list[str], 
     out.mkdir(parents=True, exist_ok=True)
     base = _baselines(out, progress)
     t_train = time.time()
-    train_all(out, variants, seeds, timesteps, base["pid"]["result"], jobs)
+    train_all(out, variants, seeds, timesteps, base["pid"]["result"], jobs, progress)
     train_wall = time.time() - t_train
     sets = {"main": load_scenarios(SCENARIOS), "stress": load_scenarios(resolve_scenarios(STRESS_SCENARIOS)),
             "calm": scenario_set_from_dict(CALM_SET, source="rl_benchmark calm check")}

@@ -17,8 +17,11 @@ def test_bench_on_a_tiny_set_writes_table_json_and_plots(tmp_path, capsys):
     out = tmp_path / "bench"
     rc = main(["bench", "--scenarios", "tiny", "--grid-budget", "8", "--bayes-budget", "4", "--out", str(out),
                "--quiet"])
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert rc == 0
+    for phase in ("tune grid", "tune bayes", "robust design", "margins along", "validation flights"):
+        assert phase not in captured.err  # --quiet silences every progress display
     assert "| controller | mean cost (95 % CI)" in text and "RL policy | n/a" in text
     assert "min phase margin (deg)" in text
     doc = json.loads((out / "bench.json").read_text())

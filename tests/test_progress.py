@@ -118,3 +118,25 @@ def test_terminal_line_fits_the_terminal(monkeypatch):
     bar.update(10, "best 1.8 actuator_weight 77.2 actuator_rate_weight 1e-06 integral_weight 1e+05")
     frames = [f for f in s.getvalue().split("\r") if f]
     assert frames and all(len(f) <= 39 for f in frames) and frames[-1].endswith("...")
+
+
+def test_training_callback_never_shows_more_than_100_percent(capsys):
+    """SB3 rounds a run up to whole rollouts: 128 steps of a 100-step run must read 100 %, not 128 %."""
+    from types import SimpleNamespace
+
+    from agents.callbacks import ProgressCallback, progress_callback
+
+    assert isinstance(progress_callback(), ProgressCallback)
+    cb = ProgressCallback()
+    cb.model = SimpleNamespace(num_timesteps=0)
+    cb.locals = {"total_timesteps": 100}
+    cb._on_training_start()
+    for n in range(8, 129, 8):
+        cb.model.num_timesteps = n
+        cb._on_step()
+    cb._on_training_end()
+    err = capsys.readouterr().err
+    assert "\r" not in err  # captured stderr is no terminal: plain lines
+    pcts = [int(p) for p in PCT.findall(err)]
+    assert pcts and max(pcts) == 100 and "128/100" in err.splitlines()[-1]
+    assert len(err.splitlines()) <= 21

@@ -112,17 +112,20 @@ def _finished(run: Path, timesteps: int | None) -> bool:
 
 
 def train_all(out: Path, variants: list[str], seeds: list[int], timesteps: int | None, pid_result: str,
-              jobs: int) -> None:
+              jobs: int, progress: bool = True) -> None:
     """Train (or resume) every variant x seed run, ``jobs`` processes at a time, each on one core."""
     todo = [(v, s) for v in variants for s in seeds if not _finished(_run_dir(out, v, s), timesteps)]
     env = dict(os.environ, NUMBA_NUM_THREADS="1") if jobs > 1 else dict(os.environ)
     running: list[tuple[str, int, subprocess.Popen, Any]] = []
+    from rocket_env.progress import Progress
+
+    bar = Progress(len(todo), "training runs", progress, unit="runs", heartbeat_s=300.0)
     try:
         while todo or running:
             while todo and len(running) < jobs:
                 v, s = todo.pop(0)
                 log = open(out / f"{v}_seed{s}.log", "a")  # noqa: SIM115 (closed when the run ends)
-                print(f"training {v} seed {s} ...", file=sys.stderr, flush=True)
+                bar.write(f"training {v} seed {s} ... (log: {out / f'{v}_seed{s}.log'})")
                 p = subprocess.Popen(_train_command(out, v, s, timesteps, pid_result), stdout=log,
                                      stderr=subprocess.STDOUT, env=env)
                 running.append((v, s, p, log))
@@ -135,7 +138,8 @@ def train_all(out: Path, variants: list[str], seeds: list[int], timesteps: int |
                     if p.returncode != 0:
                         raise RuntimeError(f"training {v} seed {s} failed (exit {p.returncode}); see "
                                            f"{out / f'{v}_seed{s}.log'}")
-                    print(f"  {v} seed {s} done", file=sys.stderr, flush=True)
+                    bar.advance(1, f"{v} seed {s} done")
+        bar.close()
     finally:  # a failed run or an interrupt ends the others too (each resumes from its checkpoint next time)
         for _, _, p, log in running:
             p.terminate()
@@ -222,7 +226,7 @@ def run_benchmark(seeds: list[int], timesteps: int | None, variants: list[str], 
     out.mkdir(parents=True, exist_ok=True)
     base = _baselines(out, progress)
     t_train = time.time()
-    train_all(out, variants, seeds, timesteps, base["pid"]["result"], jobs)
+    train_all(out, variants, seeds, timesteps, base["pid"]["result"], jobs, progress)
     train_wall = time.time() - t_train
     sets = {"main": load_scenarios(SCENARIOS), "stress": load_scenarios(resolve_scenarios(STRESS_SCENARIOS)),
             "calm": scenario_set_from_dict(CALM_SET, source="rl_benchmark calm check")}

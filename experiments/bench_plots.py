@@ -91,7 +91,7 @@ def plot_costs(rows: list[dict[str, Any]], path: Path, title: str | None = None)
     ax.errorbar(range(1, len(avail) + 1), means, yerr=err, fmt="D", color="tab:blue", ms=6, capsize=3,
                 label="weighted mean cost, 95 % CI (the table's figure)")
     for x, m in enumerate(means, start=1):
-        ax.annotate(f"{m:.3g}", (x, m), xytext=(7, 0), textcoords="offset points", va="center", fontsize=8.5,
+        ax.annotate(f"{m:#.3g}", (x, m), xytext=(7, 0), textcoords="offset points", va="center", fontsize=8.5,
                     color="tab:blue", bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.85})
     ax.plot([], [], color="tab:orange", lw=1.8, label="median")
     ax.set_xticks(range(1, len(avail) + 1), [r["name"] for r in avail], rotation=15, fontsize=9)

@@ -40,14 +40,18 @@ class RocketFileError(ValueError):
 
 @dataclass(frozen=True)
 class Body:
-    """Axisymmetric body (S0-GEO-1): a cone or tangent-ogive nose, then frustums and cylinders.
+    """Axisymmetric body (S0-GEO-1): a nose, then frustums and cylinders.
 
     ``stations_m`` lists ``(x_m, diameter_m)`` from the nose tip, positive aft (S0-CONV-4); the
-    first station is the nose shoulder, so the nose length is ``stations_m[0][0]``.
+    first station is the nose shoulder, so the nose length is ``stations_m[0][0]``. ``nose_shape``
+    is one of :data:`NOSE_SHAPES`; ``nose_parameter`` the shape parameter of the ogive, power,
+    parabolic and Haack series (OpenRocket's ``shapeparameter``; None: the shape's default, see
+    :func:`nose_radius`).
     """
 
     nose_shape: str
     stations_m: tuple[tuple[float, float], ...]
+    nose_parameter: float | None = None
 
     @property
     def nose_length_m(self) -> float:
@@ -64,14 +68,68 @@ class Body:
 
     def radius_at(self, x_m: float) -> float:
         """Body radius (m) at station ``x_m`` (m from the nose tip): :func:`radius_profile` of this body."""
-        return float(radius_profile(self.nose_shape, self.stations_m, x_m))
+        return float(radius_profile(self.nose_shape, self.stations_m, x_m, self.nose_parameter))
 
 
-def radius_profile(nose_shape: str, stations_m: tuple[tuple[float, float], ...], x_m: ArrayLike) -> np.ndarray:
+NOSE_SHAPES = ("ogive", "cone", "ellipsoid", "power", "parabolic", "haack")
+"""Nose shapes of :class:`Body`: OpenRocket's ``Transition.Shape`` family (``cone`` is its "conical")."""
+
+NOSE_PARAMETER_DEFAULT = {"ogive": 1.0, "cone": 0.0, "ellipsoid": 0.0, "power": 0.5, "parabolic": 1.0, "haack": 0.0}
+"""Shape parameter a nose takes when none is given (OpenRocket's defaults: tangent ogive, 1/2 power,
+full parabola, LD-Haack / Von Karman)."""
+
+NOSE_PARAMETER_RANGE = {"ogive": (0.0, 1.0), "cone": (0.0, 1.0), "ellipsoid": (0.0, 1.0), "power": (0.0, 1.0),
+                        "parabolic": (0.0, 1.0), "haack": (0.0, 1.0 / 3.0)}
+"""Allowed shape parameters per nose shape (closed ranges; a power nose needs a parameter > 0)."""
+
+
+def nose_radius(shape: str, parameter: float | None, length_m: float, radius_m: float, x_m: ArrayLike) -> np.ndarray:
+    """Radius (m) of a nose of ``length_m`` and base radius ``radius_m`` at ``x_m`` (0 <= x <= length).
+
+    The formulas of OpenRocket's ``Transition.Shape.getRadius`` (core/rocketcomponent/Transition.java):
+    ``cone`` r = R x / L; ``ogive`` the circular arc through the tip and the shoulder whose
+    parameter p is the fraction of an extended tangent ogive used (p = 1 tangent, p < 1 a secant
+    ogive, exact; p < 0.001 a cone; a nose shorter than its radius is scaled as OpenRocket does);
+    ``ellipsoid`` a half ellipse; ``power`` R (x/L)^p; ``parabolic`` R (2x/L - p (x/L)^2)/(2 - p);
+    ``haack`` R sqrt((theta - sin(2 theta)/2 + p sin^3 theta)/pi), theta = acos(1 - 2x/L).
+    """
+    x = np.clip(np.asarray(x_m, dtype=float), 0.0, length_m)
+    p = NOSE_PARAMETER_DEFAULT[shape] if parameter is None else float(parameter)
+    big_r, big_l = radius_m, length_m
+    if shape == "cone" or (shape == "ogive" and p < 0.001):
+        return big_r * x / big_l
+    if shape == "ogive":
+        if big_l < big_r:
+            x = x * big_r / big_l
+            big_l = big_r
+        rc = math.sqrt((big_l ** 2 + big_r ** 2) * (((2.0 - p) * big_l) ** 2 + (p * big_r) ** 2)
+                       / (4.0 * (p * big_r) ** 2))
+        lc = big_l / p
+        y0 = math.sqrt(max(rc * rc - lc * lc, 0.0))
+        return np.sqrt(np.maximum(rc * rc - (lc - x) ** 2, 0.0)) - y0
+    if shape == "ellipsoid":
+        xs = x * big_r / big_l
+        return np.sqrt(np.maximum(2.0 * big_r * xs - xs * xs, 0.0))
+    if shape == "power":
+        if p <= 1e-5:
+            return np.where(x <= 1e-5, 0.0, big_r)
+        return big_r * (x / big_l) ** p
+    if shape == "parabolic":
+        return big_r * ((2.0 * x / big_l - p * (x / big_l) ** 2) / (2.0 - p))
+    if shape == "haack":
+        theta = np.arccos(np.clip(1.0 - 2.0 * x / big_l, -1.0, 1.0))
+        return big_r * np.sqrt(np.maximum((theta - np.sin(2.0 * theta) / 2.0 + p * np.sin(theta) ** 3) / math.pi,
+                                          0.0))
+    raise ValueError(f"nose shape {shape!r}; allowed: {', '.join(NOSE_SHAPES)}")
+
+
+def radius_profile(nose_shape: str, stations_m: tuple[tuple[float, float], ...], x_m: ArrayLike,
+                   nose_parameter: float | None = None) -> np.ndarray:
     """Body radius (m) at stations ``x_m`` (m from the nose tip, scalar or array), S0-GEO-1.
 
-    A tangent ogive (``nose_shape`` "ogive") or cone nose up to the shoulder ``stations_m[0]``, then
-    linear between the ``(x_m, diameter_m)`` stations; 0 ahead of the tip and aft of the last station.
+    The nose (:func:`nose_radius`; a tangent ogive for ``nose_shape`` "ogive" without a parameter
+    or with parameter 1) up to the shoulder ``stations_m[0]``, then linear between the
+    ``(x_m, diameter_m)`` stations; 0 ahead of the tip and aft of the last station.
     The one body profile: the physics (pitch damping, wetted area, fin root radius), the config's
     checks and the drawings all read it.
     """
@@ -83,9 +141,11 @@ def radius_profile(nose_shape: str, stations_m: tuple[tuple[float, float], ...],
     aft = np.interp(x, xs, rs)
     if nose_shape == "cone":
         nose = rn * x / ln
-    else:
+    elif nose_shape == "ogive" and (nose_parameter is None or nose_parameter == 1.0):
         rho = (rn * rn + ln * ln) / (2.0 * rn)
         nose = np.sqrt(np.maximum(rho * rho - (ln - x) ** 2, 0.0)) + rn - rho
+    else:
+        nose = nose_radius(nose_shape, nose_parameter, ln, rn, x)
     r = np.where(x <= ln, nose, aft)
     return np.where((x < 0.0) | (x > xs[-1]), 0.0, np.maximum(r, 0.0))
 
@@ -288,7 +348,8 @@ _NONNEG: _Bounds = {"lo": 0.0}
 _SCHEMA: dict[str, tuple[_Key, ...]] = {
     "rocket": (_k("name", kind="str"),),
     "body": (
-        _k("nose_shape", kind="str", choices=("ogive", "cone"), required=True),
+        _k("nose_shape", kind="str", choices=NOSE_SHAPES, required=True),
+        _k("nose_parameter", lo=0.0, hi=1.0),
         _k("stations", "stations_m", kind="pairs", required=True),
     ),
     "mass": (
@@ -657,7 +718,7 @@ def rocket_from_dict(raw: Mapping[str, Any], source: str = "<dict>", base_dir: P
 
 def _body(r: _Reader) -> Body:
     stations = r.values["stations_m"]
-    key = next(k for k in _keys_of(_SCHEMA["body"][1]) if k in r.table)
+    key = next(k for s in _SCHEMA["body"] if s.base == "stations" for k in _keys_of(s) if k in r.table)
     x_prev = 0.0
     for (x, d), written in zip(stations, r.table[key], strict=True):
         if x <= x_prev:
@@ -665,7 +726,13 @@ def _body(r: _Reader) -> Body:
         if d <= 0.0:
             r.fail(key, written, "diameter must be > 0")
         x_prev = x
-    body = Body(nose_shape=r.values["nose_shape"], stations_m=stations)
+    shape, param = r.values["nose_shape"], r.values.get("nose_parameter")
+    if param is not None:
+        lo, hi = NOSE_PARAMETER_RANGE[shape]
+        if not lo <= param <= hi or (shape == "power" and param <= 0.0):
+            r.fail("nose_parameter", param, f"out of range for a {shape} nose; allowed: "
+                   f"{'0 < p' if shape == 'power' else f'{lo:g} <= p'} <= {hi:.4g}")
+    body = Body(nose_shape=shape, stations_m=stations, nose_parameter=param)
     r.check(validate.check_body, "body", stations)
     return body
 
@@ -863,6 +930,7 @@ def with_changes(rocket: Rocket, **sections: Mapping[str, Any]) -> Rocket:
 
 __all__ = [
     "DATA_DIR", "ROCKETS_DIR", "resolve_rocket_path",
+    "NOSE_PARAMETER_DEFAULT", "NOSE_PARAMETER_RANGE", "NOSE_SHAPES", "nose_radius",
     "Actuator", "Aero", "Body", "ControllerConfig", "DEFAULT_ROCKET", "Environment", "FinSet",
     "MassProperties", "MotorConfig", "Rocket", "RocketFileError", "Setpoint", "Simulation",
     "apply_overrides", "builtin_rockets", "load_rocket", "parse_setpoint", "radius_profile", "rocket_from_dict",

@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
+from rocket_env.config.rocket import nose_radius
 from rocket_env.physics.constants import CROSSFLOW_CD
 
 OGIVE_PLAN_AREA_FACTOR = 2.0 / 3.0  # plan area = (2/3) l d (S0-GEO-1)
@@ -20,6 +21,32 @@ OGIVE_CENTROID_FACTOR = 0.4625  # planform centroid = 0.4625 l from the tip (S0-
 C_X_FORE, C_X_AFT, C_R_FORE, C_R_AFT, C_KIND, C_PLAN, C_XC, C_DA = range(8)
 N_COMPONENT_COLS = 8
 KIND_OGIVE, KIND_FRUSTUM = 0.0, 1.0
+KIND_CURVED_NOSE = KIND_OGIVE  # every curved nose: one row, not split at the CG, no frustum pressure drag
+
+
+def nose_properties(shape: str, parameter: float | None, length_m: float, radius_m: float,
+                    n_panels: int = 400) -> tuple[float, float, float, float]:
+    """Plan area (m^2), planform centroid (m from the tip), volume (m^3) and Barrowman CP (m from
+    the tip) of a nose of :func:`rocket_env.config.rocket.nose_radius` (S0-GEO-1/2, eq 2.6).
+
+    Numerical: 8-point Gauss-Legendre on ``n_panels`` panels graded as x = L s^2 toward the tip,
+    where the power and Haack profiles have an infinite slope. The Barrowman CP of a nose from
+    radius 0 to R is x = L - V / (pi R^2) (Barrowman's X = (L A(L) - V) / (A(L) - A(0))): 2/3 L
+    for a cone, about 0.466 L for a tangent ogive of fineness 3.
+    """
+    gx, gw = np.polynomial.legendre.leggauss(8)
+    s = np.linspace(0.0, 1.0, n_panels + 1)
+    lo, hi = s[:-1, None], s[1:, None]
+    u = 0.5 * (hi - lo) * gx + 0.5 * (hi + lo)
+    w = 0.5 * (hi - lo) * gw
+    x = length_m * u * u
+    wx = w * 2.0 * length_m * u  # dx = 2 L s ds
+    r = nose_radius(shape, parameter, length_m, radius_m, x)
+    plan = float(np.sum(wx * 2.0 * r))
+    centroid = float(np.sum(wx * 2.0 * r * x)) / plan if plan > 0.0 else 0.5 * length_m
+    volume = float(np.sum(wx * math.pi * r * r))
+    cp = length_m - volume / (math.pi * radius_m * radius_m)
+    return plan, centroid, volume, cp
 
 
 def frustum_properties(x0: float, x1: float, r0: float, r1: float) -> tuple[float, float, float]:
@@ -31,17 +58,25 @@ def frustum_properties(x0: float, x1: float, r0: float, r1: float) -> tuple[floa
     return plan, centroid, wetted
 
 
-def body_components(nose_shape: str, stations_m: tuple[tuple[float, float], ...]) -> np.ndarray:
+def body_components(nose_shape: str, stations_m: tuple[tuple[float, float], ...],
+                    nose_parameter: float | None = None) -> np.ndarray:
     """Component table (n, 8) of the body: nose then one frustum/cylinder per station pair.
 
-    Columns: fore and aft station (m), fore and aft radius (m), kind (0 ogive, 1 frustum; a cone
-    nose is a frustum from radius 0), plan area (m^2), CP station = planform centroid (m,
-    S0-GEO-2) and the Barrowman area change A_aft - A_fore (m^2, eq 2.6).
+    Columns: fore and aft station (m), fore and aft radius (m), kind (0 curved nose, 1 frustum; a
+    cone nose is a frustum from radius 0), plan area (m^2), CP station (m; a frustum's planform
+    centroid, S0-GEO-2; the tangent ogive's 0.4625 l, S0-GEO-1) and the Barrowman area change
+    A_aft - A_fore (m^2, eq 2.6). The tangent ogive and the cone rows are the seed's; the other
+    noses (secant ogive, ellipsoid, power, parabolic, Haack) take their numerical plan area and
+    their Barrowman CP (:func:`nose_properties`), the station the seed's ogive row stands for.
     """
     ln, dn = stations_m[0]
     rows = []
     rn = dn / 2.0
-    if nose_shape == "ogive":
+    tangent_ogive = nose_shape == "ogive" and (nose_parameter is None or nose_parameter == 1.0)
+    if nose_shape not in ("ogive", "cone") or (nose_shape == "ogive" and not tangent_ogive):
+        plan, _, _, cp = nose_properties(nose_shape, nose_parameter, ln, rn)
+        rows.append([0.0, ln, 0.0, rn, KIND_CURVED_NOSE, plan, cp, math.pi * rn * rn])
+    elif nose_shape == "ogive":
         rows.append([0.0, ln, 0.0, rn, KIND_OGIVE, OGIVE_PLAN_AREA_FACTOR * ln * dn, OGIVE_CENTROID_FACTOR * ln,
                      math.pi * rn * rn])
     else:

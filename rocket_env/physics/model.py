@@ -145,10 +145,10 @@ def _build(rocket: Rocket) -> RocketModel:
     d = b.max_diameter_m
     a_ref = math.pi * d * d / 4.0
     length = b.length_m
-    comps = body_mod.body_components(b.nose_shape, b.stations_m)
+    comps = body_mod.body_components(b.nose_shape, b.stations_m, b.nose_parameter)
 
     def radius(x: np.ndarray) -> np.ndarray:
-        return radius_profile(b.nose_shape, b.stations_m, x)
+        return radius_profile(b.nose_shape, b.stations_m, x, b.nose_parameter)
 
     mq = body_mod.pitch_damping_table(radius, length)
     xs = np.linspace(0.0, length, 4001)

@@ -56,7 +56,11 @@ __all__ = [
     "MotorFileError",
     "builtin_motors",
     "load_motor",
+    "MANUFACTURER_ALIASES",
+    "eng_text",
+    "find_motor",
     "read_eng",
+    "read_eng_all",
     "read_motor",
     "read_thrustcurve_csv",
 ]
@@ -348,6 +352,11 @@ def read_eng(path: str | os.PathLike[str]) -> Motor:
                 "a data row must be 'time_s thrust_N'"
             )
         rows.append((lineno, line, parts[0], parts[1]))
+    return _eng_motor(path, header, rows)
+
+
+def _eng_motor(path: Path, header: tuple[int, list[str]] | None, rows: list[tuple[int, str, str, str]]) -> Motor:
+    """One RASP entry (its header line and data rows) checked and built into a :class:`Motor`."""
     if header is None:
         raise MotorFileError(
             f"{path}: no header line found; expected 'NAME DIAMETER_MM LENGTH_MM DELAYS "
@@ -411,6 +420,134 @@ def read_eng(path: str | os.PathLike[str]) -> Motor:
         time_s=np.array(times),
         thrust_n=np.array(thrusts),
         source=str(path),
+    )
+
+
+def read_eng_all(path: str | os.PathLike[str], errors: list[str] | None = None) -> list[Motor]:
+    """Read every motor of a RASP ``.eng`` file holding one or more entries (S0-RUN-2).
+
+    An entry is a 7-field header line followed by ``time thrust`` rows; ``;`` comment lines may
+    stand anywhere between entries (a motor library such as OpenRocket's RASAero list holds
+    hundreds). Each entry is checked as :func:`read_eng` checks a single-motor file; a bad entry
+    raises, or, when an ``errors`` list is given, is left out with its one-line message appended
+    there (a library file with one faulty curve still serves its other motors).
+    """
+    path = Path(path)
+    lines = _read_text(path)
+    entries: list[tuple[tuple[int, list[str]], list[tuple[int, str, str, str]]]] = []
+    for lineno, raw in enumerate(lines, start=1):
+        line = raw.strip()
+        if not line or line.startswith(";"):
+            continue
+        parts = line.split()
+        if not entries or (len(parts) != 2 and entries[-1][1]):
+            entries.append(((lineno, parts), []))
+            continue
+        if len(parts) != 2:
+            raise MotorFileError(
+                f"{path} line {lineno}: {line!r} does not parse as two numbers; "
+                "a data row must be 'time_s thrust_N'"
+            )
+        entries[-1][1].append((lineno, line, parts[0], parts[1]))
+    if not entries:
+        raise MotorFileError(
+            f"{path}: no header line found; expected 'NAME DIAMETER_MM LENGTH_MM DELAYS "
+            "PROPELLANT_KG TOTAL_KG MAKER' after the ';' comments"
+        )
+    motors = []
+    for header, rows in entries:
+        try:
+            motors.append(_eng_motor(path, header, rows))
+        except MotorFileError as exc:
+            if errors is None:
+                raise
+            errors.append(str(exc))
+    return motors
+
+
+def eng_text(motor: Motor, comment: str = "") -> str:
+    """A single-motor RASP ``.eng`` text of ``motor`` that :func:`read_eng` reads back to the same
+    thrust table and header figures (numbers written with ``repr``; unknown figures as ``-``)."""
+    def fig(value: float | None, scale: float = 1.0) -> str:
+        return "-" if value is None or (scale != 1.0 and value == 0.0) else repr(value * scale)
+    lines = [f"; {c}" for c in comment.splitlines()] if comment else []
+    name = "_".join(motor.name.split()) or "motor"
+    maker = "_".join(motor.manufacturer.split()) or "-"
+    lines.append(f"{name} {fig(motor.diameter_m, 1000.0)} {fig(motor.length_m, 1000.0)} {motor.delays or '-'} "
+                 f"{fig(motor.propellant_mass_kg)} {fig(motor.total_mass_kg)} {maker}")
+    t, f = motor.time_s, motor.thrust_n
+    start = 1 if t.size > 1 and t[0] == 0.0 and f[0] == 0.0 else 0  # the prepended (0, 0) point
+    lines.extend(f"{float(a)!r} {float(b)!r}" for a, b in zip(t[start:], f[start:], strict=True))
+    lines.append(";")
+    return "\n".join(lines) + "\n"
+
+
+MANUFACTURER_ALIASES: dict[str, tuple[str, ...]] = {
+    "aerotech": ("at", "aerotech", "aerotech/rcs", "rcs", "aerotech rcs"),
+    "estes": ("es", "estes", "estes industries"),
+    "cesaroni": ("cti", "cesaroni", "cesaroni technology", "cesaroni technology inc"),
+    "apogee": ("ap", "apogee", "apogee components"),
+    "quest": ("qu", "quest", "quest aerospace"),
+    "loki": ("lr", "loki", "loki research"),
+    "animal motor works": ("amw", "animal motor works", "amw/prox"),
+    "hypertek": ("ht", "hypertek"),
+    "gorilla": ("gm", "gorilla", "gorilla rocket motors"),
+    "kosdon": ("kba", "kosdon", "kosdon by aerotech"),
+    "contrail": ("contrail", "contrail rockets"),
+}
+"""Spellings of one motor maker (lower case): RASP files abbreviate (``AT``, ``ES``, ``CTI``),
+OpenRocket designs spell the name out (``AeroTech``, ``Estes``, ``Estes Industries``)."""
+
+
+def _maker_key(name: str) -> str:
+    n = " ".join(name.strip().lower().replace("-", " ").split())
+    for key, spellings in MANUFACTURER_ALIASES.items():
+        if n in spellings or n == key:
+            return key
+    return n
+
+
+def _designation_keys(name: str) -> list[str]:
+    """Three lookup keys of a motor designation, most specific first: as written (``I59WN-P``),
+    without a delay suffix (``I59WN``, ``B6`` for ``B6-0``), the common name (``F50`` for ``F50T``)."""
+    n = name.strip().upper().replace(" ", "")
+    keys = [n]
+    stripped = re.sub(r"-(\d+(\.\d+)?|P)$", "", n)
+    keys.append(stripped)
+    m = _COMMON_NAME_RE.match(stripped)
+    keys.append(m.group(0).upper() if m else stripped)
+    return keys
+
+
+def find_motor(manufacturer: str, designation: str, files: tuple[str | os.PathLike[str], ...] = (),
+               builtin: bool = True) -> Motor:
+    """The motor ``designation`` of ``manufacturer`` from the given RASP / CSV ``files`` (several
+    motors per ``.eng``), then from the built-in motors (S0-RUN-2).
+
+    Makers match by :data:`MANUFACTURER_ALIASES` (``Estes`` = ``ES``), designations by
+    :func:`_designation_keys` order: the exact name first, then without the delay suffix
+    (``B6-0`` is a ``B6``), then the common name (``F50T`` finds ``F50``) when only one motor of
+    the maker has it. Faulty entries of a library file are skipped. A motor found nowhere raises :class:`MotorFileError` naming what was searched.
+    """
+    want_maker = _maker_key(manufacturer)
+    candidates: list[Motor] = []
+    skipped: list[str] = []
+    for f in files:
+        p = Path(f)
+        candidates.extend(read_eng_all(p, skipped) if p.suffix.lower() == ".eng" else [read_motor(p)])
+    if builtin:
+        candidates.extend(read_motor(p) for p in _builtin_files().values())
+    mine = [m for m in candidates if _maker_key(m.manufacturer) == want_maker or not m.manufacturer]
+    want = _designation_keys(designation)
+    for level in range(3):
+        hits = [m for m in mine if want[level] in _designation_keys(m.name)[: level + 1]]
+        if hits and (level < 2 or len({m.name.upper() for m in hits}) == 1):
+            return hits[0]
+    searched = ", ".join(str(f) for f in files) + (", " if files else "") + ("the built-in motors" if builtin else "")
+    raise MotorFileError(
+        f"motor {manufacturer} {designation} not found in {searched or 'no motor files'}"
+        f"{f' ({len(skipped)} faulty entries skipped, the first: {skipped[0]})' if skipped else ''}; "
+        "give the RASP file holding it with --motor FILE.eng"
     )
 
 

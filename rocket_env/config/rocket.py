@@ -675,8 +675,13 @@ def _find_fin(fins: list[dict[str, Any]], ident: str, dotted: str) -> dict[str, 
     raise RocketFileError(f"--set {dotted}: no fin set {ident!r}; fin sets are {names}")
 
 
-def rocket_from_dict(raw: Mapping[str, Any], source: str = "<dict>", base_dir: Path | None = None) -> Rocket:
-    """Validate the raw TOML tables of a rocket file and build the typed :class:`Rocket`."""
+def rocket_from_dict(raw: Mapping[str, Any], source: str = "<dict>", base_dir: Path | None = None,
+                     motor: Motor | None = None) -> Rocket:
+    """Validate the raw TOML tables of a rocket file and build the typed :class:`Rocket`.
+
+    ``motor``: a motor already read (e.g. one entry of a multi-motor library); ``[motor] file``
+    then only names it and is not read.
+    """
     for section in raw:
         if section not in _SCHEMA:
             raise RocketFileError(
@@ -704,14 +709,14 @@ def rocket_from_dict(raw: Mapping[str, Any], source: str = "<dict>", base_dir: P
     )
     if len({f.name for f in fins}) != len(fins):
         raise RocketFileError(f"{source}: [[fins]] name: fin-set names must be unique, got {[f.name for f in fins]}")
-    motor = _motor(_Reader(source, "motor", table("motor", True)), body, base_dir)
+    motor_cfg = _motor(_Reader(source, "motor", table("motor", True)), body, base_dir, motor)
     actuator = _actuator(_Reader(source, "actuator", table("actuator")), fins)
     aero = _aero(_Reader(source, "aero", table("aero")))
     env = _Reader(source, "environment", table("environment")).build(Environment)
     sim = _simulation(_Reader(source, "simulation", table("simulation")))
     ctrl = _controller(_Reader(source, "controller", table("controller")))
     return Rocket(
-        name=name, body=body, fins=fins, mass=mass, motor=motor, actuator=actuator, aero=aero,
+        name=name, body=body, fins=fins, mass=mass, motor=motor_cfg, actuator=actuator, aero=aero,
         environment=env, simulation=sim, controller=ctrl, source=source,
     )
 
@@ -774,10 +779,10 @@ def _fins(r: _Reader, body: Body, index: int) -> FinSet:
     return r.build(FinSet)
 
 
-def _motor(r: _Reader, body: Body, base_dir: Path | None) -> MotorConfig:
+def _motor(r: _Reader, body: Body, base_dir: Path | None, given: Motor | None = None) -> MotorConfig:
     v = r.values
     try:
-        motor, problem = load_motor(v["file"], base_dir=base_dir), ""
+        motor, problem = (given if given is not None else load_motor(v["file"], base_dir=base_dir)), ""
     except MotorFileError as exc:
         motor, problem = None, str(exc)
     if problem:  # outside the except block, so the error is not chained to the reader's

@@ -292,8 +292,8 @@ def _fin_outline(ctx: _Ctx, el: ET.Element) -> tuple[np.ndarray, float, str]:
         return pts, cr, "trapezoidal: exact"
     if el.tag == "ellipticalfinset":
         cr, h = ctx.num(el, "rootchord"), ctx.num(el, "height")
-        eta = np.linspace(0.0, 1.0, 201)
-        c = cr * np.sqrt(np.maximum(1.0 - eta ** 2, 0.0))
+        t = np.linspace(0.0, 0.5 * math.pi, 1001)  # the ellipse by its parametric angle
+        eta, c = np.sin(t), cr * np.cos(t)
         le = 0.5 * (cr - c)
         pts = np.vstack([np.column_stack([le, eta * h]), np.column_stack([(le + c)[::-1], (eta * h)[::-1]])])
         return pts, cr, "elliptical: the trapezoid of the same area, span and area centroid"
@@ -353,11 +353,10 @@ class _Placed:
 
 
 class _Walker:
-    def __init__(self, ctx: _Ctx, config: str, motor_files: tuple[str, ...], stage_of_motor: dict[int, bool]):
+    """Places every component (m from the nose tip) and collects the body, fins, drag items and masses."""
+
+    def __init__(self, ctx: _Ctx):
         self.ctx = ctx
-        self.config = config
-        self.motor_files = motor_files
-        self.stage_active = stage_of_motor
         self.profile: list[tuple[float, float, float, float]] = []  # (x0, x1, r0, r1) external
         self.nose: tuple[str, float | None, float, float] | None = None
         self.fins: list[dict[str, Any]] = []
@@ -455,24 +454,23 @@ class _Walker:
         return x0, length, r0, r1
 
     def stations(self) -> list[list[float]]:
+        """``[x, diameter]`` stations of the external stack: the nose shoulder, then each component's
+        aft end; a radius step between components becomes a :data:`_STEP_M` frustum."""
         prof = [list(p) for p in self.profile]
         for i, p in enumerate(prof):  # an 'auto' transition aft radius: the next component's fore radius
             if p[3] < 0.0:
                 p[3] = prof[i + 1][2] if i + 1 < len(prof) else p[2]
         out = [[prof[0][1], 2.0 * prof[0][3]]]
         for x0, x1, r0, r1 in prof[1:]:
-            if abs(r0 - out[-1][1] / 2.0) > 1e-9:  # a step: a short frustum
+            if abs(2.0 * r0 - out[-1][1]) > 1e-9:
                 if x1 - x0 <= 2 * _STEP_M:
                     raise OrkFileError(f"{self.ctx.name}: a radius step at x = {x0:g} m ahead of a component "
                                        f"shorter than {2 * _STEP_M * 1000:g} mm; allowed: longer components")
                 out.append([x0 + _STEP_M, 2.0 * r0])
                 self.ctx.notes.append(f"radius step at x = {x0:.4f} m: a {_STEP_M * 1000:g} mm frustum")
-            if abs(2.0 * r1 - out[-1][1]) > 1e-12 or not (out and abs(out[-1][0] - x1) < 1e-12):
-                out.append([x1, 2.0 * r1])
-            else:
-                out[-1][0] = x1
+            out.append([x1, 2.0 * r1])
         merged: list[list[float]] = [out[0]]
-        for x, d in out[1:]:  # drop interior stations of a straight run (a tube split in several)
+        for x, d in out[1:]:  # one station for a straight run (a body of several tubes)
             if len(merged) >= 2 and abs(merged[-1][1] - d) < 1e-12 and abs(merged[-2][1] - d) < 1e-12:
                 merged[-1][0] = x
             else:
@@ -634,6 +632,10 @@ class _Walker:
         if area <= 0.0 or span <= 0.0:
             raise c.fail(el, "the fin outline has no area; allowed: a fin with positive area and span")
         x_le = float(pts[:, 0].min()) if el.tag == "freeformfinset" else 0.0
+        root = pts[np.abs(pts[:, 1]) < 1e-12, 0]
+        cr_outline = float(root.max() - root.min()) if root.size >= 2 else float(pts[:, 0].max() - x_le)
+        cr, ct, s, exact = _equivalent_trapezoid(area, span, 0.0, yc)
+        x_le += 0.5 * (cr_outline - cr)  # the equivalent root centred on the outline's root
         cr, ct, s, exact = _equivalent_trapezoid(area, span, xc - x_le, yc)
         if el.tag == "trapezoidfinset":
             cr, ct = c.num(el, "rootchord"), c.num(el, "tipchord")
@@ -803,7 +805,7 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
         raise ctx.fail(mounts[1][0], f"{len(mounts)} motors in one stage: clusters are not supported by the "
                        "pitch-plane model; allowed: one motor")
 
-    w = _Walker(ctx, cid, motor_files, {})
+    w = _Walker(ctx)
     # pass 1: the external stack (body profile), stage by stage
     externals: list[tuple[ET.Element, float, float, int]] = []
     for si, st in enumerate(stages[:keep]):
@@ -817,17 +819,14 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
         if r1 < 0.0:  # an 'auto' transition aft radius: the next component's fore radius
             r1 = prof[i + 1][2] if i + 1 < len(prof) else r0
         w.meta[id(comp)] = {"r": max(r0, r1), "r0": r0, "r1": r1}
-    # pass 2: masses, fins and protuberances of everything
+    # pass 2: masses, fins and drag items of everything; a stage's (and the rocket's) own mass and
+    # CG overrides act over all it holds
     parts: list[_Part] = []
-    for comp, x0, length, _ in externals:
-        parts.extend(w.walk(comp, x0, length, 0.0))
-    for si, st in enumerate(stages[:keep]):  # a stage's own overrides (over all it holds)
-        if st.find("overridemass") is not None or st.find("overridecg") is not None:
-            xs0 = min(x0 for c_, x0, _, s in externals if s == si)
-            names = {_cname(c_) for c_, _, _, s in externals if s == si}
-            mine = [q for q in parts if q.name in names]
-            rest = [q for q in parts if q.name not in names]
-            parts = rest + w.overrides(st, xs0, [], mine)
+    for si, st in enumerate(stages[:keep]):
+        mine = [q for comp, x0, length, s_ in externals if s_ == si for q in w.walk(comp, x0, length, 0.0)]
+        xs0 = min((x0 for _, x0, _, s_ in externals if s_ == si), default=0.0)
+        parts.extend(w.overrides(st, xs0, [], mine))
+    parts = w.overrides(rocket, 0.0, [], parts)
     # the motor
     mount_el, motor_el = mounts[0]
     maker = (motor_el.findtext("manufacturer") or "").strip()
@@ -876,9 +875,17 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
     m0, x0c, i0 = total(parts + [case, prop])
     m1, x1c, i1 = total(parts + [case])
     dry_xc = sum(q.mass_kg * q.x_m for q in parts) / dry_m
-    # fins: identical sets but for their roll angle make one set
+    # fins: an equivalent trapezoid running past the body end moves forward onto it; identical
+    # sets but for their roll angle make one set
     fins: list[dict[str, Any]] = []
     for f in w.fins:
+        over = f["root_le_m"] + f["root_chord_m"] - body_len
+        if over > 1e-12:
+            if f["root_le_m"] - over < 0.0:
+                raise OrkFileError(f"{ctx.name}: fin set {f['name']!r} is longer than the body; allowed: fins on "
+                                   "the body")
+            f["root_le_m"] -= over
+            f["_how"] += f" (moved {over * 1000:.1f} mm forward to end at the body end: its centroid with it)"
         key = tuple(round(float(f[k]), 9) for k in ("root_le_m", "root_chord_m", "tip_le_offset_m", "tip_chord_m",
                                                     "span_m", "thickness_m"))
         twin = next((g for g in fins if g["_key"] == key), None)
@@ -913,11 +920,9 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
         "environment": dict(OPENROCKET_DEFAULTS),
         "simulation": {"duration_s": 60.0, "stop_at_apogee": True},
     }
-    imp = OrkImport(source=str(p), raw=raw, motor=motor, notes=ctx.notes, protuberances=w.protuberances,
+    notes = ctx.notes + [f"fin set {f['name']!r}: {f['_how']}" for f in fins]
+    imp = OrkImport(source=str(p), raw=raw, motor=motor, notes=notes, protuberances=w.protuberances,
                     parts=parts, dry_mass_kg=dry_m, dry_cg_m=dry_xc)
-    imp.raw["_fin_notes"] = [f["_how"] for f in fins]  # removed below, kept for the writer
-    fin_notes = imp.raw.pop("_fin_notes")
-    imp.notes = ctx.notes + [f"fin set {f['name']!r}: {how}" for f, how in zip(fins, fin_notes, strict=True)]
     if w.protuberances:
         probe = dict(raw, protuberance=w.protuberances)
         try:
@@ -1009,13 +1014,19 @@ def write_rocket_toml(imp: OrkImport, out: str | os.PathLike[str]) -> tuple[Path
     add(f"stations_m = {_v([[float(x), float(d)] for x, d in b['stations_m']])}")
     add("")
     m = raw["mass"]
+    mo = imp.motor
     add("[mass]                                    # components (density x shape volume, or the file's mass")
     add(f"# and overrides) = {imp.dry_mass_kg:.6g} kg at {imp.dry_cg_m:.6g} m, plus the motor; burnout = without "
         "the propellant")
+    if len(imp.parts) <= 80:
+        add("#   component                                   mass g     x_cg mm")
+        for q in imp.parts:
+            add(f"#   {q.name[:42]:<42} {q.mass_kg * 1000:9.3f} {q.x_m * 1000:10.1f}")
+        add(f"#   motor {mo.manufacturer} {mo.name}: {mo.total_mass_kg * 1000:.1f} g loaded, "
+            f"{(mo.propellant_mass_kg or 0.0) * 1000:.1f} g propellant" if mo.total_mass_kg is not None else "#")
     for k in ("liftoff_kg", "burnout_kg", "iy_liftoff_kg_m2", "iy_burnout_kg_m2", "cg_liftoff_m", "cg_burnout_m"):
         add(f"{k} = {_v(float(m[k]))}")
     add("")
-    mo = imp.motor
     add("[motor]                                   # the configuration's motor, found in "
         f"{Path(mo.source).name}")
     add(f"file = {_v(motor_path.name)}   # {mo.manufacturer} {mo.name}, {mo.total_impulse_ns:.1f} N s")

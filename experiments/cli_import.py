@@ -28,13 +28,16 @@ def cmd_import(args: argparse.Namespace) -> int:
     b, m = rocket.body, rocket.mass
     print(f"design      : {Path(args.file).name} -> {toml_path} (motor curve {eng_path.name})")
     print(f"rocket      : {rocket.name}")
-    print(f"body        : {rocket.body.nose_shape} nose {b.nose_length_m * 1000:.1f} mm, length {b.length_m * 1000:.1f} mm, "
+    print(f"body        : {rocket.body.nose_shape} nose {b.nose_length_m * 1000:.1f} mm, "
+          f"length {b.length_m * 1000:.1f} mm, "
           f"diameter {b.max_diameter_m * 1000:.1f} mm")
     for f in rocket.fins:
-        print(f"fins        : {f.name}: {f.count} x root {f.root_chord_m * 1000:.1f} mm, tip {f.tip_chord_m * 1000:.1f} mm, "
+        print(f"fins        : {f.name}: {f.count} x root {f.root_chord_m * 1000:.1f} mm, "
+              f"tip {f.tip_chord_m * 1000:.1f} mm, "
               f"span {f.span_m * 1000:.1f} mm at {f.root_le_m * 1000:.1f} mm")
     print(f"mass        : {imp.dry_mass_kg * 1000:.1f} g without the motor; liftoff {m.liftoff_kg * 1000:.1f} g "
-          f"(CG {m.cg_liftoff_m * 1000:.1f} mm, Iy {m.iy_liftoff_kg_m2:.4g} kg m^2), burnout {m.burnout_kg * 1000:.1f} g")
+          f"(CG {m.cg_liftoff_m * 1000:.1f} mm, Iy {m.iy_liftoff_kg_m2:.4g} kg m^2), "
+          f"burnout {m.burnout_kg * 1000:.1f} g")
     mo = rocket.motor.motor
     print(f"motor       : {mo.manufacturer} {mo.name}, {mo.total_impulse_ns:.1f} N s over {mo.burn_time_s:.2f} s, "
           f"nozzle at {rocket.motor.mount_m * 1000:.1f} mm")

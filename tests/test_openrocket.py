@@ -12,7 +12,9 @@ import io
 import math
 import os
 import zipfile
+from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -318,6 +320,7 @@ def test_simple_model_rocket_masses() -> None:
         0.0125**2 - 0.0105**2) * 0.1
     r = imp.rocket()
     c6 = find_motor("Estes", "C6", (LIBRARY,))
+    assert c6.total_mass_kg is not None
     assert r.mass.liftoff_kg == pytest.approx(imp.dry_mass_kg + c6.total_mass_kg, rel=1e-12)
     assert r.mass.liftoff_kg - r.mass.burnout_kg == pytest.approx(c6.propellant_mass_kg, rel=1e-12)
     assert imp.dry_mass_kg == pytest.approx(sum(expected.values()) + by_name["Nose cone"], rel=1e-12)
@@ -359,13 +362,12 @@ def test_config_picks_the_motor() -> None:
 
 
 @needs_shared
-@pytest.mark.slow
 @pytest.mark.parametrize("name,stage_n", list(EXPECTED) + [("Two stage high power rocket", 1)])
 def test_example_designs_fly(tmp_path: Path, name: str, stage_n: int | None) -> None:
     imp = import_ork(design(name), motor_files=(LIBRARY,), stage=stage_n)
     toml, _ = write_rocket_toml(imp, tmp_path / "r.toml")
     rocket = load_rocket(toml)
-    s = simulate(rocket, None, n=1, rng=np.random.default_rng(0)).summary(0)
+    s: dict[str, Any] = simulate(rocket, None, n=1, rng=np.random.default_rng(0)).summary(0)
     assert s["apogee_m"] > 30.0 and s["stop_reason"] == "apogee"
     assert s["max_abs_theta_burn_rad"] < math.radians(20)  # stable: weathercocks into the 2 m/s wind only
 
@@ -557,12 +559,17 @@ VALID = document(stage(basic_parts(inner_extra=(
 TOKENS = ("", "auto", "-1", "0", "1e308", "nan", "inf", "-0.0", "abc", "auto -5", "1e-300", "3", "0.5", "\u00e9")
 
 
+OUTCOMES: Counter[str] = Counter()
+
+
 def _check(path: Path) -> None:
     try:
         r = import_ork(path).rocket()
     except OrkFileError as exc:
         assert "\n" not in str(exc) and str(exc).startswith(path.name)
+        OUTCOMES[str(exc).split(": ")[1][:24]] += 1
         return
+    OUTCOMES["rocket"] += 1
     assert r.mass.liftoff_kg > 0.0 and r.body.length_m > 0.0
 
 
@@ -595,6 +602,16 @@ def test_fuzz_mutated_documents(tmp_path: Path, data: st.DataObject) -> None:
                     a = text.index(f'{key}="') + len(key) + 2
                     text = text[:a] + data.draw(st.sampled_from(TOKENS)) + text[text.index('"', a):]
     _check(write_ork(tmp_path / "fuzz.ork", text))
+
+
+def test_fuzz_reaches_the_importer() -> None:
+    """The mutations above are not all stopped by the XML parser: some give rockets, some errors
+    of the mapping (counts printed with ``pytest -s``)."""
+    print(dict(OUTCOMES))
+    if sum(OUTCOMES.values()) < 100:
+        pytest.skip("run with the fuzz tests above")
+    assert OUTCOMES["rocket"] >= 10
+    assert sum(v for k, v in OUTCOMES.items() if k.startswith("component")) >= 10
 
 
 @settings(max_examples=60, deadline=None, derandomize=True,

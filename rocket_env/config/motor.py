@@ -527,7 +527,8 @@ def find_motor(manufacturer: str, designation: str, files: tuple[str | os.PathLi
     Makers match by :data:`MANUFACTURER_ALIASES` (``Estes`` = ``ES``), designations by
     :func:`_designation_keys` order: the exact name first, then without the delay suffix
     (``B6-0`` is a ``B6``), then the common name (``F50T`` finds ``F50``) when only one motor of
-    the maker has it. Faulty entries of a library file are skipped. A motor found nowhere raises :class:`MotorFileError` naming what was searched.
+    the maker has it. Faulty entries of a library file are skipped. A motor found nowhere raises
+    :class:`MotorFileError` naming what was searched.
     """
     want_maker = _maker_key(manufacturer)
     candidates: list[Motor] = []

@@ -43,8 +43,8 @@ import gzip
 import io
 import math
 import os
-import zipfile
 import xml.etree.ElementTree as ET
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -141,10 +141,12 @@ def _read_document(path: Path) -> ET.Element:
             with zipfile.ZipFile(io.BytesIO(data)) as zf:
                 names = [n for n in zf.namelist() if n.lower().endswith(".ork")]
                 if not names:
-                    raise OrkFileError(f"{name}: the zip holds no rocket.ork document; allowed: an OpenRocket .ork file")
+                    raise OrkFileError(f"{name}: the zip holds no rocket.ork document; "
+                                       "allowed: an OpenRocket .ork file")
                 info = zf.getinfo("rocket.ork" if "rocket.ork" in names else names[0])
                 if info.file_size > MAX_XML_BYTES:
-                    raise OrkFileError(f"{name}: rocket.ork is {info.file_size} bytes; allowed: at most {MAX_XML_BYTES}")
+                    raise OrkFileError(f"{name}: rocket.ork is {info.file_size} bytes; "
+                                       f"allowed: at most {MAX_XML_BYTES}")
                 with zf.open(info) as fh:
                     xml = fh.read(MAX_XML_BYTES + 1)
         except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError, OSError, KeyError) as exc:
@@ -534,8 +536,8 @@ class _Walker:
             xs = np.linspace(0.0, ln, 801)
             r = nose_radius(shape, param, ln, rn, xs)
             th = el.findtext("thickness") or "filled"
-            ri = np.zeros_like(r) if th.strip() == "filled" else np.maximum(r - c.num(el, "thickness"), 0.0)
-            parts = [_revolved(name, rho, x0, xs, r, ri)]
+            r_in = np.zeros_like(r) if th.strip() == "filled" else np.maximum(r - c.num(el, "thickness"), 0.0)
+            parts = [_revolved(name, rho, x0, xs, r, r_in)]
             sl = c.num(el, "aftshoulderlength", 0.0)
             if sl > 0.0:
                 sr = c.num(el, "aftshoulderradius", rn)
@@ -546,17 +548,16 @@ class _Walker:
                     parts.append(_tube(name + " shoulder cap", rho, x0 + ln + sl - st, st, sr - st, 0.0))
             return parts
         if tag == "bodytube":
-            r = self.profile_radius_of(el)
+            rt = self.profile_radius_of(el)
             th = el.findtext("thickness") or "filled"
-            ri = 0.0 if th.strip() == "filled" else r - c.num(el, "thickness")
-            return [_tube(name, rho, x0, length, r, ri)]
+            return [_tube(name, rho, x0, length, rt, 0.0 if th.strip() == "filled" else rt - c.num(el, "thickness"))]
         if tag == "transition":
             r0, r1 = self.meta[id(el)]["r0"], self.meta[id(el)]["r1"]
             xs = np.linspace(0.0, length, 201)
             r = r0 + (r1 - r0) * xs / length
             th = el.findtext("thickness") or "filled"
-            ri = np.zeros_like(r) if th.strip() == "filled" else np.maximum(r - c.num(el, "thickness"), 0.0)
-            parts = [_revolved(name, rho, x0, xs, r, ri)]
+            r_in = np.zeros_like(r) if th.strip() == "filled" else np.maximum(r - c.num(el, "thickness"), 0.0)
+            parts = [_revolved(name, rho, x0, xs, r, r_in)]
             for end, sign in (("fore", -1.0), ("aft", 1.0)):
                 sl = c.num(el, f"{end}shoulderlength", 0.0)
                 if sl > 0.0:
@@ -590,8 +591,7 @@ class _Walker:
             self.protuberance(el, "launch_lug", x0, length, 2.0 * ro, 2.0 * ri)
             return self.instances(el, _tube(name, rho, x0, length, ro, ri))
         if tag == "railbutton":
-            do, di = c.num(el, "outerdiameter"), c.num(el, "innerdiameter", 0.0)
-            h = c.num(el, "height")
+            do, h = c.num(el, "outerdiameter"), c.num(el, "height")
             self.protuberance(el, "rail_button", x0, h, do, 0.0)
             m = rho * math.pi * (do / 2.0) ** 2 * h  # a solid cylinder of the button's outer diameter
             return self.instances(el, _Part(name, m, x0 + 0.5 * do, m * (do ** 2 / 16.0 + h ** 2 / 12.0)))
@@ -850,9 +850,9 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
         raise OrkFileError(f"{ctx.name}: motor {maker} {designation} ({motor.source}) gives no masses; allowed: a "
                            "RASP file with its propellant and total mass")
     # unburnt motors of the stages above (--stage)
-    for s in motor_stages:
-        if s < fly_stage:
-            for m_el, mo in motors_by_stage[s]:
+    for above in motor_stages:
+        if above < fly_stage:
+            for m_el, mo in motors_by_stage[above]:
                 um = find_motor((mo.findtext("manufacturer") or "").strip(),
                                 (mo.findtext("designation") or "").strip(), motor_files)
                 ux0, ul = _find_placed(w, externals, m_el)
@@ -863,9 +863,12 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
     if dry_m <= 0.0:
         raise OrkFileError(f"{ctx.name}: the design's components weigh nothing; allowed: materials with a density")
     m_case = motor.total_mass_kg - motor.propellant_mass_kg
-    prop = _solid("propellant", motor.propellant_mass_kg, aft - motor_len, motor_len, motor_dia / 2.0 * 0.8)
-    case = _tube("motor case", 0.0, aft - motor_len, motor_len, motor_dia / 2.0, motor_dia / 2.0 * 0.9)
-    case = _Part("motor case", m_case, case.x_m, m_case * ((motor_dia / 2.0) ** 2 * 0.905 / 2.0 + motor_len ** 2 / 12.0))
+    # the motor: propellant a solid cylinder of 0.8 x its radius, the case a shell of radii 0.9 to 1,
+    # both over the motor's length
+    rm = motor_dia / 2.0
+    prop = _solid("propellant", motor.propellant_mass_kg, aft - motor_len, motor_len, 0.8 * rm)
+    case = _Part("motor case", m_case, aft - 0.5 * motor_len,
+                 m_case * ((rm ** 2 + (0.9 * rm) ** 2) / 4.0 + motor_len ** 2 / 12.0))
 
     def total(items: list[_Part]) -> tuple[float, float, float]:
         m = sum(q.mass_kg for q in items)
@@ -897,13 +900,13 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
                                    "fins at one station; allowed: at most 8")
         else:
             fins.append(dict(f, _key=key))
-    names: set[str] = set()
+    fin_names: set[str] = set()
     for f in fins:
         base, k = f["name"] or "fins", 2
-        while f["name"] in names or not f["name"]:
+        while f["name"] in fin_names or not f["name"]:
             f["name"] = f"{base} {k}"
             k += 1
-        names.add(f["name"])
+        fin_names.add(f["name"])
     name = (rocket.findtext("name") or p.stem).strip() or p.stem
     nose_shape, nose_param, _, _ = w.nose  # type: ignore[misc]
     body: dict[str, Any] = {"nose_shape": nose_shape, "stations_m": stations}

@@ -622,3 +622,22 @@ def test_fuzz_random_bytes(tmp_path: Path, blob: bytes) -> None:
     p.write_bytes(blob)
     _check(p)
     _check(write_ork(tmp_path / "blobzip.ork", blob))
+
+
+@needs_shared
+def test_an_imported_design_in_the_env(tmp_path: Path) -> None:
+    """An imported design with a TVC mount added is an env's rocket like any other."""
+    import gymnasium as gym
+
+    from rocket_env.envs import register_envs
+
+    register_envs()
+    toml, _ = write_rocket_toml(import_ork(design("Chute release"), motor_files=(LIBRARY,)), tmp_path / "c.toml")
+    env = gym.make("RocketEnv/TVCHold-v0", rocket=str(toml), overrides=['actuator.kind="tvc"'])
+    obs, _ = env.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        obs, reward, term, trunc, _ = env.step(np.zeros(env.action_space.shape))
+        done, steps = term or trunc, steps + 1
+        assert np.all(np.isfinite(obs)) and math.isfinite(float(reward))
+    assert steps > 100  # flew to burnout + 0.5 s at 100 Hz (burn 1.41 s)

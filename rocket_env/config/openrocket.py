@@ -18,7 +18,8 @@ What is mapped, and how (each written into the TOML's comments):
   model has no roll);
 * launch lugs and rail buttons as drag items (``[[protuberance]]``), written as real tables where
   the rocket reader takes them and as comments otherwise;
-* the mass of every component: material density x the volume of its shape, or the given mass
+* the mass of every component: material density x the volume of its shape (shell walls of the
+  nose and transitions normal to the surface), or the given mass
   (mass components; parachutes by canopy area x surface density + lines; streamers; shock
   cords), each component's mass and CG overrides honoured, with their subcomponents or not;
   the pitch inertia is the sum of each component's own inertia as the shape it is plus the
@@ -62,6 +63,7 @@ from rocket_env.config.rocket import (
 
 __all__ = [
     "OPENROCKET_DEFAULTS",
+    "MassPart",
     "OrkFileError",
     "OrkImport",
     "import_ork",
@@ -97,8 +99,9 @@ class OrkFileError(RocketFileError):
 
 
 @dataclass
-class _Part:
-    """One mass item: mass (kg), CG station (m from the nose tip) and pitch inertia about its own CG."""
+class MassPart:
+    """One mass item of an imported design: its component's name, mass (kg), CG station (m from
+    the nose tip) and pitch inertia about its own CG (kg m^2)."""
 
     name: str
     mass_kg: float
@@ -115,7 +118,7 @@ class OrkImport:
     motor: Motor
     notes: list[str] = field(default_factory=list)
     protuberances: list[dict[str, Any]] = field(default_factory=list)
-    parts: list[_Part] = field(default_factory=list)
+    parts: list[MassPart] = field(default_factory=list)
     dry_mass_kg: float = 0.0
     dry_cg_m: float = 0.0
     protuberances_in_raw: bool = False
@@ -258,31 +261,31 @@ def _density(ctx: _Ctx, el: ET.Element, tag: str = "material") -> float:
     return d
 
 
-def _tube(name: str, density: float, x0: float, length: float, r_out: float, r_in: float) -> _Part:
+def _tube(name: str, density: float, x0: float, length: float, r_out: float, r_in: float) -> MassPart:
     """A tube (or a disk / ring / solid cylinder with r_in = 0) as a thick-walled cylinder."""
     r_in = min(max(r_in, 0.0), r_out)
     m = density * math.pi * (r_out ** 2 - r_in ** 2) * length
-    return _Part(name, m, x0 + 0.5 * length, m * ((r_out ** 2 + r_in ** 2) / 4.0 + length ** 2 / 12.0))
+    return MassPart(name, m, x0 + 0.5 * length, m * ((r_out ** 2 + r_in ** 2) / 4.0 + length ** 2 / 12.0))
 
 
-def _solid(name: str, mass: float, x0: float, length: float, radius: float) -> _Part:
-    return _Part(name, mass, x0 + 0.5 * length, mass * (radius ** 2 / 4.0 + length ** 2 / 12.0))
+def _solid(name: str, mass: float, x0: float, length: float, radius: float) -> MassPart:
+    return MassPart(name, mass, x0 + 0.5 * length, mass * (radius ** 2 / 4.0 + length ** 2 / 12.0))
 
 
 def _revolved(name: str, density: float, x0: float, xs: np.ndarray, r_out: np.ndarray,
-              r_in: np.ndarray) -> _Part:
+              r_in: np.ndarray) -> MassPart:
     """A solid of revolution sampled at ``xs`` (relative to ``x0``): slices summed (trapezoid rule)."""
     area = math.pi * (r_out ** 2 - r_in ** 2)
     dx = np.diff(xs)
     mid = 0.5 * (area[1:] + area[:-1]) * dx
     m = density * float(np.sum(mid))
     if m <= 0.0:
-        return _Part(name, 0.0, x0 + float(xs[-1]) / 2.0, 0.0)
+        return MassPart(name, 0.0, x0 + float(xs[-1]) / 2.0, 0.0)
     xm = 0.5 * (xs[1:] + xs[:-1])
     xc = float(np.sum(mid * xm)) / float(np.sum(mid))
     rr = 0.5 * ((r_out ** 2 + r_in ** 2)[1:] + (r_out ** 2 + r_in ** 2)[:-1]) / 4.0
     iy = density * float(np.sum(mid * (rr + (xm - xc) ** 2)))
-    return _Part(name, m, x0 + xc, iy)
+    return MassPart(name, m, x0 + xc, iy)
 
 
 def _fin_outline(ctx: _Ctx, el: ET.Element) -> tuple[np.ndarray, float, str]:
@@ -487,11 +490,11 @@ class _Walker:
         return self.profile[-1][3] if self.profile else 0.0
 
     # ------ components and their masses
-    def walk(self, el: ET.Element, x0: float, length: float, inner_r: float) -> list[_Part]:
+    def walk(self, el: ET.Element, x0: float, length: float, inner_r: float) -> list[MassPart]:
         """Parts of ``el`` (placed at x0, length) and of its subcomponents, overrides applied."""
         c = self.ctx
         own = self.own_parts(el, x0, length, inner_r)
-        kids: list[_Part] = []
+        kids: list[MassPart] = []
         prev_end = x0
         siblings = _children(el)
         tubes = [s for s in siblings if s.tag == "innertube"]
@@ -522,11 +525,11 @@ class _Walker:
         return float(self.meta.get(id(el), {}).get("r", 0.0))
 
     def walk_child(self, el: ET.Element, x0: float, length: float, parent_inner: float,
-                   tube_spans: list[tuple[float, float, float]]) -> list[_Part]:
+                   tube_spans: list[tuple[float, float, float]]) -> list[MassPart]:
         self.meta.setdefault(id(el), {})["tube_spans"] = tube_spans
         return self.walk(el, x0, length, parent_inner)
 
-    def own_parts(self, el: ET.Element, x0: float, length: float, parent_inner: float) -> list[_Part]:
+    def own_parts(self, el: ET.Element, x0: float, length: float, parent_inner: float) -> list[MassPart]:
         c = self.ctx
         tag, name = el.tag, _cname(el)
         rho = _density(c, el)
@@ -536,7 +539,10 @@ class _Walker:
             xs = np.linspace(0.0, ln, 801)
             r = nose_radius(shape, param, ln, rn, xs)
             th = el.findtext("thickness") or "filled"
-            r_in = np.zeros_like(r) if th.strip() == "filled" else np.maximum(r - c.num(el, "thickness"), 0.0)
+            # the wall thickness is normal to the surface (as OpenRocket takes it): radially t sqrt(1 + r'^2)
+            slope = np.gradient(r, xs)
+            r_in = (np.zeros_like(r) if th.strip() == "filled"
+                    else np.maximum(r - c.num(el, "thickness") * np.sqrt(1.0 + slope * slope), 0.0))
             parts = [_revolved(name, rho, x0, xs, r, r_in)]
             sl = c.num(el, "aftshoulderlength", 0.0)
             if sl > 0.0:
@@ -594,7 +600,7 @@ class _Walker:
             do, h = c.num(el, "outerdiameter"), c.num(el, "height")
             self.protuberance(el, "rail_button", x0, h, do, 0.0)
             m = rho * math.pi * (do / 2.0) ** 2 * h  # a solid cylinder of the button's outer diameter
-            return self.instances(el, _Part(name, m, x0 + 0.5 * do, m * (do ** 2 / 16.0 + h ** 2 / 12.0)))
+            return self.instances(el, MassPart(name, m, x0 + 0.5 * do, m * (do ** 2 / 16.0 + h ** 2 / 12.0)))
         if tag in ("parachute", "streamer", "shockcord", "masscomponent"):
             rp = c.num(el, "packedradius", parent_inner)
             if tag == "masscomponent":
@@ -610,12 +616,12 @@ class _Walker:
             return [_solid(name, m, x0, length, rp)]
         return []
 
-    def instances(self, el: ET.Element, one: _Part) -> list[_Part]:
+    def instances(self, el: ET.Element, one: MassPart) -> list[MassPart]:
         n = int(self.ctx.num(el, "instancecount", 1.0))
         if not 1 <= n <= 100:
             raise self.ctx.fail(el, f"<instancecount> = {n}; allowed: 1 to 100")
         sep = self.ctx.num(el, "instanceseparation", 0.0, lo=None)
-        return [_Part(one.name, one.mass_kg, one.x_m + i * sep, one.iy_kg_m2) for i in range(n)]
+        return [MassPart(one.name, one.mass_kg, one.x_m + i * sep, one.iy_kg_m2) for i in range(n)]
 
     def protuberance(self, el: ET.Element, kind: str, x0: float, length: float, do: float, di: float) -> None:
         self.protuberances.append({
@@ -624,7 +630,7 @@ class _Walker:
             "count": int(self.ctx.num(el, "instancecount", 1.0)),
         })
 
-    def fin_set(self, el: ET.Element, x0: float) -> _Part:
+    def fin_set(self, el: ET.Element, x0: float) -> MassPart:
         c = self.ctx
         pts, _, how = _fin_outline(c, el)
         area, xc, yc = _polygon(pts)
@@ -661,22 +667,22 @@ class _Walker:
         chord_eff = area / span
         # fins as flat plates: own chordwise spread, and their radial distance averaged over the roll
         # angle (sum of cos^2 = n/2 for n >= 3 evenly spaced fins)
-        return _Part(_cname(el), m, x0 + xc, m * (chord_eff ** 2 / 12.0 + rho_c ** 2 / 2.0 + span ** 2 / 36.0))
+        return MassPart(_cname(el), m, x0 + xc, m * (chord_eff ** 2 / 12.0 + rho_c ** 2 / 2.0 + span ** 2 / 36.0))
 
-    def overrides(self, el: ET.Element, x0: float, own: list[_Part], kids: list[_Part]) -> list[_Part]:
+    def overrides(self, el: ET.Element, x0: float, own: list[MassPart], kids: list[MassPart]) -> list[MassPart]:
         c = self.ctx
         has_m = el.find("overridemass") is not None
         has_cg = el.find("overridecg") is not None
         sub_m = (el.findtext("overridesubcomponentsmass") or "false").strip() == "true"
         sub_cg = (el.findtext("overridesubcomponentscg") or "false").strip() == "true"
 
-        def retarget(parts: list[_Part], mass: float | None, cg: float | None) -> list[_Part]:
+        def retarget(parts: list[MassPart], mass: float | None, cg: float | None) -> list[MassPart]:
             total = sum(p.mass_kg for p in parts)
             xc = sum(p.mass_kg * p.x_m for p in parts) / total if total > 0 else (cg if cg is not None else x0)
             iy = sum(p.iy_kg_m2 + p.mass_kg * (p.x_m - xc) ** 2 for p in parts)
             m_new = total if mass is None else mass
             scale = m_new / total if total > 0 else 0.0
-            return [_Part(_cname(el), m_new, xc if cg is None else cg, iy * scale)]
+            return [MassPart(_cname(el), m_new, xc if cg is None else cg, iy * scale)]
 
         cg = x0 + c.num(el, "overridecg", lo=None) if has_cg else None
         m = c.num(el, "overridemass") if has_m else None
@@ -821,7 +827,7 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
         w.meta[id(comp)] = {"r": max(r0, r1), "r0": r0, "r1": r1}
     # pass 2: masses, fins and drag items of everything; a stage's (and the rocket's) own mass and
     # CG overrides act over all it holds
-    parts: list[_Part] = []
+    parts: list[MassPart] = []
     for si, st in enumerate(stages[:keep]):
         mine = [q for comp, x0, length, s_ in externals if s_ == si for q in w.walk(comp, x0, length, 0.0)]
         xs0 = min((x0 for _, x0, _, s_ in externals if s_ == si), default=0.0)
@@ -867,10 +873,10 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
     # both over the motor's length
     rm = motor_dia / 2.0
     prop = _solid("propellant", motor.propellant_mass_kg, aft - motor_len, motor_len, 0.8 * rm)
-    case = _Part("motor case", m_case, aft - 0.5 * motor_len,
+    case = MassPart("motor case", m_case, aft - 0.5 * motor_len,
                  m_case * ((rm ** 2 + (0.9 * rm) ** 2) / 4.0 + motor_len ** 2 / 12.0))
 
-    def total(items: list[_Part]) -> tuple[float, float, float]:
+    def total(items: list[MassPart]) -> tuple[float, float, float]:
         m = sum(q.mass_kg for q in items)
         xc = sum(q.mass_kg * q.x_m for q in items) / m
         return m, xc, sum(q.iy_kg_m2 + q.mass_kg * (q.x_m - xc) ** 2 for q in items)

@@ -24,8 +24,10 @@ RASP format: ``;`` comment lines, a header ``NAME DIAMETER_MM LENGTH_MM DELAYS P
 TOTAL_KG MAKER`` (exactly 7 fields; delays like ``3-5-7``, ``0`` or ``P``), then ``time thrust``
 rows, optionally followed by ``;`` comments. One extension: a header field may be ``-`` for a
 figure that is not published (or could not be sourced): diameter and length then read as 0.0,
-masses as ``None`` and delays as ``""``. Such a file is not readable by other RASP readers. Only
-single-motor files are read.
+masses as ``None`` and delays as ``""``. Such a file is not readable by other RASP readers.
+:func:`read_eng` reads a single-motor file (a rocket's ``[motor] file``); :func:`read_eng_all` reads
+a motor library of many entries, and :func:`find_motor` looks a motor up by maker and designation
+in libraries and the built-in motors.
 
 thrustcurve.org CSV: quoted ``"key:","value"`` lines (``motor``, ``contributor``, ``details``), a
 blank line, a ``"Time (s)","Thrust (N)"`` header, then ``time,thrust`` rows. It carries no masses

@@ -366,9 +366,7 @@ class _Walker:
         self.nose: tuple[str, float | None, float, float] | None = None
         self.fins: list[dict[str, Any]] = []
         self.protuberances: list[dict[str, Any]] = []
-        self.mounts: list[tuple[ET.Element, float, float, int, ET.Element]] = []
         self.cursor = 0.0
-        self.stage = 0
         self.meta: dict[int, dict[str, Any]] = {}  # per element (by id): resolved radii, sibling tubes
 
     # ------ placing

@@ -556,21 +556,27 @@ VALID = document(stage(basic_parts(inner_extra=(
     "<parachute><name>Chute</name><axialoffset method=\"top\">0.02</axialoffset><packedlength>0.04</packedlength>"
     "<packedradius>auto 0.01</packedradius><material type=\"surface\" density=\"0.05\">Nylon</material>"
     "<diameter>0.4</diameter><linecount>6</linecount><linelength>0.3</linelength></parachute>"))))
-TOKENS = ("", "auto", "-1", "0", "1e308", "nan", "inf", "-0.0", "abc", "auto -5", "1e-300", "3", "0.5", "\u00e9")
+TOKENS = ("", "auto", "-1", "0", "1e308", "nan", "inf", "-0.0", "abc", "auto -5", "1e-300", "3", "0.5", "\u00e9",
+          "a\nb\"c\\d\u00a0\t#", "&#10;]]\n[x]")
 
 
 OUTCOMES: Counter[str] = Counter()
 
 
-def _check(path: Path) -> None:
+def _check(path: Path, write: bool = False) -> None:
     try:
-        r = import_ork(path).rocket()
+        imp = import_ork(path)
+        r = imp.rocket()
     except OrkFileError as exc:
         assert "\n" not in str(exc) and str(exc).startswith(path.name)
         OUTCOMES[str(exc).split(": ")[1][:24]] += 1
         return
     OUTCOMES["rocket"] += 1
     assert r.mass.liftoff_kg > 0.0 and r.body.length_m > 0.0
+    if write:  # whatever names and numbers came in, the written file reads back to the same rocket
+        toml, _ = write_rocket_toml(imp, path.with_suffix(".toml"))
+        back = load_rocket(toml)
+        assert (back.body, back.fins, back.mass, back.name) == (r.body, r.fins, r.mass, r.name)
 
 
 @settings(max_examples=150, deadline=None, derandomize=True,
@@ -585,8 +591,8 @@ def test_fuzz_mutated_documents(tmp_path: Path, data: st.DataObject) -> None:
                       and text[i + 1] not in "<"]
             if starts:
                 i = data.draw(st.sampled_from(starts)) + 1
-                j = text.index("<", i)
-                text = text[:i] + data.draw(st.sampled_from(TOKENS)) + text[j:]
+                j = text.find("<", i)
+                text = text[:i] + data.draw(st.sampled_from(TOKENS)) + (text[j:] if j >= 0 else "")
         elif kind == "drop":  # delete one leaf element
             tags = sorted({t.split(">")[0].split()[0] for t in text.split("<")[1:] if t and t[0] not in "/?!"})
             tag = data.draw(st.sampled_from(tags))
@@ -600,8 +606,9 @@ def test_fuzz_mutated_documents(tmp_path: Path, data: st.DataObject) -> None:
             for key in ("density", "method", "configid", "version", "default"):
                 if data.draw(st.booleans()) and f'{key}="' in text:
                     a = text.index(f'{key}="') + len(key) + 2
-                    text = text[:a] + data.draw(st.sampled_from(TOKENS)) + text[text.index('"', a):]
-    _check(write_ork(tmp_path / "fuzz.ork", text))
+                    b = text.find('"', a)
+                    text = text[:a] + data.draw(st.sampled_from(TOKENS)) + (text[b:] if b >= 0 else "")
+    _check(write_ork(tmp_path / "fuzz.ork", text), write=True)
 
 
 def test_fuzz_reaches_the_importer() -> None:
@@ -641,3 +648,13 @@ def test_an_imported_design_in_the_env(tmp_path: Path) -> None:
         done, steps = term or trunc, steps + 1
         assert np.all(np.isfinite(obs)) and math.isfinite(float(reward))
     assert steps > 100  # flew to burnout + 0.5 s at 100 Hz (burn 1.41 s)
+
+
+def test_names_with_quotes_and_newlines_survive_the_toml(tmp_path: Path) -> None:
+    nasty = 'Fins "A" \\ [x]\n[[fins]]\nname = "evil"'
+    xml = document(stage(basic_parts(trapezoid(nasty.replace("\n", "&#10;"))))).replace(
+        "<name>Synthetic</name>", "<name>R&#10;[rocket]</name>")
+    imp = import_ork(write_ork(tmp_path / "n.ork", xml))
+    toml, _ = write_rocket_toml(imp, tmp_path / "n.toml")
+    back = load_rocket(toml)
+    assert [f.name for f in back.fins] == [nasty] and back.name.startswith("R\n[rocket]")

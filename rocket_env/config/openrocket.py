@@ -95,7 +95,14 @@ _STEP_M = 1e-3  # a radius step between body components becomes a frustum this l
 
 
 class OrkFileError(RocketFileError):
-    """An OpenRocket design that cannot be read or that the pitch-plane model cannot fly."""
+    """An OpenRocket design that cannot be read or that the pitch-plane model cannot fly.
+
+    The message is one line whatever the design holds: control characters from the file (a name
+    with a newline) are shown escaped.
+    """
+
+    def __init__(self, message: str):
+        super().__init__("".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(message)))
 
 
 @dataclass
@@ -238,7 +245,8 @@ def _check_supported(ctx: _Ctx, el: ET.Element) -> None:
         if c.tag not in _SUPPORTED:
             raise ctx.fail(c, f"component kind <{c.tag}> is not supported; allowed: " + ", ".join(_SUPPORTED))
         if c.tag == "innertube" and (c.findtext("clusterconfiguration") or "single").strip() != "single":
-            raise ctx.fail(c, f"a clustered inner tube ({c.findtext('clusterconfiguration')}) is not supported by "
+            raise ctx.fail(c, f"a clustered inner tube ({_short(c.findtext('clusterconfiguration'))!r}) is not "
+                           "supported by "
                            "the pitch-plane model; allowed: clusterconfiguration 'single'")
         _check_supported(ctx, c)
 
@@ -981,8 +989,9 @@ def rocket_from_ork(path: str | os.PathLike[str], config: str | None = None,
 def _v(x: Any) -> str:
     if isinstance(x, bool):
         return "true" if x else "false"
-    if isinstance(x, str):
-        return '"' + x.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(x, str):  # a TOML basic string: backslash, quote and control characters escaped
+        return '"' + "".join(ch if ch.isprintable() and ch not in '"\\' else
+                             ("\\" + ch if ch in '"\\' else f"\\U{ord(ch):08x}") for ch in x) + '"'
     if isinstance(x, int):
         return str(x)
     if isinstance(x, float):
@@ -998,9 +1007,12 @@ def write_rocket_toml(imp: OrkImport, out: str | os.PathLike[str]) -> tuple[Path
     moved into place, so a killed run leaves no half-written file."""
     out = Path(out)
     raw = imp.raw
-    motor_path = out.with_name(f"{out.stem}.{_safe(imp.motor.manufacturer)}_{_safe(imp.motor.name)}.eng")
     L: list[str] = []
-    add = L.append
+
+    def add(line: str) -> None:  # a comment or a table line: no control character may break the TOML
+        L.append("".join(ch if ch.isprintable() else " " for ch in line))
+
+    motor_path = out.with_name(f"{out.stem}.{_safe(imp.motor.manufacturer)}_{_safe(imp.motor.name)}.eng")
     add(f"# Imported by `rocket-env import` from the OpenRocket design {Path(imp.source).name}.")
     add("# Units by suffix (_m, _kg, _deg); stations in m from the nose tip, aft positive.")
     add("# The design carries no launch conditions: [environment] holds OpenRocket's new-simulation defaults")

@@ -306,7 +306,8 @@ def test_simple_model_rocket_masses() -> None:
         "Shock cord": 0.4 * 0.0018,  # cord length x line density
         "Wadding": 0.002,  # <mass>
         "Launch lug": 680.0 * pi * (0.0035**2 - 0.0025**2) * 0.035,
-        "Trapezoidal fin set": 680.0 * 0.0508 * 0.03 * 0.002 * 3,  # area x thickness x 3 fins
+        # area x thickness x 3 fins x 0.99 (<crosssection>rounded, OpenRocket's FinSet.CrossSection)
+        "Trapezoidal fin set": 680.0 * 0.0508 * 0.03 * 0.002 * 3 * 0.99,
         "Centering ring": 2 * 680.0 * pi * (0.0115**2 - 0.0095**2) * 0.002,  # auto radii: tube ID, mount OD
         "Inner Tube": 680.0 * pi * (0.0095**2 - 0.009**2) * 0.075,
         "Engine block": 680.0 * pi * (0.009**2 - 0.006**2) * 0.005,  # auto OD: the mount's ID
@@ -334,6 +335,11 @@ def test_overridden_masses_in_a_design() -> None:
     imp = import_ork(design("Chute release"), motor_files=(LIBRARY,))
     chute = [p for p in imp.parts if p.name.startswith("Opened Elliptical Parachute")]
     assert [p.mass_kg for p in chute] == [0.08788352]  # <overridemass>, subcomponents not overridden
+    (tabs,) = [p for p in imp.parts if p.name == "Trapezoidal fin set tabs"]
+    # <tabheight> x <tablength> x <thickness> x 3 fins x 0.99 (rounded) x plywood 630 kg/m^3, its centre
+    # at the root chord's middle + <tabposition relativeto="center">
+    assert tabs.mass_kg == pytest.approx(630.0 * 0.017678400000000004 * 0.1195832 * 0.0047625 * 3 * 0.99)
+    assert tabs.x_m == pytest.approx(1.03505 - 0.13419328 / 2 - 0.0022199600000000347)
     buttons = [p for p in imp.parts if p.name == "Rail Button"]
     assert sum(p.mass_kg for p in buttons) == pytest.approx(0.002865)  # both instances
 

@@ -12,10 +12,11 @@ What is mapped, and how (each written into the TOML's comments):
   tubes (``auto`` radii resolved from the neighbours); transitions as conical frustums between
   stations (their shape and shoulders are left out of the aerodynamics, their mass kept); a
   radius step between components as a 1 mm frustum;
-* trapezoidal fin sets exactly; elliptical and free-form fin sets as the trapezoid with the same
-  area, span and area centroid (the physics is trapezoid-based); fin sets identical but for
-  their roll angle merged into one set of their total count; fin cant ignored (the pitch-plane
-  model has no roll);
+* trapezoidal fin sets exactly (their mass: area plus root tab, x thickness x OpenRocket's
+  cross-section factor, square 1, rounded 0.99, airfoil 0.85; fillets left out, noted);
+  elliptical and free-form fin sets as the trapezoid with the same area, span and area
+  centroid (the physics is trapezoid-based); fin sets identical but for their roll angle merged
+  into one set of their total count; fin cant ignored (the pitch-plane model has no roll);
 * launch lugs and rail buttons as drag items (``[[protuberance]]``), written as real tables where
   the rocket reader takes them and as comments otherwise;
 * the mass of every component: material density x the volume of its shape (shell walls of the
@@ -91,6 +92,8 @@ _UNSUPPORTED = {
 _SUPPORTED = ("stage", "nosecone", "bodytube", "transition", "trapezoidfinset", "ellipticalfinset",
               "freeformfinset", "innertube", "tubecoupler", "launchlug", "railbutton", "parachute", "streamer",
               "shockcord", "masscomponent", "centeringring", "bulkhead", "engineblock")
+_CROSS_SECTION_VOLUME = {"square": 1.0, "rounded": 0.99, "airfoil": 0.85}
+"""A fin's volume over area x thickness by cross-section (OpenRocket's FinSet.CrossSection)."""
 _STEP_M = 1e-3  # a radius step between body components becomes a frustum this long
 
 
@@ -579,7 +582,7 @@ class _Walker:
                     parts.append(_tube(f"{name} {end} shoulder", rho, sx, sl, sr, sr - st))
             return parts
         if tag in ("trapezoidfinset", "ellipticalfinset", "freeformfinset"):
-            return [self.fin_set(el, x0)]
+            return self.fin_set(el, x0)
         if tag in ("innertube", "tubecoupler"):
             ro = parent_inner if c.is_auto(el, "outerradius") else c.num(el, "outerradius")
             return [_tube(name, rho, x0, length, ro, ro - c.num(el, "thickness", ro))]
@@ -636,7 +639,7 @@ class _Walker:
             "count": int(self.ctx.num(el, "instancecount", 1.0)),
         })
 
-    def fin_set(self, el: ET.Element, x0: float) -> MassPart:
+    def fin_set(self, el: ET.Element, x0: float) -> list[MassPart]:
         c = self.ctx
         pts, _, how = _fin_outline(c, el)
         area, xc, yc = _polygon(pts)
@@ -668,12 +671,33 @@ class _Walker:
             "tip_le_offset_m": s, "tip_chord_m": ct, "span_m": span, "thickness_m": thick, "count": n,
             "attached": True, "_how": how, "_angle": angle,
         })
-        m = _density(c, el) * area * thick * n
+        section = (el.findtext("crosssection") or "square").strip()
+        if section not in _CROSS_SECTION_VOLUME:
+            raise c.fail(el, f"<crosssection> = {_short(section)!r}; allowed: {', '.join(_CROSS_SECTION_VOLUME)}")
+        if c.num(el, "filletradius", 0.0) > 0.0:
+            c.notes.append(f"fin set {_cname(el)!r}: its fillets' mass is left out")
+        rel = _CROSS_SECTION_VOLUME[section]
+        rho = _density(c, el)
+        m = rho * area * thick * n * rel
         rho_c = r_root + yc
         chord_eff = area / span
         # fins as flat plates: own chordwise spread, and their radial distance averaged over the roll
         # angle (sum of cos^2 = n/2 for n >= 3 evenly spaced fins)
-        return MassPart(_cname(el), m, x0 + xc, m * (chord_eff ** 2 / 12.0 + rho_c ** 2 / 2.0 + span ** 2 / 36.0))
+        fin = MassPart(_cname(el), m, x0 + xc, m * (chord_eff ** 2 / 12.0 + rho_c ** 2 / 2.0 + span ** 2 / 36.0))
+        th, tl = c.num(el, "tabheight", 0.0), c.num(el, "tablength", 0.0)
+        if th <= 0.0 or tl <= 0.0:
+            return [fin]
+        tab_el = el.find("tabposition")
+        where = tab_el.get("relativeto", "center") if tab_el is not None else "center"
+        off = c.num(el, "tabposition", 0.0, lo=None)
+        root_len = cr_outline  # the tab sits against the outline's root chord
+        x_tab = {"front": x0 + off + 0.5 * tl, "top": x0 + off + 0.5 * tl,
+                 "end": x0 + root_len - 0.5 * tl + off, "bottom": x0 + root_len - 0.5 * tl + off}.get(
+            where, x0 + 0.5 * root_len + off)
+        m_tab = rho * th * tl * thick * n * rel  # OpenRocket's fin volume holds the root tab (FinSet.java)
+        tab = MassPart(_cname(el) + " tabs", m_tab, x_tab,
+                       m_tab * (tl ** 2 / 12.0 + (r_root - 0.5 * th) ** 2 / 2.0))
+        return [fin, tab]
 
     def overrides(self, el: ET.Element, x0: float, own: list[MassPart], kids: list[MassPart]) -> list[MassPart]:
         c = self.ctx

@@ -664,3 +664,32 @@ def test_names_with_quotes_and_newlines_survive_the_toml(tmp_path: Path) -> None
     toml, _ = write_rocket_toml(imp, tmp_path / "n.toml")
     back = load_rocket(toml)
     assert [f.name for f in back.fins] == [nasty] and back.name.startswith("R\n[rocket]")
+
+
+def test_drag_items_become_tables_where_the_reader_takes_them(basic: Path, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """Launch lugs and rail buttons are written as comments while the rocket reader refuses a
+    [[protuberance]] table, and as tables once it takes them (stood in for here by a reader that
+    accepts and drops them)."""
+    import rocket_env.config.openrocket as ork
+
+    lug = ("<launchlug><name>Lug</name><instancecount>2</instancecount><axialoffset method=\"top\">0.1"
+           f"</axialoffset>{CARDBOARD}<radius>0.004</radius><length>0.03</length><thickness>0.0005</thickness>"
+           "</launchlug>")
+    path = write_ork(tmp_path / "lug.ork", document(stage(basic_parts(inner_extra=lug))))
+    imp = import_ork(path)
+    assert imp.protuberances == [{"name": "Lug", "kind": "launch_lug", "station_m": pytest.approx(0.25),
+                                  "length_m": 0.03, "outer_diameter_m": 0.008, "inner_diameter_m": 0.007,
+                                  "count": 2}]
+    toml, _ = write_rocket_toml(imp, tmp_path / "a.toml")
+    assert "# [[protuberance]]" in toml.read_text() and not imp.protuberances_in_raw
+    real = ork.rocket_from_dict
+
+    def accepting(raw: dict[str, Any], *args: Any, **kwargs: Any) -> Any:
+        return real({k: v for k, v in raw.items() if k != "protuberance"}, *args, **kwargs)
+
+    monkeypatch.setattr(ork, "rocket_from_dict", accepting)
+    imp2 = import_ork(path)
+    assert imp2.protuberances_in_raw and imp2.raw["protuberance"] == imp.protuberances
+    text = write_rocket_toml(imp2, tmp_path / "b.toml")[0].read_text()
+    assert "\n[[protuberance]]" in text and 'kind = "launch_lug"' in text

@@ -521,6 +521,26 @@ def _designation_keys(name: str) -> list[str]:
     return keys
 
 
+_LIBRARY_CACHE: dict[tuple[str, int, int], tuple[list[Motor], list[str]]] = {}
+
+
+def _library(path: Path) -> tuple[list[Motor], list[str]]:
+    """:func:`read_eng_all` of a library file (faulty entries skipped), kept while the file is
+    unchanged (same size and modification time): a lookup reads a 900-motor list once."""
+    try:
+        st = path.stat()
+    except OSError:
+        return read_eng_all(path, []), []  # raises the reader's own "not found" error
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _LIBRARY_CACHE:
+        errors: list[str] = []
+        _LIBRARY_CACHE[key] = (read_eng_all(path, errors), errors)
+        while len(_LIBRARY_CACHE) > 8:
+            _LIBRARY_CACHE.pop(next(iter(_LIBRARY_CACHE)))
+    motors, errors = _LIBRARY_CACHE[key]
+    return list(motors), list(errors)
+
+
 def find_motor(manufacturer: str, designation: str, files: tuple[str | os.PathLike[str], ...] = (),
                builtin: bool = True) -> Motor:
     """The motor ``designation`` of ``manufacturer`` from the given RASP / CSV ``files`` (several
@@ -537,7 +557,12 @@ def find_motor(manufacturer: str, designation: str, files: tuple[str | os.PathLi
     skipped: list[str] = []
     for f in files:
         p = Path(f)
-        candidates.extend(read_eng_all(p, skipped) if p.suffix.lower() == ".eng" else [read_motor(p)])
+        if p.suffix.lower() == ".eng":
+            motors, errors = _library(p)
+            candidates.extend(motors)
+            skipped.extend(errors)
+        else:
+            candidates.append(read_motor(p))
     if builtin:
         candidates.extend(read_motor(p) for p in _builtin_files().values())
     mine = [m for m in candidates if _maker_key(m.manufacturer) == want_maker or not m.manufacturer]

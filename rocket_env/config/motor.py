@@ -24,8 +24,10 @@ RASP format: ``;`` comment lines, a header ``NAME DIAMETER_MM LENGTH_MM DELAYS P
 TOTAL_KG MAKER`` (exactly 7 fields; delays like ``3-5-7``, ``0`` or ``P``), then ``time thrust``
 rows, optionally followed by ``;`` comments. One extension: a header field may be ``-`` for a
 figure that is not published (or could not be sourced): diameter and length then read as 0.0,
-masses as ``None`` and delays as ``""``. Such a file is not readable by other RASP readers. Only
-single-motor files are read.
+masses as ``None`` and delays as ``""``. Such a file is not readable by other RASP readers.
+:func:`read_eng` reads a single-motor file (a rocket's ``[motor] file``); :func:`read_eng_all` reads
+a motor library of many entries, and :func:`find_motor` looks a motor up by maker and designation
+in libraries and the built-in motors.
 
 thrustcurve.org CSV: quoted ``"key:","value"`` lines (``motor``, ``contributor``, ``details``), a
 blank line, a ``"Time (s)","Thrust (N)"`` header, then ``time,thrust`` rows. It carries no masses
@@ -56,7 +58,11 @@ __all__ = [
     "MotorFileError",
     "builtin_motors",
     "load_motor",
+    "MANUFACTURER_ALIASES",
+    "eng_text",
+    "find_motor",
     "read_eng",
+    "read_eng_all",
     "read_motor",
     "read_thrustcurve_csv",
 ]
@@ -348,6 +354,11 @@ def read_eng(path: str | os.PathLike[str]) -> Motor:
                 "a data row must be 'time_s thrust_N'"
             )
         rows.append((lineno, line, parts[0], parts[1]))
+    return _eng_motor(path, header, rows)
+
+
+def _eng_motor(path: Path, header: tuple[int, list[str]] | None, rows: list[tuple[int, str, str, str]]) -> Motor:
+    """One RASP entry (its header line and data rows) checked and built into a :class:`Motor`."""
     if header is None:
         raise MotorFileError(
             f"{path}: no header line found; expected 'NAME DIAMETER_MM LENGTH_MM DELAYS "
@@ -411,6 +422,160 @@ def read_eng(path: str | os.PathLike[str]) -> Motor:
         time_s=np.array(times),
         thrust_n=np.array(thrusts),
         source=str(path),
+    )
+
+
+def read_eng_all(path: str | os.PathLike[str], errors: list[str] | None = None) -> list[Motor]:
+    """Read every motor of a RASP ``.eng`` file holding one or more entries (S0-RUN-2).
+
+    An entry is a 7-field header line followed by ``time thrust`` rows; ``;`` comment lines may
+    stand anywhere between entries (a motor library such as OpenRocket's RASAero list holds
+    hundreds). Each entry is checked as :func:`read_eng` checks a single-motor file; a bad entry
+    raises, or, when an ``errors`` list is given, is left out with its one-line message appended
+    there (a library file with one faulty curve still serves its other motors).
+    """
+    path = Path(path)
+    lines = _read_text(path)
+    entries: list[tuple[tuple[int, list[str]], list[tuple[int, str, str, str]]]] = []
+    for lineno, raw in enumerate(lines, start=1):
+        line = raw.strip()
+        if not line or line.startswith(";"):
+            continue
+        parts = line.split()
+        if not entries or (len(parts) != 2 and entries[-1][1]):
+            entries.append(((lineno, parts), []))
+            continue
+        if len(parts) != 2:
+            raise MotorFileError(
+                f"{path} line {lineno}: {line!r} does not parse as two numbers; "
+                "a data row must be 'time_s thrust_N'"
+            )
+        entries[-1][1].append((lineno, line, parts[0], parts[1]))
+    if not entries:
+        raise MotorFileError(
+            f"{path}: no header line found; expected 'NAME DIAMETER_MM LENGTH_MM DELAYS "
+            "PROPELLANT_KG TOTAL_KG MAKER' after the ';' comments"
+        )
+    motors = []
+    for header, rows in entries:
+        try:
+            motors.append(_eng_motor(path, header, rows))
+        except MotorFileError as exc:
+            if errors is None:
+                raise
+            errors.append(str(exc))
+    return motors
+
+
+def eng_text(motor: Motor, comment: str = "") -> str:
+    """A single-motor RASP ``.eng`` text of ``motor`` that :func:`read_eng` reads back to the same
+    thrust table and header figures (numbers written with ``repr``; unknown figures as ``-``)."""
+    def fig(value: float | None, scale: float = 1.0) -> str:
+        return "-" if value is None or (scale != 1.0 and value == 0.0) else repr(value * scale)
+    lines = [f"; {c}" for c in comment.splitlines()] if comment else []
+    name = "_".join(motor.name.split()) or "motor"
+    maker = "_".join(motor.manufacturer.split()) or "-"
+    lines.append(f"{name} {fig(motor.diameter_m, 1000.0)} {fig(motor.length_m, 1000.0)} {motor.delays or '-'} "
+                 f"{fig(motor.propellant_mass_kg)} {fig(motor.total_mass_kg)} {maker}")
+    t, f = motor.time_s, motor.thrust_n
+    start = 1 if t.size > 1 and t[0] == 0.0 and f[0] == 0.0 else 0  # the prepended (0, 0) point
+    lines.extend(f"{float(a)!r} {float(b)!r}" for a, b in zip(t[start:], f[start:], strict=True))
+    lines.append(";")
+    return "\n".join(lines) + "\n"
+
+
+MANUFACTURER_ALIASES: dict[str, tuple[str, ...]] = {
+    "aerotech": ("at", "aerotech", "aerotech/rcs", "rcs", "aerotech rcs"),
+    "estes": ("es", "estes", "estes industries"),
+    "cesaroni": ("cti", "cesaroni", "cesaroni technology", "cesaroni technology inc"),
+    "apogee": ("ap", "apogee", "apogee components"),
+    "quest": ("qu", "quest", "quest aerospace"),
+    "loki": ("lr", "loki", "loki research"),
+    "animal motor works": ("amw", "animal motor works", "amw/prox"),
+    "hypertek": ("ht", "hypertek"),
+    "gorilla": ("gm", "gorilla", "gorilla rocket motors"),
+    "kosdon": ("kba", "kosdon", "kosdon by aerotech"),
+    "contrail": ("contrail", "contrail rockets"),
+}
+"""Spellings of one motor maker (lower case): RASP files abbreviate (``AT``, ``ES``, ``CTI``),
+OpenRocket designs spell the name out (``AeroTech``, ``Estes``, ``Estes Industries``)."""
+
+
+def _maker_key(name: str) -> str:
+    n = " ".join(name.strip().lower().replace("-", " ").split())
+    for key, spellings in MANUFACTURER_ALIASES.items():
+        if n in spellings or n == key:
+            return key
+    return n
+
+
+def _designation_keys(name: str) -> list[str]:
+    """Three lookup keys of a motor designation, most specific first: as written (``I59WN-P``),
+    without a delay suffix (``I59WN``, ``B6`` for ``B6-0``), the common name (``F50`` for ``F50T``)."""
+    n = name.strip().upper().replace(" ", "")
+    keys = [n]
+    stripped = re.sub(r"-(\d+(\.\d+)?|P)$", "", n)
+    keys.append(stripped)
+    m = _COMMON_NAME_RE.match(stripped)
+    keys.append(m.group(0).upper() if m else stripped)
+    return keys
+
+
+_LIBRARY_CACHE: dict[tuple[str, int, int], tuple[list[Motor], list[str]]] = {}
+
+
+def _library(path: Path) -> tuple[list[Motor], list[str]]:
+    """:func:`read_eng_all` of a library file (faulty entries skipped), kept while the file is
+    unchanged (same size and modification time): a lookup reads a 900-motor list once."""
+    try:
+        st = path.stat()
+    except OSError:
+        return read_eng_all(path, []), []  # raises the reader's own "not found" error
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _LIBRARY_CACHE:
+        errors: list[str] = []
+        _LIBRARY_CACHE[key] = (read_eng_all(path, errors), errors)
+        while len(_LIBRARY_CACHE) > 8:
+            _LIBRARY_CACHE.pop(next(iter(_LIBRARY_CACHE)))
+    motors, errors = _LIBRARY_CACHE[key]
+    return list(motors), list(errors)
+
+
+def find_motor(manufacturer: str, designation: str, files: tuple[str | os.PathLike[str], ...] = (),
+               builtin: bool = True) -> Motor:
+    """The motor ``designation`` of ``manufacturer`` from the given RASP / CSV ``files`` (several
+    motors per ``.eng``), then from the built-in motors (S0-RUN-2).
+
+    Makers match by :data:`MANUFACTURER_ALIASES` (``Estes`` = ``ES``), designations by
+    :func:`_designation_keys` order: the exact name first, then without the delay suffix
+    (``B6-0`` is a ``B6``), then the common name (``F50T`` finds ``F50``) when only one motor of
+    the maker has it. Faulty entries of a library file are skipped. A motor found nowhere raises
+    :class:`MotorFileError` naming what was searched.
+    """
+    want_maker = _maker_key(manufacturer)
+    candidates: list[Motor] = []
+    skipped: list[str] = []
+    for f in files:
+        p = Path(f)
+        if p.suffix.lower() == ".eng":
+            motors, errors = _library(p)
+            candidates.extend(motors)
+            skipped.extend(errors)
+        else:
+            candidates.append(read_motor(p))
+    if builtin:
+        candidates.extend(read_motor(p) for p in _builtin_files().values())
+    mine = [m for m in candidates if _maker_key(m.manufacturer) == want_maker or not m.manufacturer]
+    want = _designation_keys(designation)
+    for level in range(3):
+        hits = [m for m in mine if want[level] in _designation_keys(m.name)[: level + 1]]
+        if hits and (level < 2 or len({m.name.upper() for m in hits}) == 1):
+            return hits[0]
+    searched = ", ".join(str(f) for f in files) + (", " if files else "") + ("the built-in motors" if builtin else "")
+    raise MotorFileError(
+        f"motor {manufacturer} {designation} not found in {searched or 'no motor files'}"
+        f"{f' ({len(skipped)} faulty entries skipped, the first: {skipped[0]})' if skipped else ''}; "
+        "give the RASP file holding it with --motor FILE.eng"
     )
 
 

@@ -11,7 +11,9 @@ our flight as ``[aero] cd_mach`` (less the fins' 2-D section C_A, which our mode
 
 Rockets: ``passive`` as it is; ``active_fins`` with its canards attached (RocketPy has no
 detached-fin aspect ratio) at zero deflection and no misalignment; OpenRocket's example "A simple
-model rocket" as imported (tests/data/ork_simple_model_rocket.toml, three fins and a launch lug).
+model rocket" (three fins and a launch lug) as ``rocket-env import`` reads it, from the OpenRocket
+example designs in ``$ROCKET_ENV_OPENROCKET_DIR`` or ``<repo>/../shared/openrocket`` (GPL-3.0 files,
+read where they are, never copied into the project).
 
     python -m experiments.validate_rocketpy [-o tests/data/rocketpy_reference.json]
 """
@@ -21,7 +23,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import importlib.metadata
-import json
 import math
 import os
 import tempfile
@@ -31,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from rocket_env.config import Rocket, load_rocket
+from rocket_env.jsonio import write_json
 from rocket_env.physics.atmosphere import isa
 from rocket_env.physics.dynamics import aerodynamics
 from rocket_env.physics.fins import CD_VALUE, F_SCALE
@@ -44,19 +46,43 @@ RAIL_LENGTH_M = 1.0
 # rail angles from the vertical: the active-fins rocket is statically unstable without its
 # controller (CP 5 mm ahead of the CG), so only its vertical flight is a comparison of the codes
 RAIL_ANGLES_DEG = {"passive": (0.0, 5.0), "active_fins": (0.0,), "ork_simple_model_rocket": (0.0, 5.0)}
-ORK_ROCKET = Path(__file__).resolve().parents[1] / "tests" / "data" / "ork_simple_model_rocket.toml"
+OPENROCKET_DIR = Path(os.environ.get("ROCKET_ENV_OPENROCKET_DIR",
+                                    Path(__file__).resolve().parents[2] / "shared" / "openrocket"))
+ORK_DESIGN, ORK_MOTORS = "A simple model rocket.ork", "RASAero_Motors.eng"
+ORK_CASE = "ork_simple_model_rocket"
+_ork_files: dict[str, str] = {}
 # case -> (rocket file or built-in name, overrides)
 CASES: dict[str, tuple[str, list[str]]] = {
     "passive": ("passive", []),
     "active_fins": ("active_fins", ["fins.canards.attached=true", "actuator.misalignment_deg=0"]),
-    "ork_simple_model_rocket": (str(ORK_ROCKET), []),
+    ORK_CASE: ("", []),  # imported on first use: ork_rocket_file()
 }
 COMMON = ["environment.wind_speed_m_s=0", "environment.gust_sd_m_s=0"]
+
+
+def ork_available() -> bool:
+    """Whether the OpenRocket example design of the imported case is where :data:`OPENROCKET_DIR` says."""
+    return (OPENROCKET_DIR / ORK_DESIGN).is_file() and (OPENROCKET_DIR / ORK_MOTORS).is_file()
+
+
+def ork_rocket_file() -> str:
+    """The imported case's rocket file: the example design imported once per process into a temporary folder."""
+    if "toml" not in _ork_files:
+        from rocket_env.config.openrocket import import_ork, write_rocket_toml
+
+        if not ork_available():
+            raise FileNotFoundError(f"{OPENROCKET_DIR / ORK_DESIGN}: not found; allowed: set "
+                                    "ROCKET_ENV_OPENROCKET_DIR to the folder of OpenRocket's example designs")
+        imp = import_ork(OPENROCKET_DIR / ORK_DESIGN, motor_files=(OPENROCKET_DIR / ORK_MOTORS,))
+        out = Path(tempfile.mkdtemp(prefix="rocket-env-ork-")) / "simple_model_rocket.toml"
+        _ork_files["toml"] = str(write_rocket_toml(imp, out)[0])
+    return _ork_files["toml"]
 
 
 def case_rocket(name: str, model: str = "extended", extra: list[str] | None = None) -> Rocket:
     """The rocket of case ``name`` as compared with RocketPy, in aerodynamic model ``model``."""
     file, overrides = CASES[name]
+    file = ork_rocket_file() if name == ORK_CASE else file
     return load_rocket(file, overrides=overrides + COMMON + [f"aero.model={model}"] + (extra or []))
 
 
@@ -157,18 +183,6 @@ def ours(name: str) -> dict[str, Any]:
     return out
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=1)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", type=Path, default=FIXTURE)
@@ -181,7 +195,8 @@ def main(argv: list[str] | None = None) -> None:
     for name in CASES:
         data["cases"][name] = reference(name)
         data["ours"][name] = ours(name)
-    write_json_atomic(args.output, data)
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    write_json(args.output, data, end="\n")
     for name in CASES:
         ref, mine = data["cases"][name], data["ours"][name]
         print(f"{name}: RocketPy CNa {ref['cn_alpha']} CP {ref['cp_m']} apogee {ref['apogee_m']}")

@@ -145,9 +145,15 @@ def test_extended_nose_rows_sit_at_the_barrowman_cp_and_the_planform_centroid():
     assert lift[5] == pytest.approx(2.0 / 3.0 * 0.2 * 0.05, rel=0.01)
 
 
+def _case(name: str) -> str:
+    if name == vr.ORK_CASE and not vr.ork_available():
+        pytest.skip(f"OpenRocket example designs not found in {vr.OPENROCKET_DIR} (set ROCKET_ENV_OPENROCKET_DIR)")
+    return name
+
+
 @pytest.mark.parametrize("name", sorted(REF["cases"]))
 def test_extended_normal_slope_and_cp_match_rocketpy(name):
-    ref = REF["cases"][name]
+    ref = REF["cases"][_case(name)]
     rocket = vr.case_rocket(name, "extended")
     for mach in vr.MACHS:
         cna, cp = vr.normal_slope(rocket, mach)
@@ -158,7 +164,7 @@ def test_extended_normal_slope_and_cp_match_rocketpy(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(REF["cases"]))
 def test_extended_apogee_matches_rocketpy_with_the_same_drag_curve(name):
-    ref = REF["cases"][name]
+    ref = REF["cases"][_case(name)]
     rocket = vr.case_rocket(name, "extended")
     assert np.allclose(ref["drag_curve"], vr.drag_curve(rocket)[0], rtol=1e-9, atol=0.0)
     for angle, apogee in ref["apogee_m"].items():

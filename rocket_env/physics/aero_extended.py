@@ -28,12 +28,12 @@ the ``seed`` path runs the same arithmetic as before:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from rocket_env.physics.atmosphere import isa
-from rocket_env.physics.body import C_DA, C_KIND, C_PLAN, C_XC, KIND_OGIVE
+from rocket_env.physics.body import C_DA, C_KIND, C_PLAN, C_XC, KIND_OGIVE, nose_properties
 from rocket_env.physics.fins import CL_ALPHA_RAD, CL_VALUE
 
 PG_MACH_CAP = 0.8  # beta = sqrt(1 - M^2) held at M = 0.8 above it (RocketPy AeroSurface._beta, Barrowman 1979)
@@ -50,31 +50,17 @@ _BUTTON_CD = np.array([1.2, 1.22, 1.25, 1.3, 1.4, 1.5, 1.6, 2.1, 1.5, 1.45, 1.33
 PROTUBERANCE_MACH = np.round(np.arange(0.0, 3.0001, 0.05), 10)  # grid of the protuberance C_D table
 
 
-def _nose_integrals(radius: Callable[[np.ndarray], np.ndarray], length_m: float,
-                    n: int = 4001) -> tuple[float, float, float]:
-    """(volume m^3, plan area m^2, planform centroid m) of the nose 0..l by the trapezoid rule."""
-    x = np.linspace(0.0, length_m, n)
-    r = np.asarray(radius(x), dtype=float)
-    w = np.full(n, x[1] - x[0])
-    w[0] = w[-1] = 0.5 * w[0]
-    volume = float(np.sum(w * math.pi * r * r))
-    plan = float(np.sum(w * 2.0 * r))
-    centroid = float(np.sum(w * 2.0 * r * x)) / plan
-    return volume, plan, centroid
-
-
-def extended_components(components: np.ndarray, radius: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+def extended_components(components: np.ndarray, nose_shape: str, nose_parameter: float | None) -> np.ndarray:
     """The component table of the extended model: the nose row split into its Barrowman row (the
     area change at the CP ``l - V/A_base``, no plan area) and its body-lift row (plan area and
-    planform centroid from the profile, no area change). Both keep kind "ogive" (never split at
-    the CG); the other rows are the seed's.
+    planform centroid from the profile, no area change), both from
+    :func:`rocket_env.physics.body.nose_properties` of the nose ``nose_shape`` / ``nose_parameter``.
+    Both keep kind "ogive" (never split at the CG); the other rows are the seed's.
     """
     nose = components[0]
-    ln = float(nose[1])
-    volume, plan, centroid = _nose_integrals(radius, ln)
-    a_base = math.pi * float(nose[3]) ** 2
+    plan, centroid, _, cp = nose_properties(nose_shape, nose_parameter, float(nose[1]), float(nose[3]))
     barrowman = nose.copy()
-    barrowman[C_KIND], barrowman[C_PLAN], barrowman[C_XC] = KIND_OGIVE, 0.0, ln - volume / a_base
+    barrowman[C_KIND], barrowman[C_PLAN], barrowman[C_XC] = KIND_OGIVE, 0.0, cp
     lift = nose.copy()
     lift[C_KIND], lift[C_PLAN], lift[C_XC], lift[C_DA] = KIND_OGIVE, plan, centroid, 0.0
     return np.ascontiguousarray(np.vstack([barrowman, lift, components[1:]]))

@@ -164,7 +164,7 @@ def _build(rocket: Rocket) -> RocketModel:
     extended = rocket.aero.model == "extended"
     prot = np.zeros((1, 2))
     if extended:  # rocket_env.physics.aero_extended; the drag geometry above is the same in both models
-        comps = ext.extended_components(comps, radius)
+        comps = ext.extended_components(comps, b.nose_shape, b.nose_parameter)
         friction += ext.fin_friction_area(rocket.fins, a_ref)
         prot = ext.protuberance_cd_table(rocket.protuberances, a_ref, rocket.aero.surface_roughness_m,
                                          rocket.environment.site_altitude_m)

@@ -151,7 +151,7 @@ def cmd_linearize(args: argparse.Namespace) -> int:
         sweep_s = time.perf_counter() - t0
         across = _burn_rows(burn, args.across_burn)
         _print_burn(burn, plant.times, across, plant.build_s, sweep_s)
-    if args.plot:
+    if args.plot and args.plot != "none":
         out = Path(args.plot)
         out.mkdir(parents=True, exist_ok=True)
         paths = [plot_bode(loop, out / "bode.png"), plot_nyquist(loop, out / "nyquist.png"),
@@ -206,5 +206,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run the burn check on through the motor's tail-off to burnout")
     p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="override a rocket-file field")
     p.add_argument("--json", metavar="PATH")
-    p.add_argument("--plot", metavar="DIR", help="write bode.png, nyquist.png and root_locus.png here")
+    p.add_argument("--plot", metavar="DIR|none", help="write bode.png, nyquist.png and root_locus.png here "
+                   "(default and none: no plots)")
     p.set_defaults(func=cmd_linearize)

@@ -21,6 +21,12 @@ def _bounds(items: list[str] | None) -> dict[str, tuple[float, float]]:
     return out
 
 
+def _change(improvement: float) -> str:
+    """``improvement`` (the fraction by which the tuned cost is below the reference's) in words."""
+    pct = 100.0 * improvement
+    return f"{pct:.0f} % lower" if pct >= 0.0 else f"{-pct:.0f} % higher: tuned worse than the reference"
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
     from experiments.tune_plots import tune_plots
     from rocket_env.config import load_rocket
@@ -64,7 +70,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print(f"\n{args.controller} design: " + "  ".join(f"{k} {v:.4g}" for k, v in res["parameters"].items()))
         reference = f"the {args.controller} on the shared cost's own weights"
     print(f"validation cost {res['validation_cost']:.4g} (pass rate {100 * res['validation_pass_rate']:.0f} %) vs "
-          f"{reference} {res['baseline_cost']:.4g} ({100 * res['improvement_over_baseline']:.0f} % lower)")
+          f"{reference} {res['baseline_cost']:.4g} ({_change(res['improvement_over_baseline'])})")
     ms = res["margins_summary"]
     print(f"margins along the burn ({ms['check_times']} times): phase >= {ms['min_phase_margin_deg']:.1f} deg "
           f"(at {ms['min_phase_margin_t_s']:.3f} s), gain +{ms['min_gain_margin_db']:.1f} dB (at "

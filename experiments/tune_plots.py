@@ -24,12 +24,19 @@ def _what(result: dict[str, Any]) -> str:
     return f"{result.get('family', 'pid').upper()} ({method} search) on {result.get('scenarios', '?')}"
 
 
+def reference_label(result: dict[str, Any]) -> str:
+    """What a tune result's untuned reference is, for legends: the seed's gains or the default weights."""
+    return "seed gains" if result.get("family", "pid") == "pid" else "default weights"
+
+
 def plot_responses(result: dict[str, Any], path: Path, burnout_s: float | None = None) -> Path:
-    """The first validation episode of every scenario, seed gains against tuned gains; with
+    """The first validation episode of every scenario, the untuned reference (the seed's example
+    gains; an LQR / MPC on the shared cost's own weights) against the tuned controller; with
     ``burnout_s`` (s since launch) each panel is scaled to the burn and the coast after it shaded."""
     from experiments.bench_plots import fit_ylim
 
     tuned, base = result["_rollouts"]["tuned"], result["_rollouts"]["baseline"]
+    ref_label = reference_label(result)
     scen = result["validation"]["scenarios"]
     n = len(scen)
     fig, axes = _figure(n, 1, (9.0, 2.2 * n + 0.5))
@@ -40,7 +47,7 @@ def plot_responses(result: dict[str, Any], path: Path, burnout_s: float | None =
         ax = axes[k, 0]
         t = tuned.t_s
         shown = []
-        for ro, label, style in ((base, "seed gains", "--"), (tuned, "tuned", "-")):
+        for ro, label, style in ((base, ref_label, "--"), (tuned, "tuned", "-")):
             steps = int(ro.steps[row])
             th = np.degrees(ro.theta_rad[row, : steps + 1])
             ax.plot(t[: steps + 1], th, style, label=f"pitch, {label}")
@@ -56,7 +63,7 @@ def plot_responses(result: dict[str, Any], path: Path, burnout_s: float | None =
         ax.set_xlim(0.0, t_end)
         ax.set_ylabel("pitch (deg)")
         ax.set_title(f"{sc['name']}: cost {sc['cost']:.3g} tuned vs "
-                     f"{result['baseline']['scenarios'][k]['cost']:.3g} seed", fontsize=9)
+                     f"{result['baseline']['scenarios'][k]['cost']:.3g} {ref_label}", fontsize=9)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=8)
         if k == 0 or (burnout_s and not any("burnout" in lab for lab in labels)):

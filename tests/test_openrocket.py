@@ -459,6 +459,24 @@ def test_freeform_fins_as_the_equivalent_trapezoid(tmp_path: Path) -> None:
     assert any("free-form" in n for n in imp.notes)
 
 
+def test_freeform_fins_are_placed_by_their_root_chord_as_openrocket_does(tmp_path: Path) -> None:
+    # OpenRocket's default free-form outline: a trapezoid whose tip overhangs the root's trailing
+    # edge. A fin set is placed by its root chord (the last point's x), so positioned "bottom" it
+    # must sit where the same trapezoid does, not one overhang further forward.
+    pts = [(0.0, 0.0), (0.025, 0.05), (0.105, 0.05), (0.08, 0.0)]
+    points = "".join(f'<point x="{x}" y="{y}"/>' for x, y in pts)
+    free = (f"<freeformfinset><name>Fins</name><fincount>4</fincount><axialoffset method=\"bottom\">0.0"
+            f"</axialoffset>{CARDBOARD}<thickness>0.003</thickness><finpoints>{points}</finpoints>"
+            "</freeformfinset>")
+    trap = trapezoid().replace("<tipchord>0.04</tipchord><sweeplength>0.03</sweeplength>",
+                               "<tipchord>0.08</tipchord><sweeplength>0.025</sweeplength>")
+    (f_free,) = rocket_from_ork(write_ork(tmp_path / "f.ork", document(stage(basic_parts(free))))).fins
+    (f_trap,) = rocket_from_ork(write_ork(tmp_path / "t.ork", document(stage(basic_parts(trap))))).fins
+    assert f_free.root_le_m == pytest.approx(f_trap.root_le_m, abs=1e-9)
+    assert (f_free.root_chord_m, f_free.tip_chord_m, f_free.tip_le_offset_m, f_free.span_m) == pytest.approx(
+        (f_trap.root_chord_m, f_trap.tip_chord_m, f_trap.tip_le_offset_m, f_trap.span_m), abs=1e-9)
+
+
 def test_noses_transitions_and_auto_radii(tmp_path: Path) -> None:
     transition = (f"<transition><name>Boattail</name>{CARDBOARD}<length>0.05</length><thickness>0.001</thickness>"
                   "<shape>conical</shape><foreradius>auto</foreradius><aftradius>0.015</aftradius></transition>")
@@ -517,7 +535,7 @@ def test_unsupported_components(tmp_path: Path, inner: str, problem: str) -> Non
 
 
 @pytest.mark.parametrize("data,problem", [
-    (b"", "not well-formed XML"),
+    (b"<openrocket version='1.10'><rocket>", "not well-formed XML"),
     (b"PK\x03\x04garbage", "not a readable zip archive"),
     (b"<?xml version='1.0'?><!DOCTYPE x [<!ENTITY a 'aaaa'>]><openrocket version='1.10'/>", "DOCTYPE or ENTITY"),
     (b"<rocket/>", "root element <rocket>"),
@@ -532,6 +550,17 @@ def test_bad_documents(tmp_path: Path, data: bytes, problem: str) -> None:
     with pytest.raises(OrkFileError, match=problem):
         import_ork(write_ork(tmp_path / "zipped.ork", data)) if data[:2] != b"PK" else (_ for _ in ()).throw(
             OrkFileError(problem))
+
+
+@pytest.mark.parametrize("data", [b"", b"hello", b"\x00\x01binary"])
+def test_a_file_that_is_no_design_says_what_is_allowed(tmp_path: Path, data: bytes) -> None:
+    p = tmp_path / "notork.ork"
+    p.write_bytes(data)
+    with pytest.raises(OrkFileError) as e:
+        import_ork(p)
+    msg = str(e.value)
+    assert "neither a zip or gzip archive nor XML" in msg and "allowed: an OpenRocket .ork file" in msg
+    assert "\n" not in msg
 
 
 def test_zip_without_a_document(tmp_path: Path) -> None:

@@ -304,11 +304,11 @@ def first_grid_points(budget: int, d: int, share: float = FIRST_GRID_SHARE) -> i
 def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budget: int, names: Sequence[str],
                 folder: str | Path | None = None, refine: bool = True, points: int | None = None,
                 progress: bool = True, meta: dict[str, Any] | None = None, tol: float = PATTERN_TOL,
-                poll: str = "staged") -> SearchHistory:
+                poll: str = "staged", progress_label: str = "tune grid") -> SearchHistory:
     """Full-factorial log grid (``points`` per axis; default :func:`first_grid_points`), then, with
     ``refine``, a coarse-to-fine pattern search from its best point (see :func:`pattern_search`),
     starting at half the grid's spacing, until the budget is spent or the span is below ``tol``
-    (log units; the search may end before its budget)."""
+    (log units; the search may end before its budget). ``progress_label`` names it in the progress lines."""
     lo, hi = _check_bounds(bounds, names)
     d = len(names)
     if budget < 1:
@@ -317,7 +317,7 @@ def grid_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budge
         raise ValueError(f"tol = {tol}; allowed: > 0 (log units)")
     stages = _poll_offsets(poll, d)
     checkpoint = Checkpoint(folder, meta, budget, dim=len(names))
-    runner = _Runner(evaluate, checkpoint, budget, _progress(budget, "tune grid", progress), names)
+    runner = _Runner(evaluate, checkpoint, budget, _progress(budget, progress_label, progress), names)
     plan = runner.plan  # a resumed search keeps the first grid of the budget it started with
     first = points or (first_grid_points(plan, d) if refine else max(2, int(math.floor(plan ** (1.0 / d) + 1e-9))))
     if first < 2:
@@ -423,8 +423,10 @@ def _pattern(runner: _Runner, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray
 
 def bayes_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budget: int, names: Sequence[str],
                  seed: int = 0, q: int = 8, n_init: int | None = None, folder: str | Path | None = None,
-                 progress: bool = True, meta: dict[str, Any] | None = None) -> SearchHistory:
-    """Batch Bayesian optimisation with BoTorch (module docstring), deterministic given ``seed``."""
+                 progress: bool = True, meta: dict[str, Any] | None = None,
+                 progress_label: str = "tune bayes") -> SearchHistory:
+    """Batch Bayesian optimisation with BoTorch (module docstring), deterministic given ``seed``;
+    ``progress_label`` names it in the progress lines."""
     import torch
 
     lo, hi = _check_bounds(bounds, names)
@@ -432,7 +434,7 @@ def bayes_search(evaluate: Evaluate, bounds: Sequence[tuple[float, float]], budg
     if budget < 1 or q < 1:
         raise ValueError(f"budget = {budget}, q = {q}; allowed: >= 1")
     checkpoint = Checkpoint(folder, meta, budget, dim=len(names))
-    runner = _Runner(evaluate, checkpoint, budget, _progress(budget, "tune bayes", progress),
+    runner = _Runner(evaluate, checkpoint, budget, _progress(budget, progress_label, progress),
                      names)
     n0 = min(runner.plan, n_init or max(2 * d + 2, q))  # a resumed search keeps the plan it started with
     threads = torch.get_num_threads()
@@ -461,7 +463,8 @@ def _bayes_rounds(runner: _Runner, lo: np.ndarray, hi: np.ndarray, d: int, n0: i
     from gpytorch.mlls import ExactMarginalLogLikelihood
     from scipy.stats import qmc
 
-    u0 = qmc.Sobol(d, scramble=True, seed=seed).random(n0)
+    # the first n0 points of the scrambled sequence (drawn as a power of 2, which Sobol' balances)
+    u0 = qmc.Sobol(d, scramble=True, seed=seed).random_base2(max(0, math.ceil(math.log2(n0))))[:n0]
     runner.run(np.exp(lo + u0 * (hi - lo)))
     round_no = 0
     plan = runner.plan  # the phases follow the budget the search started with, so an extension replays them

@@ -122,10 +122,10 @@ def tune(
     bounds_list = [b[n] for n in names]
     if method == "grid":
         hist = grid_search(evaluate, bounds_list, budget, names, folder=folder, refine=refine, progress=progress,
-                           meta=meta)
+                           meta=meta, progress_label=f"tune {fam.kind.upper()} grid")
     else:
         hist = bayes_search(evaluate, bounds_list, budget, names, seed=seed, q=q, folder=folder, progress=progress,
-                            meta=meta)
+                            meta=meta, progress_label=f"tune {fam.kind.upper()} bayes")
     # the search's own wall time: a resumed search keeps the time its checkpointed evaluations took
     search_wall = max(hist.wall_s) if hist.wall_s else time.perf_counter() - t0
     bx, bc = hist.best()

@@ -47,6 +47,7 @@ import math
 import os
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,7 @@ __all__ = [
 ]
 
 MAX_XML_BYTES = 16 * 1024 * 1024
+ORK_ALLOWED = "allowed: an OpenRocket .ork file (a zip or gzip archive holding the rocket.ork XML, or that XML)"
 """Largest ``rocket.ork`` document read (bytes, after decompression)."""
 
 OPENROCKET_DEFAULTS = {
@@ -162,15 +164,17 @@ def _read_document(path: Path) -> ET.Element:
                 with zf.open(info) as fh:
                     xml = fh.read(MAX_XML_BYTES + 1)
         except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError, OSError, KeyError) as exc:
-            raise OrkFileError(f"{name}: not a readable zip archive ({type(exc).__name__}: {exc})") from None
+            raise OrkFileError(f"{name}: not a readable zip archive ({type(exc).__name__}: {exc}); "
+                               f"{ORK_ALLOWED}") from None
     elif data[:2] == b"\x1f\x8b":
         try:
             with gzip.GzipFile(fileobj=io.BytesIO(data)) as gz:
                 xml = gz.read(MAX_XML_BYTES + 1)
         except (OSError, EOFError) as exc:
-            raise OrkFileError(f"{name}: not readable gzip data ({exc})") from None
+            raise OrkFileError(f"{name}: not readable gzip data ({exc}); {ORK_ALLOWED}") from None
     else:
         xml = data
+    archived = xml is not data
     if len(xml) > MAX_XML_BYTES:
         raise OrkFileError(f"{name}: the XML document is over {MAX_XML_BYTES} bytes; allowed: at most that")
     upper = xml.upper()
@@ -180,7 +184,9 @@ def _read_document(path: Path) -> ET.Element:
     try:
         root = ET.fromstring(xml)
     except ET.ParseError as exc:
-        raise OrkFileError(f"{name}: not well-formed XML ({exc})") from None
+        what = ("not well-formed XML" if archived or xml.lstrip()[:1] == b"<"
+                else "neither a zip or gzip archive nor XML")
+        raise OrkFileError(f"{name}: {what} ({exc}); {ORK_ALLOWED}") from None
     if root.tag != "openrocket":
         raise OrkFileError(f"{name}: root element <{root.tag}>; allowed: <openrocket> (an OpenRocket design)")
     version = root.get("version", "")
@@ -213,7 +219,7 @@ class _Ctx:
         try:
             v = float(t)
         except ValueError:
-            raise self.fail(el, f"<{tag}> = {_short(text)!r} is not a number") from None
+            raise self.fail(el, f"<{tag}> = {_short(text)!r} is not a number; allowed: a number") from None
         if not math.isfinite(v) or abs(v) > 1e4 or (lo is not None and v < lo):
             raise self.fail(el, f"<{tag}> = {_short(text)!r} out of range; allowed: a finite number"
                             f"{f' >= {lo:g}' if lo is not None else ''} below 1e4")
@@ -319,7 +325,7 @@ def _fin_outline(ctx: _Ctx, el: ET.Element) -> tuple[np.ndarray, float, str]:
             pts_l.append([float(p.get("x", "")), float(p.get("y", ""))])
         except ValueError:
             raise ctx.fail(el, f"<point x={_short(p.get('x'))!r} y={_short(p.get('y'))!r}> is not a pair of "
-                           "numbers") from None
+                           "numbers; allowed: numbers in metres") from None
     pts = np.array(pts_l, dtype=float).reshape(-1, 2)
     if pts.shape[0] < 3 or not np.all(np.isfinite(pts)) or np.abs(pts).max() > 100.0:
         raise ctx.fail(el, f"free-form fin with {pts.shape[0]} finite points; allowed: at least 3 points "
@@ -384,8 +390,7 @@ class _Walker:
         c = self.ctx
         tag = el.tag
         if tag in ("trapezoidfinset", "ellipticalfinset", "freeformfinset"):
-            pts, cr, _ = _fin_outline(c, el)
-            return float(pts[:, 0].max() - pts[:, 0].min()) if tag == "freeformfinset" else cr
+            return _fin_outline(c, el)[1]  # the root chord (a free-form fin's last point), as OpenRocket places fins
         if tag == "railbutton":
             return c.num(el, "outerdiameter", 0.0)
         if tag in ("parachute", "streamer", "shockcord", "masscomponent"):
@@ -746,15 +751,16 @@ def _motor_configs(root: ET.Element) -> tuple[list[str], str | None, dict[str, d
 
 
 def import_ork(path: str | os.PathLike[str], config: str | None = None,
-               motor_files: tuple[str | os.PathLike[str], ...] = (), stage: int | None = None) -> OrkImport:
+               motor_files: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] = (),
+               stage: int | None = None) -> OrkImport:
     """Read an OpenRocket design into an :class:`OrkImport` (the tables, the motor and notes).
 
     Parameters
     ----------
     path : the ``.ork`` file.
     config : motor configuration id (or its unique prefix); None: the design's default one.
-    motor_files : RASP ``.eng`` (several motors each) or thrustcurve CSV files to find the
-        configuration's motor in, before the built-in motors.
+    motor_files : RASP ``.eng`` (several motors each) or thrustcurve CSV files (one path or
+        several) to find the configuration's motor in, before the built-in motors.
     stage : with a design whose motors sit in several stages, the index (0 = the top stage) of the
         lowest stage to fly: the stack of stages 0..stage flies on that stage's motor, the motors
         of the stages above carried unburnt as mass (their later ignition, and the staging, are not
@@ -766,8 +772,9 @@ def import_ork(path: str | os.PathLike[str], config: str | None = None,
     """
     p = Path(path)
     ctx = _Ctx(p.name)
+    files = (motor_files,) if isinstance(motor_files, (str, os.PathLike)) else tuple(motor_files)
     try:
-        return _import(ctx, p, config, tuple(str(f) for f in motor_files), stage)
+        return _import(ctx, p, config, tuple(str(f) for f in files), stage)
     except OrkFileError:
         raise
     except MotorFileError as exc:
@@ -992,7 +999,8 @@ def _find_placed(w: _Walker, externals: list[tuple[ET.Element, float, float, int
 
 
 def rocket_from_ork(path: str | os.PathLike[str], config: str | None = None,
-                    motor_files: tuple[str | os.PathLike[str], ...] = (), stage: int | None = None) -> Rocket:
+                    motor_files: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] = (),
+                    stage: int | None = None) -> Rocket:
     """The :class:`Rocket` of an OpenRocket design (see :func:`import_ork`); it flies passively."""
     return import_ork(path, config, motor_files, stage).rocket()
 

@@ -616,6 +616,9 @@ def load_rocket(path: str | Path | None = None, overrides: Mapping[str, Any] | l
     file's tables before validation so that they are checked exactly like the file.
     """
     file = resolve_rocket_path(path)
+    if file.suffix.lower() == ".ork":
+        raise RocketFileError(f"{file}: an OpenRocket design, not a rocket file; allowed: a rocket TOML file "
+                              f"(convert the design with: rocket-env import {file.name!r} -o rocket.toml)")
     try:
         raw = tomllib.loads(file.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:

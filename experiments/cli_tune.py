@@ -35,7 +35,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
     rocket = load_rocket(args.rocket, args.set)
     scen_file = scenario_path(args.scenarios, rocket)
-    scenarios = load_scenarios(scen_file, rocket=args.rocket if args.rocket else None)
+    # --set changes every scenario's rocket, as it changes the rocket the margins are checked on
+    scenarios = load_scenarios(scen_file, rocket=args.rocket if args.rocket else None, overrides=args.set)
     names = tuple(n.strip() for n in args.tune.split(",")) if args.tune else None
     constraints = {}
     if not args.no_margin_constraints:

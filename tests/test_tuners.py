@@ -242,6 +242,28 @@ def test_cli_tune_end_to_end_and_resume(tmp_path, capsys):
     assert main(["tune", "--bounds", "kp=1", "--scenarios", TINY, "--quiet"]) == 2
 
 
+def test_cli_tune_set_changes_every_flight_not_only_the_margin_model(tmp_path):
+    """--set is the rocket the tuning and validation flights fly (and the margins are checked on)."""
+    costs = {}
+    for label, extra in (("nominal", []), ("slow servo", ["--set", "actuator.servo_compensation=3"]),
+                         ("extended", ["--set", "aero.model=extended"])):
+        out = tmp_path / label
+        assert main(["tune", "--method", "grid", "--budget", "2", "--scenarios", TINY, "--out", str(out), "--quiet",
+                     "--no-plots", "--no-margin-constraints", *extra]) == 0
+        doc = json.loads((out / "result.json").read_text())
+        costs[label] = (doc["validation_cost"], doc["baseline_cost"])
+    assert costs["slow servo"][1] != costs["nominal"][1] and costs["extended"][1] != costs["nominal"][1]
+
+
+def test_scenario_overrides_follow_the_scenarios_own():
+    plain = load_scenarios("tiny")
+    slow = load_scenarios("tiny", overrides=["actuator.servo_compensation=3"])
+    for a, b in zip(plain.scenarios, slow.scenarios, strict=True):
+        assert b.task.rocket.actuator.servo_compensation == 3.0 != a.task.rocket.actuator.servo_compensation
+    with pytest.raises(ValueError, match="allowed: a list of 'SECTION.FIELD=VALUE' strings"):
+        load_scenarios("tiny", overrides="actuator.servo_compensation=3")
+
+
 def _sweep(pm, gm, gm_low, stable=True):
     from rocket_env.linear.burn_margins import BurnMargins
 

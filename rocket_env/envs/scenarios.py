@@ -286,9 +286,14 @@ def _env_id(name: str) -> str:
 
 
 def scenario_set_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
-                           rocket: str | Path | Rocket | None = None) -> ScenarioSet:
+                           rocket: str | Path | Rocket | None = None,
+                           overrides: Sequence[str] | None = None) -> ScenarioSet:
     """Validate a parsed scenario file. ``rocket`` (a file, a built-in name or a Rocket) replaces
-    every scenario's rocket: the same scenarios flown by the user's own rocket."""
+    every scenario's rocket: the same scenarios flown by the user's own rocket. ``overrides``
+    (``SECTION.FIELD=VALUE`` strings, as the CLI's ``--set``) change every scenario's rocket file
+    after the scenario's own overrides, so they win; they need a rocket file or name, not a Rocket."""
+    if isinstance(overrides, str | bytes):
+        raise ValueError(f"overrides = {overrides!r}; allowed: a list of 'SECTION.FIELD=VALUE' strings")
     unknown = set(raw) - _TOP_KEYS
     if unknown:
         raise ValueError(f"{source}: unknown key(s) {sorted(unknown)}; allowed: {sorted(_TOP_KEYS)}")
@@ -321,6 +326,10 @@ def scenario_set_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
             kwargs["randomize"] = {kk: tuple(v) if isinstance(v, list) else v for kk, v in kwargs["randomize"].items()}
         if rocket is not None:
             kwargs["rocket"] = rocket
+        if overrides:
+            own = kwargs.get("overrides")
+            own_list = [f"{kk}={v}" for kk, v in own.items()] if isinstance(own, Mapping) else list(own or [])
+            kwargs["overrides"] = own_list + list(overrides)
         name = str(item.get("name", f"scenario {k + 1}"))
         kwargs.pop("name", None)
         try:
@@ -346,9 +355,10 @@ def scenario_set_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
                        description=str(raw.get("description", "")))
 
 
-def load_scenarios(path: str | Path, rocket: str | Path | Rocket | None = None) -> ScenarioSet:
+def load_scenarios(path: str | Path, rocket: str | Path | Rocket | None = None,
+                   overrides: Sequence[str] | None = None) -> ScenarioSet:
     """Read a scenario file, or a built-in set by name (``tvc_default``: :func:`scenario_path`);
-    ``rocket`` as in :func:`scenario_set_from_dict`."""
+    ``rocket`` and ``overrides`` as in :func:`scenario_set_from_dict`."""
     p = Path(path)
     if not p.is_file():
         try:
@@ -360,7 +370,7 @@ def load_scenarios(path: str | Path, rocket: str | Path | Rocket | None = None) 
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    return scenario_set_from_dict(raw, source=str(p), rocket=rocket)
+    return scenario_set_from_dict(raw, source=str(p), rocket=rocket, overrides=overrides)
 
 
 __all__ = ["DEFAULT_SCENARIOS", "SCENARIOS_DIR", "SEED_STRIDE", "Z95", "Scenario", "ScenarioSet", "TrainingMixture",

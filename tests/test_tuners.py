@@ -255,6 +255,17 @@ def test_cli_tune_set_changes_every_flight_not_only_the_margin_model(tmp_path):
     assert costs["slow servo"][1] != costs["nominal"][1] and costs["extended"][1] != costs["nominal"][1]
 
 
+def test_cli_tune_resume_of_another_rocket_is_refused(tmp_path, capsys):
+    out = tmp_path / "tune"
+    base = ["tune", "--method", "grid", "--budget", "2", "--scenarios", TINY, "--quiet", "--no-plots",
+            "--no-margin-constraints"]
+    assert main([*base, "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main([*base, "--resume", str(out), "--set", "actuator.servo_compensation=3"]) == 2
+    err = capsys.readouterr().err
+    assert "other settings" in err and "rocket_digest" in err and "scenarios_digest" in err
+
+
 def test_scenario_overrides_follow_the_scenarios_own():
     plain = load_scenarios("tiny")
     slow = load_scenarios("tiny", overrides=["actuator.servo_compensation=3"])

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from rocket_env.config import Rocket
+from rocket_env.config import Rocket, rocket_digest
 from rocket_env.envs.scenarios import ScenarioSet
 from tuners.families import PIDFamily
 from tuners.objective import DEFAULT_CONSTRAINTS, Objective
@@ -114,7 +114,9 @@ def tune(
         ev = objective.evaluate(x)
         return {"cost": ev.cost, "scenario_cost": ev.scenario_cost, "failure_rate": ev.failure_rate}
 
-    meta = {"rocket": rocket.name, "scenarios": scenarios.name, "method": method, "seed": seed, "names": list(names),
+    # the digests: a resumed search must be of the same rocket and episodes, not only of the same names
+    meta = {"rocket": rocket.name, "rocket_digest": rocket_digest(rocket), "scenarios": scenarios.name,
+            "scenarios_digest": scenarios.digest(), "method": method, "seed": seed, "names": list(names),
             "bounds": {k: list(v) for k, v in b.items()}, "constraints": constraints or {}, "q": q,
             "refine": refine, "budget": budget}
     if fam.kind != "pid":  # a PID search's settings carry no family key (the default)

@@ -997,6 +997,29 @@ def parse_setpoint(text: str) -> Setpoint:
     return Setpoint(kind=kind, value=value, t_s=t_s)
 
 
+def rocket_digest(rocket: Rocket) -> str:
+    """A short stable digest (16 hex digits) of everything a rocket flies with: the physics,
+    the motor curve, the actuator, environment, clock and controller settings (not the file name
+    it came from). Checkpoints and sweep manifests compare it, so that a resumed job never mixes
+    results of two different rockets."""
+    import dataclasses
+    import hashlib
+    import json
+
+    def plain(obj: Any) -> Any:
+        if isinstance(obj, np.ndarray):
+            return [float(v) for v in obj.ravel()] + [list(obj.shape)]
+        if isinstance(obj, Path):
+            return str(obj)
+        raise TypeError(f"rocket_digest: {type(obj).__name__} is not part of a rocket")
+
+    raw = dataclasses.asdict(rocket)
+    raw.pop("source", None)
+    raw["motor"]["motor"].pop("source", None)
+    text = json.dumps(raw, sort_keys=True, default=plain)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def with_changes(rocket: Rocket, **sections: Mapping[str, Any]) -> Rocket:
     """Copy of ``rocket`` with fields of its sections replaced (already SI), e.g.
     ``with_changes(r, environment={"wind_speed_m_s": 0.0})``. Values are not re-validated."""
@@ -1012,6 +1035,7 @@ __all__ = [
     "AERO_MODELS", "Actuator", "Aero", "Body", "PROTUBERANCE_KINDS", "Protuberance",
     "ControllerConfig", "DEFAULT_ROCKET", "Environment", "FinSet",
     "MassProperties", "MotorConfig", "Rocket", "RocketFileError", "Setpoint", "Simulation",
-    "apply_overrides", "builtin_rockets", "load_rocket", "parse_setpoint", "radius_profile", "rocket_from_dict",
+    "apply_overrides", "builtin_rockets", "load_rocket", "parse_setpoint", "radius_profile", "rocket_digest",
+    "rocket_from_dict",
     "with_changes",
 ]

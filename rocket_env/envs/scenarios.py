@@ -51,7 +51,7 @@ import numpy as np
 
 from rocket_env.config import Rocket
 from rocket_env.envs.registration import ENV_KWARGS, NAMESPACE
-from rocket_env.envs.task import Task, check_compatible, make_task
+from rocket_env.envs.task import Task, check_compatible, make_task, task_digest
 from rocket_env.validate import integer
 
 Z95 = 1.959963984540054  # the two-sided 95 % quantile of the normal distribution
@@ -115,6 +115,16 @@ class ScenarioSet:
                 seeds.append(s)
                 index.append(k)
         return tasks, seeds, index
+
+    def digest(self) -> str:
+        """A short stable digest (16 hex digits) of the set's episodes: every scenario's task
+        (:func:`~rocket_env.envs.task.task_digest`), seeds and weight. Search checkpoints compare it."""
+        import hashlib
+        import json
+
+        rows = [[sc.env_id, task_digest(sc.task), sc.tune_seeds, sc.validation_seeds, sc.weight]
+                for sc in self.scenarios]
+        return hashlib.sha256(json.dumps(rows).encode()).hexdigest()[:16]
 
     def describe(self) -> list[dict[str, Any]]:
         """Name, env, episode counts and weight of every scenario (for reports)."""

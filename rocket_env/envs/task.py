@@ -18,7 +18,15 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from rocket_env.config import AERO_MODELS, Rocket, Setpoint, load_rocket, parse_setpoint, with_changes
+from rocket_env.config import (
+    AERO_MODELS,
+    Rocket,
+    Setpoint,
+    load_rocket,
+    parse_setpoint,
+    rocket_digest,
+    with_changes,
+)
 from rocket_env.envs.cost import CostWeights
 from rocket_env.flight_computer.sensors import SensorSpec
 from rocket_env.physics.model import RocketModel, build_model
@@ -543,7 +551,31 @@ def check_compatible(base: Task, other: Task) -> None:
                          "sensors or cost weights, so they cannot share one batch (fly or train them apart)")
 
 
+def task_digest(task: Task) -> str:
+    """A short stable digest (16 hex digits) of what a task flies: its rocket
+    (:func:`~rocket_env.config.rocket_digest`), the episode program, the randomisation, the sensors
+    and the cost weights. Checkpoints compare it, so a resumed search never mixes two tasks."""
+    import dataclasses
+    import hashlib
+    import json
+
+    def plain(obj: Any) -> Any:
+        if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+            return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+        if isinstance(obj, np.ndarray):
+            return [float(v) for v in obj.ravel()] + [list(obj.shape)]
+        if isinstance(obj, np.generic):
+            return obj.item()
+        raise TypeError(f"task_digest: {type(obj).__name__} is not part of a task")
+
+    parts: dict[str, Any] = {f.name: getattr(task, f.name) for f in dataclasses.fields(task)
+                             if f.name not in ("rocket", "model", "name")}
+    parts["rocket"] = rocket_digest(task.rocket)
+    text = json.dumps(parts, sort_keys=True, default=plain)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 __all__ = [
     "EPISODE_ENDS", "EpisodeDraw", "EpisodeDraws", "EpisodeSampler", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS",
-    "Task", "check_compatible", "draw_episode", "make_task", "randomize_limits",
+    "Task", "check_compatible", "draw_episode", "make_task", "randomize_limits", "task_digest",
 ]

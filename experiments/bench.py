@@ -116,13 +116,15 @@ def run_bench(
     stress_file: str | None = None,
     robustness: bool = False,
     trust_pickle: bool = False,
+    overrides: list[str] | None = None,
 ) -> dict[str, Any]:
     """Tune, design and fly every controller (module docstring); the bench document (JSON-safe
     after :func:`rocket_env.jsonio.to_json`). ``stress_file``: a held-out scenario set flown beside
     the main one (default: ``experiments/scenarios/tvc_stress.toml`` for the built-in TVC rocket,
     none for others; "none" turns it off). ``robustness``: the robustness curves too.
     ``trust_pickle``: ``policy`` may be a folder in the old pickle-based format
-    (:meth:`agents.policy.PolicyController.load`)."""
+    (:meth:`agents.policy.PolicyController.load`). ``overrides``: ``SECTION.FIELD=VALUE`` strings (the
+    CLI's ``--set``) applied to the rocket of every scenario, tuned and flown alike."""
     from rocket_env.config import load_rocket
     from rocket_env.envs.rollout import rollout
     from rocket_env.envs.scenarios import load_scenarios
@@ -133,15 +135,15 @@ def run_bench(
     from tuners.tune import SEED_EXAMPLE
 
     t_start = time.perf_counter()
-    rocket = load_rocket(rocket_name)
+    rocket = load_rocket(rocket_name, overrides)
     scen_path = resolve_scenarios(scenarios_file, rocket)
-    scen = load_scenarios(scen_path, rocket=rocket_name)
+    scen = load_scenarios(scen_path, rocket=rocket_name, overrides=overrides)
     sets = [("main", scen)]
     if stress_file is None and rocket_name in (None, "tvc") and scenarios_file is None:
         stress_file = STRESS_SCENARIOS  # the built-in rocket's held-out set (never tuned on)
     if stress_file and stress_file != "none":
         stress_file = str(resolve_scenarios(stress_file, rocket))
-        sets.append(("stress", load_scenarios(stress_file, rocket=rocket_name)))
+        sets.append(("stress", load_scenarios(stress_file, rocket=rocket_name, overrides=overrides)))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -230,7 +232,8 @@ def run_bench(
     flights.close("")
     timings["validation_flights_s"] = time.perf_counter() - t0  # every controller's flights and their figures
     doc: dict[str, Any] = {
-        "rocket": rocket.name, "scenarios": scen.name, "scenario_file": str(scen_path),
+        "rocket": rocket.name, "overrides": list(overrides or []), "scenarios": scen.name,
+        "scenario_file": str(scen_path),
         "scenario_list": scen.describe(), "validation_episodes": len(scen.rows("validation")[1]),
         "controllers": results["main"], "timings_s": timings,
     }
@@ -281,7 +284,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     doc = run_bench(args.rocket, args.scenarios, args.grid_result, args.bayes_result, args.policy,
                     grid_budget=args.grid_budget, bayes_budget=args.bayes_budget, out=args.out, seed=args.seed,
                     progress=not args.quiet, lqr_result=args.lqr_result, mpc_result=args.mpc_result,
-                    stress_file=args.stress, robustness=args.robustness, trust_pickle=args.trust_pickle)
+                    stress_file=args.stress, robustness=args.robustness, trust_pickle=args.trust_pickle,
+                    overrides=args.set)
     rows = doc["controllers"]
     print(f"\n{doc['rocket']} on {doc['scenarios']}: {doc['validation_episodes']} validation episodes "
           "(seeds never used for tuning), same seeds for every controller\n")
@@ -334,6 +338,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robustness", action="store_true",
                    help="also the robustness curves: cost and failures against wind, misalignment, mass and "
                         "servo speed")
+    p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                   help="override a rocket-file field of every scenario's rocket (e.g. aero.model=extended)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/bench", help="folder for table.md, bench.json, plots and the tunes")
     p.add_argument("--json", metavar="PATH")

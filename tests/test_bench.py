@@ -59,6 +59,14 @@ def test_bench_on_a_tiny_set_writes_table_json_and_plots(tmp_path, capsys):
     for k in (1, 2, 3, 4):
         assert doc2["controllers"][k]["parameters"] == doc["controllers"][k]["parameters"]
         assert doc2["controllers"][k]["mean_cost"] == doc["controllers"][k]["mean_cost"]
+    # --set changes the rocket of every scenario: the same gains fly another plant
+    rc = main(["bench", "--scenarios", "tiny", *given, "--set", "aero.model=extended", "--out",
+               str(tmp_path / "b4"), "--quiet"])
+    assert rc == 0
+    doc4 = json.loads((tmp_path / "b4" / "bench.json").read_text())
+    assert doc4["overrides"] == ["aero.model=extended"] and doc["overrides"] == []
+    for k in range(6):
+        assert doc4["controllers"][k]["mean_cost"] != doc["controllers"][k]["mean_cost"]
     capsys.readouterr()
     # a result of another family or method, a missing or partial file: one-line errors before any tuning
     bad = tmp_path / "partial.json"

@@ -3,7 +3,9 @@ user's ``--config FILE`` and the command-line flags, validated key by key, and s
 
 A config has five tables, and a sixth for residual policies::
 
-    [run]        what to train and how long: algo, env, scenarios, timesteps, n_envs, seed,
+    [run]        what to train and how long: algo, env, scenarios, rocket_overrides (the CLI's --set:
+                 'SECTION.FIELD=VALUE' strings changing the rocket of the env or of every scenario),
+                 timesteps, n_envs, seed,
                  checkpoint_every, eval_every, eval_episodes, eval_seed0, lr_schedule, torch_threads,
                  device, bootstrap_time_limit (false: an episode's time limit ends the task,
                  :class:`agents.wrappers.TimeLimitIsTerminal`)
@@ -107,6 +109,16 @@ def _str() -> Check:
     return check
 
 
+def _str_list() -> Check:
+    def check(name: str, v: Any) -> None:
+        from rocket_env.validate import error
+
+        if not (isinstance(v, list) and all(isinstance(x, str) and "=" in x for x in v)):
+            raise error(name, v, "a list of 'SECTION.FIELD=VALUE' strings", style="plain")
+
+    return check
+
+
 def _float_or_str(prefix: str) -> Check:
     number = _float(0.0, lo_open=True)
 
@@ -153,6 +165,7 @@ _RUN = {
     "device": _str(),
     "scenarios": _str(),
     "bootstrap_time_limit": _bool(),
+    "rocket_overrides": _str_list(),
 }
 _NORMALIZE = {
     "obs": _bool(),

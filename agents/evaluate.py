@@ -57,17 +57,18 @@ def default_scenarios(env: str, env_kwargs: Mapping[str, Any] | None = None,
 
 
 def read_scenarios(name: str | Path, env: str = "RocketEnv/TVCHold-v0",
-                   env_kwargs: Mapping[str, Any] | None = None) -> ScenarioSet:
+                   env_kwargs: Mapping[str, Any] | None = None, overrides: Sequence[str] | None = None) -> ScenarioSet:
     """The scenario set of a file or built-in set (:func:`rocket_env.envs.scenarios.scenario_path`).
 
     A file in the old evaluate format (env kwargs inline, ``seeds`` / ``n_episodes`` / ``seed0``)
     is an error that shows the same scenarios in the scenario format; ``env`` and ``env_kwargs``
-    (the policy's training env) are what those scenarios started from."""
+    (the policy's training env) are what those scenarios started from; ``overrides`` change every
+    scenario's rocket (a policy trained with ``--set`` is scored on the rocket it trained on)."""
     from rocket_env.envs.scenarios import load_scenarios, scenario_path
 
     path = scenario_path(name)
     try:
-        scen = load_scenarios(path)
+        scen = load_scenarios(path, overrides=overrides or None)
     except ValueError as exc:
         hint = old_format_conversion(path, env, env_kwargs)
         raise ConfigError(hint or str(exc)) from None
@@ -194,7 +195,7 @@ def evaluate(policy: str | Path | Any, scenarios: str | Path | ScenarioSet | Non
         raise ConfigError("give --scenarios or --seeds, not both (a scenario set names its own seeds)")
     trained_on = (pc.meta.get("scenarios") or {}).get("source")
     if scenarios is None and seeds is None and trained_on:  # trained on a set: scored on its validation episodes
-        sc = read_scenarios(trained_on, env, env_kwargs)
+        sc = read_scenarios(trained_on, env, env_kwargs, (pc.meta.get("scenarios") or {}).get("rocket_overrides"))
     elif scenarios is None:
         sc = default_scenarios(env, env_kwargs, seeds)
     elif isinstance(scenarios, str | Path):

@@ -38,6 +38,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -191,6 +192,18 @@ def _algo_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
     return kw
 
 
+def env_kwargs_of(cfg: dict[str, Any]) -> dict[str, Any]:
+    """The make_task kwargs of a config's env: the id's registered ones, its [env] table, and
+    [run] rocket_overrides after the table's own ``overrides`` (so they win)."""
+    kwargs = {**registered_env_kwargs(cfg["run"]["env"]), **cfg.get("env", {})}
+    extra = list(cfg["run"].get("rocket_overrides") or [])
+    if extra:
+        own = kwargs.get("overrides") or []
+        own_list = [f"{k}={v}" for k, v in own.items()] if isinstance(own, Mapping) else list(own)
+        kwargs["overrides"] = own_list + extra
+    return kwargs
+
+
 def training_setup(cfg: dict[str, Any]) -> tuple[Any, Any, Any]:
     """(task, scenario set or None, residual spec or None) of a config: the task the policy flies
     (a mixture's longest one; its rocket sets the command scale), the scenario mixture it trains
@@ -202,14 +215,15 @@ def training_setup(cfg: dict[str, Any]) -> tuple[Any, Any, Any]:
 
     run = cfg["run"]
     sset = None
+    rocket_overrides = list(run.get("rocket_overrides") or [])
     if run.get("scenarios"):
         try:
-            sset = load_scenarios(run["scenarios"])
+            sset = load_scenarios(run["scenarios"], overrides=rocket_overrides or None)
             task = TrainingMixture(sset).base_task  # checks the trained scenarios fit one batch
         except ValueError as exc:
             raise ConfigError(f"[run] scenarios = {run['scenarios']!r}: {exc}") from None
     else:
-        env_kwargs = {**registered_env_kwargs(run["env"]), **cfg.get("env", {})}
+        env_kwargs = env_kwargs_of(cfg)
         try:
             task = make_task(**env_kwargs)
         except TypeError as exc:
@@ -328,6 +342,7 @@ def train(
     scenarios: str | None = None,
     residual: dict[str, Any] | None = None,
     trust_pickle: bool = False,
+    rocket_overrides: list[str] | None = None,
 ) -> TrainResult:
     """Train ``algo`` ("ppo" or "sac", default ppo) on ``env`` (default ``RocketEnv/TVCHold-v0``)
     and save the run folder (see the module docstring).
@@ -337,7 +352,9 @@ def train(
     set to train on instead of one env (its scenarios' mixture; evaluations fly its tuning
     episodes). ``residual``: a ``[residual]`` table (:class:`agents.residual.ResidualSpec`): the
     policy corrects that base controller. ``resume``: a run folder to continue (its config.json is
-    used; only ``timesteps`` may be given, as the new total). ``trust_pickle``: a
+    used; only ``timesteps`` may be given, as the new total). ``rocket_overrides``:
+    ``SECTION.FIELD=VALUE`` strings (the CLI's ``--set``) changing the rocket of the env or of every
+    scenario; saved with the policy, so that evaluating it flies the same rocket. ``trust_pickle``: a
     run saved in the old pickle-based format may be resumed (loading a pickle can run any code:
     only for a run folder you trust).
     """
@@ -378,7 +395,8 @@ def train(
         if scenarios is not None and env is not None:
             raise ConfigError(f"--env {env} and --scenarios {scenarios}: a scenario set names its own envs; give one")
         cfg = load_config(algo or "ppo", env or "RocketEnv/TVCHold-v0", config, scenarios=scenarios,
-                          residual=residual, timesteps=timesteps, n_envs=n_envs, seed=seed)
+                          residual=residual, timesteps=timesteps, n_envs=n_envs, seed=seed,
+                          rocket_overrides=rocket_overrides)
         run_dir = _resolve_out(out, cfg)
     eval_task, eval_set, spec = training_setup(cfg)  # checks [env], scenarios, [residual] before anything is written
     save_config(cfg, run_dir)
@@ -393,13 +411,15 @@ def train(
         set_torch_threads(int(run["torch_threads"]))
     cls = _algo_class(algo)
     meta = {
-        "format": POLICY_FORMAT, "algo": algo, "env": run["env"], "env_kwargs": cfg.get("env", {}),
+        "format": POLICY_FORMAT, "algo": algo, "env": run["env"],
+        "env_kwargs": {k: v for k, v in env_kwargs_of(cfg).items() if k in cfg.get("env", {}) or k == "overrides"},
         "max_angle_rad": float(eval_task.rocket.actuator.max_angle_rad),
         "obs_names": list(_obs_names()), "seed": run["seed"], "wall_s": prior_wall,
         "rocket": eval_task.rocket.name,
     }
     if eval_set is not None:
-        meta["scenarios"] = {"name": eval_set.name, "source": run["scenarios"]}
+        meta["scenarios"] = {"name": eval_set.name, "source": run["scenarios"],
+                             "rocket_overrides": list(run.get("rocket_overrides") or [])}
     if spec is not None:
         from agents.residual import rocket_ref
 

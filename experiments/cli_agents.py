@@ -57,7 +57,8 @@ def _training_rocket(args: argparse.Namespace):
     from agents.config import load_config
     from agents.train import training_setup
 
-    cfg = load_config(args.algo or "ppo", args.env or "RocketEnv/TVCHold-v0", args.config, scenarios=args.scenarios)
+    cfg = load_config(args.algo or "ppo", args.env or "RocketEnv/TVCHold-v0", args.config, scenarios=args.scenarios,
+                      rocket_overrides=args.set)
     return training_setup(cfg)[0].rocket
 
 
@@ -70,7 +71,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     res = train(args.algo, args.env, timesteps=args.timesteps, n_envs=args.n_envs, seed=args.seed,
                 config=args.config, out=args.out, resume=args.resume, progress=not args.no_progress,
                 verbose=1 if args.verbose else 0, scenarios=args.scenarios, residual=residual,
-                trust_pickle=args.trust_pickle)
+                trust_pickle=args.trust_pickle, rocket_overrides=args.set)
     run = res.config["run"]
     what = f"the scenario mixture of {run['scenarios']}" if run.get("scenarios") else run["env"]
     kind = " (residual on its PID)" if res.config.get("residual") else ""
@@ -123,6 +124,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "correction to this PID's command (the rocket file's gains, or a tune result's)")
     tr.add_argument("--residual-scale", dest="residual_scale", type=float, metavar="FRACTION",
                     help="the correction's bound, a fraction of full travel (default 0.2)")
+    tr.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                    help="override a rocket-file field of the env's rocket, or of every scenario's (e.g. "
+                    "aero.model=extended); saved with the policy")
     tr.add_argument("--trust-pickle", dest="trust_pickle", action="store_true", help=TRUST_PICKLE_HELP)
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument("--verbose", action="store_true", help="print SB3's log table at every update")

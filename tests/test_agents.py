@@ -765,3 +765,23 @@ def test_trust_pickle_is_a_flag_of_train_evaluate_and_bench():
     for argv in (["train", "--resume", "r"], ["evaluate", "--policy", "p"], ["bench", "--policy", "p"]):
         assert parser.parse_args(argv).trust_pickle is False
         assert parser.parse_args([*argv, "--trust-pickle"]).trust_pickle is True
+
+
+def test_train_set_changes_the_env_or_every_scenario_rocket():
+    """``train --set`` ([run] rocket_overrides): the env's rocket, or every scenario's, after the
+    [env] table's own overrides; a malformed value is a one-line config error."""
+    from agents.config import ConfigError, load_config
+    from agents.train import env_kwargs_of, training_setup
+
+    over = ["aero.model=extended", "actuator.servo_compensation=3"]
+    task, _, _ = training_setup(load_config("ppo", HOLD, rocket_overrides=over))
+    assert task.rocket.aero.model == "extended" and task.rocket.actuator.servo_compensation == 3.0
+    plain, _, _ = training_setup(load_config("ppo", HOLD))
+    assert plain.rocket.aero.model == "seed"
+    cfg = load_config("ppo", HOLD, {"env": {"overrides": ["actuator.servo_compensation=2"]}},
+                      rocket_overrides=["actuator.servo_compensation=3"])
+    assert env_kwargs_of(cfg)["overrides"] == ["actuator.servo_compensation=2", "actuator.servo_compensation=3"]
+    _, sset, _ = training_setup(load_config("ppo", HOLD, scenarios="tiny", rocket_overrides=over))
+    assert all(sc.task.rocket.aero.model == "extended" for sc in sset.scenarios)
+    with pytest.raises(ConfigError, match="rocket_overrides"):
+        load_config("ppo", HOLD, rocket_overrides="aero.model=extended")

@@ -296,7 +296,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
                   "before the reduction)")
         elif r.get("available", True) and "parameters" in r:
             print(f"  {r['name']:<20s} " + "  ".join(f"{k} {v:.4g}" for k, v in r["parameters"].items()))
-    sections = [doc["table_markdown"], "per scenario (mean cost):\n\n" + scenario_table(rows),
+    sections = [doc["table_markdown"], "per scenario (mean cost / CVaR 10 %):\n\n" + scenario_table(rows),
                 "stability margins from lift-off to the start of tail-off (linear loops broken at the plant input; "
                 "MPC: its unconstrained linear equivalent):\n\n"
                 + margin_table(rows)]
@@ -304,7 +304,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         st = doc["stress"]
         sections += [f"held-out stress set {st['scenarios']} ({st['validation_episodes']} episodes, never tuned on):"
                      f"\n\n" + markdown_table(st["controllers"]),
-                     "stress set per scenario (mean cost):\n\n" + scenario_table(st["controllers"])]
+                     "stress set per scenario (mean cost / CVaR 10 %):\n\n" + scenario_table(st["controllers"])]
     text = "\n\n".join(sections)
     print(text)
     out = Path(args.out)

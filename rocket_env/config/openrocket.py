@@ -874,6 +874,10 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
     maker = (motor_el.findtext("manufacturer") or "").strip()
     designation = (motor_el.findtext("designation") or "").strip()
     motor = find_motor(maker, designation, motor_files)
+    if motor.name.replace(" ", "").upper() != designation.replace(" ", "").upper():
+        ctx.notes.append(f"motor {maker} {designation}: flown as {motor.manufacturer} {motor.name}, the nearest "
+                         "designation in the motor files (delay and propellant suffixes differ; the thrust curve "
+                         "and masses are that motor's)")
     mount_x0 = next((x for c_, x, _, _ in externals if c_ is mount_el), None)
     if mount_x0 is None:
         mount_x0, mount_len = _find_placed(w, externals, mount_el)

@@ -270,6 +270,8 @@ def edge_to_si(obj: Any) -> Any:
 
 
 def _radians(value: Any, key: str) -> Any:
+    if isinstance(value, Mapping):  # a distribution table ({ normal = [mean, sd] }): its numbers are degrees
+        return {k: _radians(v, key) for k, v in value.items()}
     if isinstance(value, list):
         return [_radians(v, key) for v in value]
     if isinstance(value, (int, float)) and not isinstance(value, bool):

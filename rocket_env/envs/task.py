@@ -169,17 +169,19 @@ def _known_kwargs(fn: F) -> F:
     return checked  # type: ignore[return-value]
 
 
-def randomize_limits(r: Rocket) -> dict[str, tuple[float, float]]:
+def randomize_limits(r: Rocket, mass_scale_low: float | None = None) -> dict[str, tuple[float, float]]:
     """The widest randomisation range of every knob (``RANDOMIZABLE``) that :func:`make_task`
     accepts for rocket ``r``, each knob on its own: the global limits narrowed to what keeps a drawn
     rocket plausible (mass, pitch inertia at either mass extreme, the CG inside the body, the peak
-    thrust). For soak tests and users who want "as wide as allowed"."""
+    thrust). For soak tests and users who want "as wide as allowed". ``mass_scale_low``: the lowest
+    mass scale that will be drawn (default: the widest allowed), which bounds the pitch inertia."""
     out = dict(_RANDOM_LIMITS)
     m, length, diameter = r.mass, r.body.length_m, r.body.max_diameter_m
     (m_lo, m_hi), (g_lo, g_hi) = PLAUSIBLE["mass_kg"], out["mass_scale"]
     out["mass_scale"] = (max(g_lo, m_lo / m.burnout_kg), min(g_hi, m_hi / m.liftoff_kg))
     i_lo, i_hi = PLAUSIBLE["inertia_kg_m2"]
-    tops = [min(i_hi, kg * out["mass_scale"][0] * (length**2 + diameter**2) / 4.0) / iy
+    low = out["mass_scale"][0] if mass_scale_low is None else max(out["mass_scale"][0], float(mass_scale_low))
+    tops = [min(i_hi, kg * low * (length**2 + diameter**2) / 4.0) / iy
             for iy, kg in ((m.iy_liftoff_kg_m2, m.liftoff_kg), (m.iy_burnout_kg_m2, m.burnout_kg))]
     lows = [i_lo / iy for iy in (m.iy_liftoff_kg_m2, m.iy_burnout_kg_m2)]
     out["inertia_scale"] = (max(out["inertia_scale"][0], *lows), min(out["inertia_scale"][1], *tops))
@@ -414,7 +416,7 @@ def gust_samples(task: Task) -> int:
 
 
 # how each randomisation knob changes the parameter row: multiply ("*"), add ("+") or replace ("=") columns
-_KNOB_COLUMNS: dict[str, tuple[str, tuple[int, ...]]] = {
+KNOB_COLUMNS: dict[str, tuple[str, tuple[int, ...]]] = {
     "mass_scale": ("*", (P_M0, P_M1)),
     "inertia_scale": ("*", (P_I0, P_I1)),
     "cg_offset_m": ("+", (P_CG0, P_CG1)),
@@ -427,13 +429,28 @@ _KNOB_COLUMNS: dict[str, tuple[str, tuple[int, ...]]] = {
 }
 
 
+def apply_knob(params: np.ndarray, knob: str, values: np.ndarray) -> None:
+    """Change the parameter rows ``params`` (n, N_PARAMS) in place by one randomisation knob's
+    values (n,) (:data:`RANDOMIZABLE`; :data:`KNOB_COLUMNS` says which columns it scales, offsets or
+    replaces): the one place a drawn knob becomes physics, for the env's episodes and the
+    Monte-Carlo sweeps (:mod:`rocket_env.envs.dispersion`) alike."""
+    op, columns = KNOB_COLUMNS[knob]
+    for c in columns:
+        if op == "*":
+            params[:, c] *= values
+        elif op == "+":
+            params[:, c] += values
+        else:
+            params[:, c] = values
+
+
 class EpisodeSampler:
     """Draws the episodes of one task (:meth:`draw`), with everything about the task that the
     draws need worked out once, here: a batch that resets rows at every step keeps one per task."""
 
     def __init__(self, task: Task):
         self.task = task
-        self.knobs = [(j, *_KNOB_COLUMNS[key]) for j, key in enumerate(k for k in RANDOMIZABLE if k in task.randomize)]
+        self.knobs = list(enumerate(k for k in RANDOMIZABLE if k in task.randomize))
         lows = [task.randomize[key][0] for key in RANDOMIZABLE if key in task.randomize]
         highs = [task.randomize[key][1] for key in RANDOMIZABLE if key in task.randomize]
         self.wind_lo, wind_hi = task.wind_speed_m_s
@@ -495,15 +512,8 @@ class EpisodeSampler:
         # Generator.uniform(low, high) is low + (high - low) x its next double: the same numbers, in whole columns
         uniforms = self.low + self.span * unit
         p = self.base_params.repeat(n, axis=0)
-        for j, op, columns in self.knobs:
-            v = uniforms[:, j]
-            for c in columns:
-                if op == "*":
-                    p[:, c] *= v
-                elif op == "+":
-                    p[:, c] += v
-                else:
-                    p[:, c] = v
+        for j, knob in self.knobs:
+            apply_knob(p, knob, uniforms[:, j])
         p[:, P_WIND] = uniforms[:, self.wind_column] if self.draw_wind else self.wind_lo
         if draw_gust:
             gusts *= uniforms[:, -1:]
@@ -539,6 +549,6 @@ def check_compatible(base: Task, other: Task) -> None:
 
 
 __all__ = [
-    "EPISODE_ENDS", "EpisodeDraw", "EpisodeDraws", "EpisodeSampler", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS",
-    "Task", "check_compatible", "draw_episode", "make_task", "randomize_limits",
+    "EPISODE_ENDS", "KNOB_COLUMNS", "EpisodeDraw", "EpisodeDraws", "EpisodeSampler", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS",
+    "Task", "apply_knob", "check_compatible", "draw_episode", "make_task", "randomize_limits",
 ]

@@ -131,6 +131,7 @@ def simulate(
     log: bool = True,
     parallel: bool | None = None,
     fused: bool | None = None,
+    gusts: np.ndarray | None = None,
 ) -> Flight:
     """Fly ``n`` rockets of one design at once.
 
@@ -142,7 +143,9 @@ def simulate(
     = require it); the two paths give the same flight. ``params`` replaces per-rocket
     parameters by name (``rocket_env.physics.model.PARAM_NAMES``: mass, inertia, CG, thrust scale,
     wind, misalignment, servo compensation, initial tilt ``theta0_rad`` and rate ``q0_rad_s``, ...).
-    Gusts are drawn from ``rng`` (a seeded Generator; required when the gust SD is non-zero).
+    Gusts are drawn from ``rng`` (a seeded Generator; required when the gust SD is non-zero), or
+    given: ``gusts`` (N, K) m/s, one value per gust period from t = 0 (the last one held), drawn by
+    the caller (a Monte-Carlo sweep draws each flight's from that flight's own Generator).
     """
     model = rocket_or_model if isinstance(rocket_or_model, RocketModel) else build_model(rocket_or_model)
     if fused is not None and not isinstance(fused, bool):
@@ -155,7 +158,11 @@ def simulate(
     n_ticks = int(round(duration / sim.controller_dt_s))
     p = model.batch_params(n, **(params or {}))
     sd = rocket.environment.gust_sd_m_s if gust_sd_m_s is None else gust_sd_m_s
-    if np.any(np.asarray(sd) > 0.0):
+    if gusts is not None:
+        gusts = np.ascontiguousarray(gusts, dtype=np.float64)
+        if gusts.ndim != 2 or gusts.shape[0] != n or gusts.shape[1] < 1 or not np.all(np.isfinite(gusts)):
+            raise ValueError(f"simulate(): gusts of shape {gusts.shape}; allowed: finite (n, K) = ({n}, K >= 1) m/s")
+    elif np.any(np.asarray(sd) > 0.0):
         if rng is None:
             raise ValueError("simulate(): gusts are on (gust SD > 0), so pass rng=np.random.default_rng(seed)")
         gusts = draw_gusts(rng, n, duration, float(np.min(p[:, P_GUST_PERIOD])), sd)

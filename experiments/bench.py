@@ -62,7 +62,7 @@ def _resolve_policy(policy: str | None, rocket, rocket_name: str | None,
 
 
 def tuned_controller(rocket, scen, family: str, method: str, given: dict[str, Any] | None, budget: int, seed: int,
-                      out: Path, progress: bool) -> tuple[Any, dict[str, Any], Any]:
+                      out: Path, progress: bool, backend: Any = None) -> tuple[Any, dict[str, Any], Any]:
     """(controller, row info, family) of one tuned row: tuned here on the tuning split, or from a tune
     result already read by :func:`read_tune_result` (``given``: its path under "_path")."""
     from tuners.families import make_family
@@ -77,7 +77,8 @@ def tuned_controller(rocket, scen, family: str, method: str, given: dict[str, An
     else:
         folder = out / f"tune_{family}_{method}"
         res = tune(rocket, scen, method=method, budget=budget, seed=seed, folder=folder, progress=progress,
-                   family=family, validate=False)  # the bench flies every row's validation episodes itself
+                   # the bench flies every row's validation episodes itself
+                   family=family, validate=False, backend=backend)
         write_result(res, folder / "result.json")
         values = res["parameters"]
         info = {"tuning_evaluations": res["evaluations"], "tuning_wall_time_s": res["wall_time_s"],
@@ -116,13 +117,15 @@ def run_bench(
     stress_file: str | None = None,
     robustness: bool = False,
     trust_pickle: bool = False,
+    backend: Any = None,
 ) -> dict[str, Any]:
     """Tune, design and fly every controller (module docstring); the bench document (JSON-safe
     after :func:`rocket_env.jsonio.to_json`). ``stress_file``: a held-out scenario set flown beside
     the main one (default: ``experiments/scenarios/tvc_stress.toml`` for the built-in TVC rocket,
     none for others; "none" turns it off). ``robustness``: the robustness curves too.
     ``trust_pickle``: ``policy`` may be a folder in the old pickle-based format
-    (:meth:`agents.policy.PolicyController.load`)."""
+    (:meth:`agents.policy.PolicyController.load`). ``backend``: where the tuning and validation
+    batches fly (:mod:`rocket_env.backends`; default this process): the same numbers either way."""
     from rocket_env.config import load_rocket
     from rocket_env.envs.rollout import rollout
     from rocket_env.envs.scenarios import load_scenarios
@@ -180,7 +183,7 @@ def run_bench(
         t0 = time.perf_counter()
         budget = grid_budget if method == "grid" else bayes_budget
         ctrl, info, (fam, x) = tuned_controller(rocket, scen, family, method, given[(family, method)], budget,
-                                                 seed, out, progress)
+                                                 seed, out, progress, backend)
         timings[key] = time.perf_counter() - t0
         controllers.append((label, ctrl, info))
         linear[label] = fam.linear_controller(x)
@@ -207,7 +210,7 @@ def run_bench(
         tasks, seeds, index = sset.rows("validation")
         rows: list[dict[str, Any]] = []
         for name, ctrl, info in controllers:
-            ro = rollout(tasks[0], ctrl, seeds, tasks=tasks)
+            ro = rollout(tasks[0], ctrl, seeds, tasks=tasks, backend=backend)
             extra = dict(info)
             if name in margins:
                 extra.update(_margin_fields(margins[name]))
@@ -234,7 +237,8 @@ def run_bench(
         from experiments.robustness import plot_robustness, robustness_curves
 
         t0 = time.perf_counter()
-        curves = robustness_curves(rocket, [(n, c) for n, c, _ in controllers], seed=seed, progress=progress)
+        curves = robustness_curves(rocket, [(n, c) for n, c, _ in controllers], seed=seed, progress=progress,
+                                   backend=backend)
         doc["robustness"] = curves
         doc.setdefault("plots", []).append(str(plot_robustness(curves, out / "robustness.png")))
         timings["robustness_s"] = time.perf_counter() - t0
@@ -262,10 +266,17 @@ def format_timings(doc: dict[str, Any]) -> str:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    doc = run_bench(args.rocket, args.scenarios, args.grid_result, args.bayes_result, args.policy,
-                    grid_budget=args.grid_budget, bayes_budget=args.bayes_budget, out=args.out, seed=args.seed,
-                    progress=not args.quiet, lqr_result=args.lqr_result, mpc_result=args.mpc_result,
-                    stress_file=args.stress, robustness=args.robustness, trust_pickle=args.trust_pickle)
+    from experiments.backend_args import backend_from_args
+
+    backend = backend_from_args(args)
+    try:
+        doc = run_bench(args.rocket, args.scenarios, args.grid_result, args.bayes_result, args.policy,
+                        grid_budget=args.grid_budget, bayes_budget=args.bayes_budget, out=args.out, seed=args.seed,
+                        progress=not args.quiet, lqr_result=args.lqr_result, mpc_result=args.mpc_result,
+                        stress_file=args.stress, robustness=args.robustness, trust_pickle=args.trust_pickle,
+                        backend=backend)
+    finally:
+        backend.close()
     rows = doc["controllers"]
     print(f"\n{doc['rocket']} on {doc['scenarios']}: {doc['validation_episodes']} validation episodes "
           "(seeds never used for tuning), same seeds for every controller\n")
@@ -322,4 +333,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="out/bench", help="folder for table.md, bench.json, plots and the tunes")
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--quiet", action="store_true")
+    from experiments.backend_args import add_backend_args
+
+    add_backend_args(p)
     p.set_defaults(func=cmd_bench)

@@ -235,7 +235,7 @@ def build_parser(command_modules: bool = True) -> argparse.ArgumentParser:
 # their heavy imports (torch, cvxpy, ...) happen only when the command runs.
 COMMAND_MODULES: tuple[str, ...] = (
     "experiments.cli_agents", "experiments.cli_sitl", "experiments.cli_linear", "experiments.cli_tune",
-    "experiments.bench",
+    "experiments.bench", "experiments.cli_sweep",
 )
 
 

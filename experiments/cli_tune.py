@@ -8,6 +8,8 @@ import argparse
 import math
 from pathlib import Path
 
+from experiments.backend_args import add_backend_args, backend_from_args
+
 
 def _bounds(items: list[str] | None) -> dict[str, tuple[float, float]]:
     out = {}
@@ -49,9 +51,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
                                            else f"the {args.controller} design weights")
     print(f"tuning {what} of {rocket.name} by {args.method} search on {scenarios.name} "
           f"({scen_file}); checkpoint in {folder}")
-    res = tune(rocket, scenarios, method=args.method, budget=args.budget, seed=args.seed, names=names,
-               bounds=_bounds(args.bounds), constraints=constraints or None, folder=folder, q=args.q,
-               progress=not args.quiet, family=args.controller)
+    backend = backend_from_args(args)
+    try:
+        res = tune(rocket, scenarios, method=args.method, budget=args.budget, seed=args.seed, names=names,
+                   bounds=_bounds(args.bounds), constraints=constraints or None, folder=folder, q=args.q,
+                   progress=not args.quiet, family=args.controller, backend=backend)
+    finally:
+        backend.close()
     if "gains" in res:
         g = res["gains"]
         print("\ngains (flight-computer convention: rad in, rad out, before the x reduction):")
@@ -142,4 +148,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-landscape", action="store_true", help="skip the landscape slice (81 more evaluations)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_backend_args(p)
     p.set_defaults(func=cmd_tune)

@@ -96,7 +96,7 @@ def _servo_rise_s(rocket: Rocket, move_rad: float) -> float:
     return rise
 
 
-def _wilson(k: int, n: int) -> tuple[float, float]:
+def wilson_interval(k: int, n: int) -> tuple[float, float]:
     """The 95 % Wilson score interval of a rate k / n."""
     if n == 0:
         return math.nan, math.nan
@@ -116,6 +116,7 @@ def robustness_curves(
     axes: tuple[str, ...] = AXIS_NAMES,
     values: dict[str, tuple[float, ...] | list[float]] | None = None,
     tasks: tuple[str, ...] = ("hold", "step"),
+    backend: Any = None,
 ) -> dict[str, Any]:
     """Cost and failure rate of every controller along each axis (module docstring).
 
@@ -129,6 +130,7 @@ def robustness_curves(
     axes : which of :data:`AXIS_NAMES` to sweep (default all).
     values : replaces an axis's values (its unit: m/s, deg, scale).
     tasks : "hold" and / or "step".
+    backend : where each controller's batch flies (:mod:`rocket_env.backends`; default this process).
 
     Returns
     -------
@@ -180,7 +182,7 @@ def robustness_curves(
     flown: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name, ctrl in controllers:
         t0 = time.perf_counter()
-        ro = rollout(row_tasks[0], ctrl, row_seeds, tasks=row_tasks, logs=False)
+        ro = rollout(row_tasks[0], ctrl, row_seeds, tasks=row_tasks, logs=False, backend=backend)
         flown[name] = (ro.episode_cost, ro.failed)
         if progress:
             print(f"robustness: {name}: {len(row_seeds)} episodes in {time.perf_counter() - t0:.1f} s",
@@ -209,7 +211,7 @@ def robustness_curves(
                     sd.append(s)
                     ci.append([m - h, m + h])
                     fr.append(k / c.size)
-                    fci.append(list(_wilson(k, c.size)))
+                    fci.append(list(wilson_interval(k, c.size)))
                 per_task[kind] = {"mean_cost": mean, "cost_sd": sd, "cost_ci95": ci, "failure_rate": fr,
                                   "failure_ci95": fci}
             entry["controllers"][name] = per_task
@@ -266,4 +268,4 @@ def plot_robustness(curves: dict[str, Any], path: str | Path) -> Path:
 
 
 __all__ = ["AXES", "AXIS_NAMES", "EPISODES_PER_POINT", "NOMINAL", "ROBUSTNESS_SEED", "START_RANDOMIZATION",
-           "STEP_SETPOINT", "plot_robustness", "robustness_curves"]
+           "STEP_SETPOINT", "plot_robustness", "robustness_curves", "wilson_interval"]

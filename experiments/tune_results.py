@@ -8,11 +8,14 @@ from pathlib import Path
 from typing import Any
 
 
-def read_tune_result(path: str, rocket, family: str, method: str | None = None) -> dict[str, Any]:
+def read_tune_result(path: str, rocket, family: str, method: str | None = None,
+                     fill_fixed: bool = False) -> dict[str, Any]:
     """A tune result given to the bench for one row (or to ``train --residual pid:FILE``), checked
     before anything is flown: it must be a readable JSON tune result of this family and method
     (None: any), for this rocket, with every parameter of the family, tuned with this rocket
-    file's PID structure. One-line errors name the file."""
+    file's PID structure. ``fill_fixed``: a parameter the file does not hold takes the rocket
+    file's value (a tune-benchmark optimum, ``experiments/data/tune_optimum/``, holds only the
+    searched gains). One-line errors name the file."""
     from tuners.families import make_family
 
     p = Path(path)
@@ -29,6 +32,9 @@ def read_tune_result(path: str, rocket, family: str, method: str | None = None) 
     if doc.get("rocket") not in (None, rocket.name):
         raise ValueError(f"{path}: tuned for rocket {doc.get('rocket')!r}; allowed here: {rocket.name!r}")
     raw = doc.get("parameters") or doc.get("gains") or {}
+    if fill_fixed:
+        raw = {**{k: v for k, v in fam.fixed.items() if k in fam.params}, **raw}
+        doc = {**doc, "gains" if "gains" in doc else "parameters": raw}
     missing = [k for k in fam.params if k not in raw]
     if missing:
         raise ValueError(f"{path}: parameters {missing} missing; a {family} result needs {list(fam.params)}")

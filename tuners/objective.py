@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rocket_env.backends import Backend
 from rocket_env.config import Rocket
 from rocket_env.envs.rollout import Rollout, rollout
 from rocket_env.envs.scenarios import ScenarioSet, scenario_means
@@ -67,7 +68,9 @@ class Objective:
     built for ``rocket`` with ``names`` searched (default: the family's own; "pid" searches kp, ki,
     kd) and ``fixed`` values of the others (PID default: the rocket file's). The PID's structure
     (anti-windup, derivative mode, torque controller, k_all and the canard sign flip) is the
-    rocket's, exactly as it will fly.
+    rocket's, exactly as it will fly. ``backend``: where each generation's candidate x episode rows
+    fly (:mod:`rocket_env.backends`; default this process): a backend with several workers gets the
+    rows in chunks, one task each, and the same costs.
     """
 
     def __init__(
@@ -80,6 +83,7 @@ class Objective:
         constraints: dict[str, float] | None = None,
         max_rows: int = 4096,
         family: str | ControllerFamily = "pid",
+        backend: Backend | None = None,
     ):
         if isinstance(family, str):
             if family == "pid" and names is None:
@@ -99,6 +103,7 @@ class Objective:
             if not math.isfinite(value):
                 raise ValueError(f"constraint {key} = {value!r}; allowed: a finite number")
         self.max_rows = int(max_rows)
+        self.backend = backend
         self.evaluations = 0
         self._plant: BurnPlant | None = None  # built on the first margin check
 
@@ -147,7 +152,7 @@ class Objective:
             chunk = x[c0 : c0 + per_chunk]
             ctrl = self.family.controller(np.repeat(chunk, n_ep, axis=0) if self.family.batched else chunk[0])
             ro = rollout(tasks[0], ctrl, seeds * chunk.shape[0], tasks=tasks * chunk.shape[0],
-                         logs=keep or self._needs_logs)
+                         logs=keep or self._needs_logs, backend=self.backend)
             costs[c0 : c0 + chunk.shape[0]] = ro.episode_cost.reshape(chunk.shape[0], n_ep)
             raw[c0 : c0 + chunk.shape[0]] = costs[c0 : c0 + chunk.shape[0]]
             failed[c0 : c0 + chunk.shape[0]] = ro.failed.reshape(chunk.shape[0], n_ep)
@@ -222,7 +227,7 @@ class Objective:
         g0 = 0
         for chunk in groups:
             ctrl = self.family.controller(np.repeat(chunk, n, axis=0) if self.family.batched else chunk[0])
-            ro = rollout(tasks[0], ctrl, seeds * chunk.shape[0], tasks=tasks * chunk.shape[0])
+            ro = rollout(tasks[0], ctrl, seeds * chunk.shape[0], tasks=tasks * chunk.shape[0], backend=self.backend)
             window = int(round(FINAL_WINDOW_S / tasks[0].controller_dt_s))
             p2p = np.array([np.ptp(ro.theta_rad[i, max(0, ro.steps[i] - window) : ro.steps[i] + 1])
                             for i in range(ro.n)])

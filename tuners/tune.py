@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from rocket_env.backends import Backend
 from rocket_env.config import Rocket
 from rocket_env.envs.scenarios import ScenarioSet
 from tuners.families import PIDFamily
@@ -83,6 +84,7 @@ def tune(
     refine: bool = True,
     family: str = "pid",
     validate: bool = True,
+    backend: Backend | None = None,
 ) -> dict[str, Any]:
     """Tune, validate, compare and summarise (the keys of the JSON result; the rollouts of the
     tuned and the untuned reference on the validation set are under ``_rollouts`` for the plots).
@@ -92,13 +94,15 @@ def tune(
     the design on the shared cost's own weights). ``constraints`` default to
     :data:`DEFAULT_CONSTRAINTS` (phase margin >= 30 deg and gain margin >= 6 dB up and down from lift-off
     to the start of tail-off); pass ``{}`` or None to tune on the cost alone. ``validate=False`` skips the
-    validation flights of the tuned and the reference controllers (the bench flies its own)."""
+    validation flights of the tuned and the reference controllers (the bench flies its own).
+    ``backend``: where the batches fly (:mod:`rocket_env.backends`; default this process): the same
+    numbers either way."""
     if method not in METHODS:
         raise ValueError(f"method = {method!r}; allowed: {', '.join(METHODS)}")
     budget = DEFAULT_BUDGET[method] if budget is None else int(budget)
     if budget < 1:
         raise ValueError(f"budget = {budget}; allowed: >= 1 evaluations")
-    objective = Objective(rocket, scenarios, names=names, constraints=constraints, family=family)
+    objective = Objective(rocket, scenarios, names=names, constraints=constraints, family=family, backend=backend)
     fam = objective.family
     names = fam.names
     b = dict(fam.default_bounds())

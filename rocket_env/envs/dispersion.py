@@ -235,7 +235,8 @@ def dispersion_from_dict(raw: Mapping[str, Any], rocket: Rocket, source: str = "
         raise ValueError(f"{source}: unknown key {unknown[0]!r}; allowed: {allowed}")
     knobs: dict[str, Distribution] = {}
     if "mass_scale" in si:  # first: its lowest draw bounds the inertia scale
-        knobs["mass_scale"] = _distribution(f"{source}: mass_scale", si["mass_scale"], *knob_limits(rocket)["mass_scale"])
+        knobs["mass_scale"] = _distribution(f"{source}: mass_scale", si["mass_scale"],
+                                            *knob_limits(rocket)["mass_scale"])
     limits = knob_limits(rocket, knobs["mass_scale"].lowest if knobs else 1.0)
     for key in DISPERSED:
         if key in si and key != "mass_scale":

@@ -549,6 +549,7 @@ def check_compatible(base: Task, other: Task) -> None:
 
 
 __all__ = [
-    "EPISODE_ENDS", "KNOB_COLUMNS", "EpisodeDraw", "EpisodeDraws", "EpisodeSampler", "RANDOMIZABLE", "ROBUST_RANDOMIZATION", "TASKS",
+    "EPISODE_ENDS", "KNOB_COLUMNS", "EpisodeDraw", "EpisodeDraws", "EpisodeSampler", "RANDOMIZABLE",
+    "ROBUST_RANDOMIZATION", "TASKS",
     "Task", "apply_knob", "check_compatible", "draw_episode", "make_task", "randomize_limits",
 ]

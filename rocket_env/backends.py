@@ -8,7 +8,8 @@ own seed, never from a stream shared across a chunk.
 - :class:`LocalBackend` calls the function in this process, one item after the other (each batch
   already uses every core through :mod:`rocket_env.threads`). It needs nothing installed.
 - :class:`RayBackend` submits one Ray task per item to a running cluster (``address``) or to a
-  local Ray it starts, keeps at most ``window`` tasks in flight (memory stays bounded however many
+  local Ray it starts (its workers import this copy of the project; a cluster's machines need the
+  project installed), keeps at most ``window`` tasks in flight (memory stays bounded however many
   items there are) and yields results as the oldest one finishes. Each task runs its batch on one
   thread: Ray gives every worker process one CPU, and the workers, not the threads, share the cores.
 
@@ -67,6 +68,16 @@ class LocalBackend:
         return "LocalBackend()"
 
 
+def _project_path() -> str:
+    """PYTHONPATH for the workers of a local Ray: the folder holding this project's packages first."""
+    import os
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[1])
+    rest = os.environ.get("PYTHONPATH", "")
+    return root + (os.pathsep + rest if rest else "")
+
+
 def _run_one_thread(fn: Callable[[Any], Any], item: Any) -> Any:
     """A Ray task's body: the batch on one thread (the cores are shared by the workers)."""
     import numba
@@ -105,6 +116,8 @@ class RayBackend:
             if address is None:
                 if num_cpus is not None:
                     kwargs["num_cpus"] = int(num_cpus)
+                # the workers import this copy of the project (a checkout run in place, not only an installed one)
+                kwargs["runtime_env"] = {"env_vars": {"PYTHONPATH": _project_path()}}
                 ray.init(**kwargs)
                 self._started = True
             else:

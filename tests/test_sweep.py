@@ -1,0 +1,165 @@
+"""Dispersion sets and Monte-Carlo sweeps: the format's errors, per-flight draws, the outputs, the
+checkpoint (resume, a changed setting, a killed sweep) and Ray giving the local numbers."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments.sweep import chunk_path, read_chunk, run_sweep, stats
+from rocket_env.config import load_rocket
+from rocket_env.envs.dispersion import dispersion_from_dict, dispersion_path, load_dispersion
+from rocket_env.physics.model import build_model
+from rocket_env.physics.params import P_IGN_DELAY, P_M0, P_MISALIGN, P_WIND
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def rocket():
+    return load_rocket("tvc")
+
+
+@pytest.fixture(scope="module")
+def pid(rocket):
+    from rocket_env.flight_computer.controllers import SeedPID
+
+    return SeedPID.for_rocket(rocket)
+
+
+def test_builtin_set_found_by_name(rocket):
+    assert dispersion_path("default").name == "default.toml"
+    d = load_dispersion("default", rocket)
+    assert d.wind_direction == "random" and "mass_scale" in d.knobs
+    assert d.knobs["misalignment_rad"].b == pytest.approx(math.radians(1.0))  # degrees at the edge
+    with pytest.raises(ValueError, match="allowed: a TOML file or default"):
+        dispersion_path("no_such_set")
+
+
+@pytest.mark.parametrize(("raw", "match"), [
+    ({"mass_scal": 1.0}, "unknown key 'mass_scal'; allowed:"),
+    ({"mass_scale": {"gauss": [1.0, 0.1]}}, "mass_scale = .*allowed: a number, { normal"),
+    ({"mass_scale": {"normal": [1.0]}}, "mass_scale.normal = .*allowed: two numbers"),
+    ({"mass_scale": {"normal": [1.0, -0.1]}}, "normal sd = -0.1; allowed: a number >= 0"),
+    ({"thrust_scale": {"uniform": [1.2, 0.9]}}, "thrust_scale.uniform = .*allowed: low <= high"),
+    ({"wind_speed_m_s": {"uniform": [0.0, 99.0]}}, "wind_speed_m_s.uniform = .*in \\[0, 30\\]"),
+    ({"cg_offset_m": {"normal": [5.0, 0.01]}}, "cg_offset_m.normal mean = 5.0; allowed: a mean in"),
+    ({"wind_direction": "sideways"}, "wind_direction = 'sideways'; allowed: downrange, uprange, random"),
+    ({"misalignment_deg": "two"}, "misalignment_deg = 'two'; allowed:"),
+])
+def test_bad_dispersion_one_line_error(rocket, raw, match):
+    with pytest.raises(ValueError, match=match) as exc:
+        dispersion_from_dict(raw, rocket, source="d.toml")
+    assert "\n" not in str(exc.value)
+
+
+def test_draws_per_flight_and_applied(rocket):
+    d = dispersion_from_dict({"mass_scale": {"normal": [1.0, 0.05]}, "wind_speed_m_s": {"uniform": [1.0, 4.0]},
+                              "wind_direction": "random", "gust_sd_m_s": 0.2, "misalignment_deg": 0.5,
+                              "ignition_delay_offset_s": {"uniform": [0.0, 0.1]}}, rocket)
+    base = build_model(rocket).params
+    whole = d.draw(7, range(0, 50), 12, base)
+    part = d.draw(7, range(20, 30), 12, base)  # the same flights, drawn in another batch
+    np.testing.assert_array_equal(part.params, whole.params[20:30])
+    np.testing.assert_array_equal(part.gusts, whole.gusts[20:30])
+    np.testing.assert_allclose(whole.params[:, P_M0], base[P_M0] * whole.drawn["mass_scale"])
+    np.testing.assert_allclose(whole.params[:, P_MISALIGN], math.radians(0.5))
+    assert set(np.sign(whole.params[:, P_WIND])) == {-1.0, 1.0}
+    assert np.all((np.abs(whole.params[:, P_WIND]) >= 1.0) & (np.abs(whole.params[:, P_WIND]) <= 4.0))
+    assert np.all(whole.params[:, P_IGN_DELAY] >= base[P_IGN_DELAY])
+    assert np.std(whole.gusts) == pytest.approx(0.2, rel=0.2)
+    other = d.draw(8, range(0, 50), 12, base)
+    assert not np.array_equal(other.params, whole.params)
+
+
+def test_normal_draws_clipped_to_plausible(rocket):
+    d = dispersion_from_dict({"thrust_scale": {"normal": [1.0, 50.0]}}, rocket)
+    v = d.draw(0, range(200), 4, build_model(rocket).params).drawn["thrust_scale"]
+    lo, hi = d.knobs["thrust_scale"].lo, d.knobs["thrust_scale"].hi
+    assert v.min() >= lo and v.max() <= hi and (v == hi).any()
+
+
+def test_stats_intervals():
+    rng = np.random.default_rng(0)
+    s = stats(np.append(rng.normal(10.0, 2.0, 4000), np.nan))
+    assert s["n"] == 4000
+    assert s["mean_ci95"][0] < 10.0 < s["mean_ci95"][1]
+    assert s["p5_ci95"][0] <= s["p5"] <= s["p5_ci95"][1]
+    assert s["p50"] == pytest.approx(10.0, abs=0.15) and s["sd"] == pytest.approx(2.0, rel=0.05)
+
+
+def _table(path: Path) -> list[str]:
+    return path.read_text().splitlines()
+
+
+def test_sweep_outputs_and_resume(rocket, pid, tmp_path):
+    d = load_dispersion("default", rocket)
+    out = tmp_path / "s"
+    res = run_sweep(rocket, d, pid, "pid", 24, out, seed=3, chunk_flights=10, progress=False)
+    doc = json.loads((out / "summary.json").read_text())
+    for key in ("flights", "apogee_m", "max_tilt_deg", "failure_rate", "landing_m"):
+        assert key in doc
+    assert doc["flights"] == 24 and doc["apogee_m"]["n"] == 24
+    assert 0.0 <= doc["failure_rate"]["ci95"][0] <= doc["failure_rate"]["rate"] <= doc["failure_rate"]["ci95"][1]
+    rows = _table(res.table)
+    assert len(rows) == 25 and rows[0].startswith("flight,apogee_m,")
+    assert (out / "landing.png").stat().st_size > 0 and (out / "cdf.png").stat().st_size > 0
+    assert res.flown_chunks == 3
+    first = res.table.read_bytes()
+    chunk_path(out, 1).unlink()  # as if the sweep had been stopped before this chunk
+    again = run_sweep(rocket, d, pid, "pid", 24, out, seed=3, chunk_flights=10, progress=False)
+    assert again.flown_chunks == 1 and again.resumed_chunks == 2
+    assert again.table.read_bytes() == first
+    with pytest.raises(ValueError, match="holds a sweep with seed = 3; this one has 4; allowed: the same settings"):
+        run_sweep(rocket, d, pid, "pid", 24, out, seed=4, chunk_flights=10, progress=False)
+    with pytest.raises(ValueError, match="with flights = 24; this one has 30"):
+        run_sweep(rocket, d, pid, "pid", 30, out, seed=3, chunk_flights=10, progress=False)
+
+
+def test_parquet_table_equals_csv(rocket, pid, tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    d = load_dispersion("default", rocket)
+    a = run_sweep(rocket, d, pid, "pid", 12, tmp_path / "a", chunk_flights=5, progress=False, figures=False)
+    b = run_sweep(rocket, d, pid, "pid", 12, tmp_path / "b", chunk_flights=5, progress=False, figures=False,
+                  table="parquet")
+    t = pq.read_table(b.table)
+    header = _table(a.table)[0].split(",")
+    assert t.column_names == header and t.num_rows == 12
+    csv = np.genfromtxt(a.table, delimiter=",", skip_header=1)
+    np.testing.assert_array_equal(csv[:, 1], t.column("apogee_m").to_numpy())
+
+
+def _cli(out: Path, flights: int) -> list[str]:
+    return [sys.executable, "-m", "experiments.cli", "sweep", "--flights", str(flights), "--chunk-flights", "4",
+            "--out", str(out), "--seed", "5", "--no-plots", "--quiet"]
+
+
+@pytest.mark.slow
+def test_killed_sweep_resumes_to_the_same_table(tmp_path):
+    """SIGKILL mid-run (a subprocess), run again: the same table as an uninterrupted sweep."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    whole = tmp_path / "whole"
+    subprocess.run(_cli(whole, 40), cwd=ROOT, env=env, check=True, capture_output=True)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(_cli(killed, 40), cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    while not list((killed / "chunks").glob("chunk_*.npz")) and time.monotonic() - t0 < 120:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = sorted((killed / "chunks").glob("chunk_*.npz"))
+    assert 1 <= len(done) < 10, "the kill should land mid-sweep"
+    for p in done:
+        assert read_chunk(p, 4) is not None  # every file on disk is whole (atomic writes)
+    subprocess.run(_cli(killed, 40), cwd=ROOT, env=env, check=True, capture_output=True)
+    assert (killed / "flights.csv").read_bytes() == (whole / "flights.csv").read_bytes()

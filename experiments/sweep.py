@@ -146,6 +146,9 @@ def read_chunk(path: Path, rows: int | None = None) -> dict[str, np.ndarray] | N
     return cols
 
 
+NOT_COMPARED = ("controller",)  # how the controller was named (a path may be spelt another way): its digest is compared
+
+
 def _check_manifest(out: Path, settings: dict[str, Any]) -> bool:
     """Whether ``out`` holds this sweep already (True: resume); a one-line ValueError names the first
     setting that differs from the sweep there."""
@@ -160,6 +163,8 @@ def _check_manifest(out: Path, settings: dict[str, Any]) -> bool:
         raise ValueError(f"--out {out}: manifest.json is not a sweep's manifest; allowed: a sweep's folder or a "
                          "new one") from None
     for key in settings:
+        if key in NOT_COMPARED:
+            continue
         if old.get(key) != settings[key]:
             raise ValueError(f"--out {out} holds a sweep with {key} = {old.get(key)!r}; this one has {settings[key]!r}"
                              "; allowed: the same settings (to resume it), or another --out")
@@ -296,6 +301,7 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
     bounds = [(k, c0, min(c0 + chunk_flights, flights)) for k, c0 in enumerate(range(0, flights, chunk_flights))]
     todo = [b for b in bounds if read_chunk(chunk_path(out, b[0]), b[2] - b[1]) is None]
     done_flights = flights - sum(b[2] - b[1] for b in todo)
+    on_disk = done_flights
     bar = SweepProgress(flights, f"sweep {rocket.name} ({backend.name})", enabled=progress)
     bar.update(done_flights, f"{len(bounds) - len(todo)} chunks on disk")
     jobs = (SweepChunk(chunk=k, start=a, stop=b, rocket=flown_rocket, dispersion=dispersion, controller=controller,
@@ -303,7 +309,8 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
     for job, cols in zip(todo, backend.map(fly_sweep_chunk, jobs), strict=True):
         _atomic_npz(chunk_path(out, job[0]), cols)
         done_flights += job[2] - job[1]
-        bar.update(done_flights, f"{(time.perf_counter() - bar.t0):.0f} s")
+        speed = (done_flights - on_disk) / max(time.perf_counter() - bar.t0, 1e-9)
+        bar.update(done_flights, f"({speed:.0f} flights/s)")
     bar.close()
     table_path, summary = _assemble(out, bounds, table, settings, dispersion)
     figs = plot_sweep(out, summary["_columns"]) if figures else []

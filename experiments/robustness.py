@@ -96,7 +96,7 @@ def _servo_rise_s(rocket: Rocket, move_rad: float) -> float:
     return rise
 
 
-def _wilson(k: int, n: int) -> tuple[float, float]:
+def wilson_interval(k: int, n: int) -> tuple[float, float]:
     """The 95 % Wilson score interval of a rate k / n."""
     if n == 0:
         return math.nan, math.nan
@@ -104,7 +104,8 @@ def _wilson(k: int, n: int) -> tuple[float, float]:
     z2 = Z95 * Z95
     centre = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = Z95 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # exact ends at k = 0 and k = n (the formula leaves a rounding residue there)
+    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))
 
 
 def robustness_curves(
@@ -116,6 +117,7 @@ def robustness_curves(
     axes: tuple[str, ...] = AXIS_NAMES,
     values: dict[str, tuple[float, ...] | list[float]] | None = None,
     tasks: tuple[str, ...] = ("hold", "step"),
+    backend: Any = None,
 ) -> dict[str, Any]:
     """Cost and failure rate of every controller along each axis (module docstring).
 
@@ -129,6 +131,7 @@ def robustness_curves(
     axes : which of :data:`AXIS_NAMES` to sweep (default all).
     values : replaces an axis's values (its unit: m/s, deg, scale).
     tasks : "hold" and / or "step".
+    backend : where each controller's batch flies (:mod:`rocket_env.backends`; default this process).
 
     Returns
     -------
@@ -181,7 +184,7 @@ def robustness_curves(
     bar = Progress(len(controllers) * len(row_seeds), "robustness curves", progress, unit="episodes")
     for name, ctrl in controllers:
         bar.update(bar.done, name)
-        ro = rollout(row_tasks[0], ctrl, row_seeds, tasks=row_tasks, logs=False)
+        ro = rollout(row_tasks[0], ctrl, row_seeds, tasks=row_tasks, logs=False, backend=backend)
         flown[name] = (ro.episode_cost, ro.failed)
         bar.advance(len(row_seeds))
     bar.close("")
@@ -209,7 +212,7 @@ def robustness_curves(
                     sd.append(s)
                     ci.append([m - h, m + h])
                     fr.append(k / c.size)
-                    fci.append(list(_wilson(k, c.size)))
+                    fci.append(list(wilson_interval(k, c.size)))
                 per_task[kind] = {"mean_cost": mean, "cost_sd": sd, "cost_ci95": ci, "failure_rate": fr,
                                   "failure_ci95": fci}
             entry["controllers"][name] = per_task
@@ -274,4 +277,4 @@ def plot_robustness(curves: dict[str, Any], path: str | Path, title: str | None 
 
 
 __all__ = ["AXES", "AXIS_NAMES", "EPISODES_PER_POINT", "NOMINAL", "ROBUSTNESS_SEED", "START_RANDOMIZATION",
-           "STEP_SETPOINT", "plot_robustness", "robustness_curves"]
+           "STEP_SETPOINT", "plot_robustness", "robustness_curves", "wilson_interval"]

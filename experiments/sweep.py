@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from rocket_env.backends import Backend, LocalBackend
-from rocket_env.config import Rocket, with_changes
+from rocket_env.config import Rocket, rocket_digest, with_changes
 from rocket_env.envs.dispersion import Dispersion
 from rocket_env.jsonio import to_json, write_json
 from rocket_env.sim.state import E_APOGEE, E_BURNOUT, E_CRASH, E_LIFTOFF, E_MACH, E_NONFINITE, E_TUMBLE, LOG_INDEX
@@ -289,7 +289,7 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
     out = Path(out)
     flown_rocket = sweep_rocket(rocket, duration_s)
     settings = {"format": SWEEP_FORMAT, "rocket": rocket.name,
-                "rocket_digest": hashlib.sha256(repr(rocket).encode()).hexdigest()[:16],
+                "rocket_digest": rocket_digest(rocket),
                 "controller": controller_name, "controller_digest": controller_fingerprint(controller),
                 "dispersion": to_json(dispersion.describe()), "flights": flights, "seed": int(seed),
                 "chunk_flights": chunk_flights, "duration_s": float(duration_s)}

@@ -23,7 +23,6 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -36,6 +35,7 @@ from rocket_env.backends import Backend, LocalBackend
 from rocket_env.config import Rocket, rocket_digest, with_changes
 from rocket_env.envs.dispersion import Dispersion
 from rocket_env.jsonio import to_json, write_json
+from rocket_env.progress import Progress
 from rocket_env.sim.state import E_APOGEE, E_BURNOUT, E_CRASH, E_LIFTOFF, E_MACH, E_NONFINITE, E_TUMBLE, LOG_INDEX
 
 Z95 = 1.959963984540054
@@ -172,35 +172,6 @@ def _check_manifest(out: Path, settings: dict[str, Any]) -> bool:
 
 
 # --- progress ----------------------------------------------------------------------------------------
-class SweepProgress:
-    """Progress on stderr: a bar redrawn in place on a terminal, plain lines (at most every 10 s) when not."""
-
-    def __init__(self, total: int, label: str, enabled: bool = True):
-        self.total, self.label, self.enabled = total, label, enabled and total > 0
-        self.tty = sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-        self.last = -math.inf
-
-    def update(self, done: int, note: str = "") -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        el = now - self.t0
-        if self.tty:
-            frac = min(done / self.total, 1.0)
-            bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-            sys.stderr.write(f"\r{self.label} [{bar}] {done}/{self.total} {note} ({el:.0f} s)")
-            sys.stderr.flush()
-        elif now - self.last >= 10.0 or done >= self.total:
-            self.last = now
-            sys.stderr.write(f"{self.label}: {done}/{self.total} {note} ({el:.0f} s)\n")
-            sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled and self.tty:
-            sys.stderr.write("\n")
-
-
 # --- statistics ----------------------------------------------------------------------------------------
 def stats(values: np.ndarray) -> dict[str, Any]:
     """Mean, sd, min, max and percentiles of the finite ``values``, each with its 95 % interval: the
@@ -302,7 +273,7 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
     todo = [b for b in bounds if read_chunk(chunk_path(out, b[0]), b[2] - b[1]) is None]
     done_flights = flights - sum(b[2] - b[1] for b in todo)
     on_disk = done_flights
-    bar = SweepProgress(flights, f"sweep {rocket.name} ({backend.name})", enabled=progress)
+    bar = Progress(flights, f"sweep {rocket.name} ({backend.name})", enabled=progress, unit="flights")
     bar.update(done_flights, f"{len(bounds) - len(todo)} chunks on disk")
     jobs = (SweepChunk(chunk=k, start=a, stop=b, rocket=flown_rocket, dispersion=dispersion, controller=controller,
                        seed=int(seed)) for k, a, b in todo)

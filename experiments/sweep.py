@@ -252,7 +252,7 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
         raise ValueError(f"--table = {table!r}; allowed: {', '.join(TABLES)}")
     if table == "parquet":
         try:
-            import pyarrow  # type: ignore[import-untyped]  # noqa: F401
+            import pyarrow  # noqa: F401
         except ImportError:
             raise ValueError("--table parquet needs pyarrow, which is not installed; allowed: --table csv, or "
                              "pip install pyarrow") from None
@@ -320,7 +320,7 @@ def _assemble(out: Path, bounds: list[tuple[int, int, int]], table: str, setting
                 _write_csv_rows(fh, cols)
             else:
                 import pyarrow as pa
-                import pyarrow.parquet as pq  # type: ignore[import-untyped]
+                import pyarrow.parquet as pq
 
                 batch = pa.table({k: v for k, v in cols.items()})
                 if writer is None:

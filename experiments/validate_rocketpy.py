@@ -126,7 +126,7 @@ def our_apogee(name: str, rail_angle_deg: float, model: str) -> float:
 
 def reference(name: str) -> dict[str, Any]:
     """RocketPy's numbers for case ``name`` (imports rocketpy)."""
-    import rocketpy  # type: ignore[import-untyped]
+    import rocketpy
 
     r = case_rocket(name)
     b, ms = r.body, r.mass

@@ -819,9 +819,10 @@ def test_process_transport_reads_a_waiting_line_with_no_time_left_and_closes_at_
 
     t = ProcessTransport([sys.executable, "-c", "print('A', flush=True); import time; time.sleep(60)"])
     try:
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + 30.0  # a loaded machine may take seconds to start Python
         while not t._rsel.select(0.05) and time.monotonic() < deadline:  # until 'A' is in the pipe
             pass
+        assert t._rsel.select(0.0), "the child printed nothing in 30 s"
         assert t.recv(0.0) == "A" and t.recv(0.0) is None
     finally:
         t0 = time.monotonic()

@@ -19,6 +19,8 @@ Ray is an optional extra (``pip install "rocket-env[ray]"``); it is imported onl
 
 from __future__ import annotations
 
+import re
+import socket
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, Protocol, TypeVar
@@ -108,6 +110,14 @@ class RayBackend:
                                'pip install "rocket-env[ray]", or --backend local') from None
         if window is not None and (not isinstance(window, int) or window < 1):
             raise ValueError(f"RayBackend: window = {window!r}; allowed: an integer >= 1")
+        if num_cpus is not None:
+            if address is not None:
+                raise ValueError(f"--ray-cpus = {num_cpus!r} with --ray-address {address!r}; allowed: --ray-cpus only "
+                                 "for the local Ray started without --ray-address (a cluster has its own CPUs)")
+            if isinstance(num_cpus, bool) or not isinstance(num_cpus, int) or not 1 <= num_cpus <= 4096:
+                raise ValueError(f"--ray-cpus = {num_cpus!r}; allowed: an integer from 1 to 4096")
+        if address is not None:
+            check_ray_address(address)
         self._ray = ray
         self._started = False
         if not ray.is_initialized():
@@ -145,6 +155,11 @@ class RayBackend:
                     yield ray.get(pending.popleft())
             while pending:
                 yield ray.get(pending.popleft())
+        except ray.exceptions.RayTaskError as exc:  # the task's own error, not Ray's wrapping of it
+            cause = getattr(exc, "cause", None)
+            if isinstance(cause, BaseException):
+                raise cause from None
+            raise
         finally:
             for ref in pending:  # the caller stopped early (an error, a break): drop what is left
                 ray.cancel(ref)
@@ -156,6 +171,28 @@ class RayBackend:
 
     def __repr__(self) -> str:
         return f"RayBackend(cpus={self._cpus}, window={self.window})"
+
+
+RAY_ADDRESS_ALLOWED = ("auto (the cluster `ray start` joined this machine to), HOST:PORT (the address "
+                       "`ray start --head` printed) or ray://HOST:PORT (a Ray client server)")
+CONNECT_TIMEOUT_S = 5.0  # how long a cluster's address may take to accept a connection
+
+
+def check_ray_address(address: str) -> None:
+    """A one-line error unless ``address`` is ``auto`` or a ``[ray://]HOST:PORT`` that accepts a TCP
+    connection within :data:`CONNECT_TIMEOUT_S` (Ray itself would wait for minutes)."""
+    if address == "auto":
+        return
+    m = re.fullmatch(r"(ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9][A-Za-z0-9.\-]*):(\d{1,5})", str(address))
+    if m is None or not 0 < int(m.group(3)) < 65536:
+        raise ValueError(f"--ray-address = {address!r}; allowed: {RAY_ADDRESS_ALLOWED}")
+    host, port = m.group(2).strip("[]"), int(m.group(3))
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        raise RuntimeError(f"--ray-address = {address!r}: nothing answers there within {CONNECT_TIMEOUT_S:g} s "
+                           f"({exc.strerror or type(exc).__name__}); allowed: {RAY_ADDRESS_ALLOWED}, of a running "
+                           "cluster") from None
 
 
 def make_backend(name: str = "local", address: str | None = None, num_cpus: int | None = None) -> Backend:

@@ -31,6 +31,28 @@ def test_backend_errors_are_one_line():
         backend_from_args(p.parse_args(["--ray-cpus", "2"]))
 
 
+def test_ray_settings_are_checked_before_ray_is_asked(monkeypatch):
+    """A bad address, a bad CPU count or an address nobody answers at: a one-line error at once
+    (Ray itself would wait minutes on a dead address, and hang on 0 CPUs)."""
+    import time
+
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'rocket-env[ray]')")
+    from rocket_env.backends import RayBackend, check_ray_address
+
+    for bad in ("nonsense", "", "http://x", "host:0", "host:99999"):
+        with pytest.raises(ValueError, match="--ray-address = .*; allowed: auto"):
+            check_ray_address(bad)
+    t0 = time.monotonic()
+    with pytest.raises(RuntimeError, match=r"--ray-address = '127.0.0.1:1': nothing answers there"):
+        RayBackend(address="127.0.0.1:1")
+    assert time.monotonic() - t0 < 10.0
+    for cpus in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="--ray-cpus = .*; allowed: an integer from 1 to 4096"):
+            RayBackend(num_cpus=cpus)
+    with pytest.raises(ValueError, match="--ray-cpus = 2 with --ray-address 'auto'"):
+        RayBackend(address="auto", num_cpus=2)
+
+
 @pytest.fixture(scope="module")
 def ray_backend():
     pytest.importorskip("ray", reason="Ray is not installed (pip install 'rocket-env[ray]')")
@@ -39,6 +61,15 @@ def ray_backend():
     b = RayBackend(num_cpus=2)
     yield b
     b.close()
+
+
+@pytest.mark.slow
+def test_an_error_in_a_ray_task_is_the_task_s_own(ray_backend):
+    """A task's exception reaches the caller as itself (one line), not as Ray's wrapper with the
+    remote traceback."""
+    with pytest.raises(ValueError) as e:  # a builtin: the workers unpickle it without this test module
+        list(ray_backend.map(int, ["1", "2", "x", "4"]))
+    assert str(e.value) == "invalid literal for int() with base 10: 'x'"
 
 
 @pytest.fixture(scope="module")

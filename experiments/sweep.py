@@ -23,7 +23,10 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import sys
 import time
+import zipfile
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +54,7 @@ FLAGS = ("failed", "tumble", "tumble_in_burn", "ground_before_apogee", "nonfinit
 # a finless TVC rocket turns over) is recorded, not counted as a failure of the controller.
 FAILURE_FLAGS = ("tumble_in_burn", "ground_before_apogee", "nonfinite")
 PERCENTILES = (1, 5, 50, 95, 99)
+CHUNK_COLUMNS = ("flight", *FIGURES, *FLAGS)  # what every chunk file holds (then the drawn values)
 
 
 class SweepChunk(NamedTuple):
@@ -134,16 +138,33 @@ def chunk_path(out: Path, index: int) -> Path:
     return out / "chunks" / f"chunk_{index:06d}.npz"
 
 
-def read_chunk(path: Path, rows: int | None = None) -> dict[str, np.ndarray] | None:
-    """A chunk file's columns (no pickle), or None when it is missing, unreadable or not ``rows`` long."""
+def chunk_problem(path: Path, rows: int | None = None) -> tuple[dict[str, np.ndarray] | None, str]:
+    """A chunk file's columns (no pickle) and ``""``, or None and why it is not usable: missing,
+    truncated or corrupt (a bad zip, a CRC or inflate error), an array missing, or a column that is
+    not one-dimensional and ``rows`` long."""
+    if not path.is_file():
+        return None, "missing"
     try:
+        with zipfile.ZipFile(path) as zf:  # every member's CRC (np.load may not read a member to its end)
+            bad = zf.testzip()
+        if bad is not None:
+            return None, f"CRC error in {bad}"
         with np.load(path, allow_pickle=False) as z:
             cols = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError):
-        return None
-    if rows is not None and any(v.shape[0] != rows for v in cols.values()):
-        return None
-    return cols
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        return None, f"unreadable ({exc.__class__.__name__}: {exc})"
+    absent = [k for k in CHUNK_COLUMNS if k not in cols]
+    if absent:
+        return None, f"column {absent[0]!r} missing"
+    for k, v in cols.items():
+        if v.ndim != 1 or (rows is not None and v.shape[0] != rows):
+            return None, f"column {k!r} has shape {v.shape}, not ({rows},)"
+    return cols, ""
+
+
+def read_chunk(path: Path, rows: int | None = None) -> dict[str, np.ndarray] | None:
+    """A chunk file's columns (no pickle), or None when it is missing or damaged (:func:`chunk_problem`)."""
+    return chunk_problem(path, rows)[0]
 
 
 NOT_COMPARED = ("controller",)  # how the controller was named (a path may be spelt another way): its digest is compared
@@ -270,7 +291,14 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
         write_json(out / "manifest.json", {"settings": settings, "about": "rocket-env sweep; chunks/ hold the "
                                            "finished flights, the same command resumes"}, end="\n")
     bounds = [(k, c0, min(c0 + chunk_flights, flights)) for k, c0 in enumerate(range(0, flights, chunk_flights))]
-    todo = [b for b in bounds if read_chunk(chunk_path(out, b[0]), b[2] - b[1]) is None]
+    todo = []
+    for b in bounds:
+        path = chunk_path(out, b[0])
+        cols, why = chunk_problem(path, b[2] - b[1])
+        if cols is None:
+            todo.append(b)
+            if why != "missing":  # a damaged file (a disk fault, a copy cut short): flown again, and said
+                print(f"sweep: {path} is damaged ({why}); flying chunk {b[0]} again", file=sys.stderr, flush=True)
     done_flights = flights - sum(b[2] - b[1] for b in todo)
     on_disk = done_flights
     bar = Progress(flights, f"sweep {rocket.name} ({backend.name})", enabled=progress, unit="flights")
@@ -403,4 +431,5 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray]) -> list[Path]:
 
 
 __all__ = ["DEFAULT_CHUNK_FLIGHTS", "DEFAULT_DURATION_S", "FIGURES", "FLAGS", "SweepChunk", "SweepResult",
-           "chunk_path", "fly_sweep_chunk", "plot_sweep", "rate", "read_chunk", "run_sweep", "stats", "sweep_rocket"]
+           "chunk_path", "chunk_problem", "fly_sweep_chunk", "plot_sweep", "rate", "read_chunk", "run_sweep", "stats",
+           "sweep_rocket"]

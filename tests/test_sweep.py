@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -163,3 +164,27 @@ def test_killed_sweep_resumes_to_the_same_table(tmp_path):
         assert read_chunk(p, 4) is not None  # every file on disk is whole (atomic writes)
     subprocess.run(_cli(killed, 40), cwd=ROOT, env=env, check=True, capture_output=True)
     assert (killed / "flights.csv").read_bytes() == (whole / "flights.csv").read_bytes()
+
+
+def test_damaged_chunks_flown_again(rocket, pid, tmp_path, capsys):
+    """A truncated chunk file and one with a flipped byte are re-flown (said on stderr): the same table."""
+    d = load_dispersion("default", rocket)
+    out = tmp_path / "s"
+    res = run_sweep(rocket, d, pid, "pid", 15, out, seed=2, chunk_flights=5, progress=False, figures=False)
+    first = res.table.read_bytes()
+    cut = chunk_path(out, 0)
+    cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])
+    flip = chunk_path(out, 2)
+    data = bytearray(flip.read_bytes())
+    with zipfile.ZipFile(flip) as zf:
+        info = zf.getinfo("apogee_m.npy")
+    h = info.header_offset
+    start = h + 30 + int.from_bytes(data[h + 26:h + 28], "little") + int.from_bytes(data[h + 28:h + 30], "little")
+    data[start + info.compress_size - 3] ^= 0x40  # inside the last apogee value: the zip's CRC no longer matches
+    flip.write_bytes(bytes(data))
+    capsys.readouterr()
+    again = run_sweep(rocket, d, pid, "pid", 15, out, seed=2, chunk_flights=5, progress=False, figures=False)
+    err = capsys.readouterr().err
+    assert again.flown_chunks == 2 and again.table.read_bytes() == first
+    assert "chunk_000000.npz is damaged" in err and "chunk_000002.npz is damaged" in err
+    assert "flying chunk 0 again" in err

@@ -263,11 +263,15 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
     backend : where the chunks fly (default this process)
     table : ``csv`` or ``parquet`` (needs pyarrow)
     """
-    if not isinstance(flights, int) or flights < 1:
+    # every setting checked before anything is written (a refused sweep leaves no folder behind)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**63:
+        raise ValueError(f"--seed = {seed!r}; allowed: an integer in [0, 2**63)")
+    if isinstance(flights, bool) or not isinstance(flights, int) or flights < 1:
         raise ValueError(f"--flights = {flights!r}; allowed: an integer >= 1")
-    if not isinstance(chunk_flights, int) or chunk_flights < 1:
+    if isinstance(chunk_flights, bool) or not isinstance(chunk_flights, int) or chunk_flights < 1:
         raise ValueError(f"--chunk-flights = {chunk_flights!r}; allowed: an integer >= 1")
-    if not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0):
+    if (isinstance(duration_s, bool) or not isinstance(duration_s, (int, float))
+            or not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0)):
         raise ValueError(f"--duration = {duration_s!r}; allowed: seconds in (0, 600]")
     if table not in TABLES:
         raise ValueError(f"--table = {table!r}; allowed: {', '.join(TABLES)}")

@@ -188,3 +188,23 @@ def test_damaged_chunks_flown_again(rocket, pid, tmp_path, capsys):
     assert again.flown_chunks == 2 and again.table.read_bytes() == first
     assert "chunk_000000.npz is damaged" in err and "chunk_000002.npz is damaged" in err
     assert "flying chunk 0 again" in err
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"seed": -1}, r"--seed = -1; allowed: an integer in \[0, 2\*\*63\)"),
+    ({"seed": 2**63}, "--seed = 9223372036854775808; allowed"),
+    ({"seed": 1.5}, "--seed = 1.5; allowed"),
+    ({"flights": 0}, "--flights = 0; allowed: an integer >= 1"),
+    ({"chunk_flights": 0}, "--chunk-flights = 0; allowed"),
+    ({"duration_s": float("nan")}, "--duration = nan; allowed"),
+    ({"duration_s": "8"}, "--duration = '8'; allowed"),
+    ({"table": "xlsx"}, "--table = 'xlsx'; allowed: csv, parquet"),
+])
+def test_bad_settings_refused_before_writing(rocket, pid, tmp_path, kwargs, match):
+    d = load_dispersion("default", rocket)
+    args = {"flights": 4, "seed": 0, **kwargs}
+    flights = args.pop("flights")
+    with pytest.raises(ValueError, match=match) as exc:
+        run_sweep(rocket, d, pid, "pid", flights, tmp_path / "s", progress=False, figures=False, **args)
+    assert "\n" not in str(exc.value)
+    assert not (tmp_path / "s").exists()  # nothing written

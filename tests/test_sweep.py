@@ -55,7 +55,13 @@ def test_builtin_set_found_by_name(rocket):
     ({"wind_speed_m_s": {"uniform": [0.0, 99.0]}}, "wind_speed_m_s.uniform = .*in \\[0, 30\\]"),
     ({"cg_offset_m": {"normal": [5.0, 0.01]}}, "cg_offset_m.normal mean = 5.0; allowed: a mean in"),
     ({"wind_direction": "sideways"}, "wind_direction = 'sideways'; allowed: downrange, uprange, random"),
-    ({"misalignment_deg": "two"}, "misalignment_deg = 'two'; allowed:"),
+    ({"misalignment_deg": "two"}, "^d.toml: misalignment_deg = 'two'; allowed: a number, { normal = \\[mean, sd\\] }"
+                                  " or { uniform = \\[low, high\\] }$"),
+    # degrees as written, the range in degrees
+    ({"misalignment_deg": 60}, "misalignment_deg = 60; allowed: a value in \\[-45, 45\\]$"),
+    ({"misalignment_deg": {"uniform": [0, 50]}}, "misalignment_deg.uniform = \\[0.0, 50.0\\]; .*\\[-45, 45\\]"),
+    ({"misalignment_rad": 0.01}, "unknown key 'misalignment_rad'; allowed: .*misalignment_deg"),
+    ({"ignition_delay_offset_s": 20.0}, "ignition_delay_offset_s = 20.0; allowed: a value in \\[0, 10\\]$"),
 ])
 def test_bad_dispersion_one_line_error(rocket, raw, match):
     with pytest.raises(ValueError, match=match) as exc:

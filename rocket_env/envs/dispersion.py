@@ -1,8 +1,9 @@
 """Dispersion sets: the Monte-Carlo spread of a flight that ``rocket-env sweep`` flies N times.
 
-A dispersion file (TOML; degrees at this edge, like rocket and scenario files,
-:func:`rocket_env.envs.scenarios.edge_to_si`) gives each dispersed quantity a distribution; what it
-does not name flies the rocket file's value::
+A dispersion file (TOML; degrees at this edge, like rocket and scenario files: ``misalignment_deg`` is
+read and checked in degrees, its errors in degrees, and kept in radians) gives each dispersed quantity
+a distribution; what it does not name flies the rocket file's value. The keys are exactly these
+(:data:`FILE_KEYS`; any other is refused)::
 
     name = "default"
     description = "what a builder should expect of a real flight"
@@ -48,7 +49,6 @@ from typing import Any
 import numpy as np
 
 from rocket_env.config import Rocket
-from rocket_env.envs.scenarios import edge_to_si
 from rocket_env.envs.task import apply_knob, randomize_limits
 from rocket_env.physics.params import P_GUST_PERIOD, P_IGN_DELAY, P_WIND, PARAM_NAMES
 from rocket_env.validate import PLAUSIBLE, error, one_of
@@ -59,7 +59,9 @@ DISPERSED = ("wind_speed_m_s", "gust_sd_m_s", "mass_scale", "inertia_scale", "cg
              "thrust_scale", "ignition_delay_offset_s", "servo_compensation_scale")
 WIND_DIRECTIONS = ("downrange", "uprange", "random")
 _KNOBS = ("mass_scale", "inertia_scale", "cg_offset_m", "misalignment_rad", "thrust_scale", "servo_compensation_scale")
-_TOP_KEYS = ("name", "description", "wind_direction", *DISPERSED)
+# the keys a file may hold (the documented ones: degrees at the edge, so misalignment_deg, not _rad)
+FILE_KEYS = ("name", "description", "wind_direction",
+             *(k[:-4] + "_deg" if k.endswith("_rad") else k for k in DISPERSED))
 _KINDS = ("normal", "uniform")
 NORMAL_TAIL_SD = 4.0  # a normal's draws are held to mean +- 4 sd (a 6e-5 tail), then to the plausible range
 
@@ -200,8 +202,9 @@ def _number(where: str, value: Any, allowed: str) -> float:
 
 
 def _distribution(where: str, value: Any, lo: float, hi: float) -> Distribution:
-    """A distribution read from its file value (SI) and held to [lo, hi]; one-line errors name ``where``."""
-    span = f"[{lo:.6g}, {hi:.6g}]"
+    """A distribution read from its file value and held to [lo, hi], both in the key's unit (degrees for
+    a ``_deg`` key); one-line errors name ``where`` and show the value as written."""
+    span = f"[{lo + 0.0:.6g}, {hi + 0.0:.6g}]"  # + 0.0: a -0 edge prints as 0
     shapes = "a number, { normal = [mean, sd] } or { uniform = [low, high] }"
     if not isinstance(value, Mapping):
         v = _number(where, value, shapes)
@@ -228,20 +231,26 @@ def _distribution(where: str, value: Any, lo: float, hi: float) -> Distribution:
 
 def dispersion_from_dict(raw: Mapping[str, Any], rocket: Rocket, source: str = "<dict>") -> Dispersion:
     """Validate a parsed dispersion file for ``rocket`` (module docstring)."""
-    si = edge_to_si(dict(raw))
-    unknown = [k for k in si if k not in _TOP_KEYS]
+    si = dict(raw)
+    unknown = [k for k in si if k not in FILE_KEYS]
     if unknown:
-        allowed = ", ".join(k.replace("misalignment_rad", "misalignment_deg") for k in _TOP_KEYS)
-        raise ValueError(f"{source}: unknown key {unknown[0]!r}; allowed: {allowed}")
+        raise ValueError(f"{source}: unknown key {unknown[0]!r}; allowed: {', '.join(FILE_KEYS)}")
     knobs: dict[str, Distribution] = {}
     if "mass_scale" in si:  # first: its lowest draw bounds the inertia scale
         knobs["mass_scale"] = _distribution(f"{source}: mass_scale", si["mass_scale"],
                                             *knob_limits(rocket)["mass_scale"])
     limits = knob_limits(rocket, knobs["mass_scale"].lowest if knobs else 1.0)
     for key in DISPERSED:
-        if key in si and key != "mass_scale":
-            shown = "misalignment_deg" if key == "misalignment_rad" else key
-            knobs[key] = _distribution(f"{source}: {shown}", si[key], *limits[key])
+        if key == "mass_scale":
+            continue
+        if key.endswith("_rad"):  # read and checked in degrees (the file's unit), kept in radians
+            shown = key[:-4] + "_deg"
+            if shown in si:
+                lo, hi = limits[key]
+                d = _distribution(f"{source}: {shown}", si[shown], math.degrees(lo), math.degrees(hi))
+                knobs[key] = Distribution(d.kind, math.radians(d.a), math.radians(d.b), lo, hi)
+        elif key in si:
+            knobs[key] = _distribution(f"{source}: {key}", si[key], *limits[key])
     knobs = {k: knobs[k] for k in DISPERSED if k in knobs}
     direction = one_of(f"{source}: wind_direction", si.get("wind_direction", "downrange"), WIND_DIRECTIONS,
                        style="plain")
@@ -274,5 +283,5 @@ def load_dispersion(name: str | Path, rocket: Rocket) -> Dispersion:
     return dispersion_from_dict(raw, rocket, source=str(p))
 
 
-__all__ = ["DISPERSED", "DISPERSIONS_DIR", "WIND_DIRECTIONS", "Dispersion", "Distribution", "FlightDraws",
+__all__ = ["DISPERSED", "DISPERSIONS_DIR", "FILE_KEYS", "WIND_DIRECTIONS", "Dispersion", "Distribution", "FlightDraws",
            "dispersion_from_dict", "dispersion_path", "knob_limits", "load_dispersion"]

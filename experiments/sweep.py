@@ -194,10 +194,38 @@ def _check_manifest(out: Path, settings: dict[str, Any]) -> bool:
 
 # --- progress ----------------------------------------------------------------------------------------
 # --- statistics ----------------------------------------------------------------------------------------
+def quantile_ranks(n: int, q: float, level: float = 0.95) -> tuple[int, int] | None:
+    """The 1-based order-statistic ranks (l, u) of a distribution-free interval for the ``q`` quantile of
+    ``n`` samples: P(X_(l) <= x_q <= X_(u)) = P(l <= B <= u - 1), B ~ Binomial(n, q), is at least
+    ``level`` (exact, scipy.stats.binom), grown from rank n q toward the side that adds more
+    probability; None when no ranks in 1..n reach ``level`` (few samples and a tail quantile)."""
+    from scipy.stats import binom
+
+    if n < 2 or 1.0 - (1.0 - q) ** n - q ** n < level:
+        return None
+    pmf = binom.pmf(np.arange(n + 1), n, q)
+    lo = min(max(int(math.floor(n * q)), 1), n - 1)
+    hi = lo + 1
+    cover = float(pmf[lo])
+    while cover < level:
+        down = pmf[lo - 1] if lo > 1 else -1.0
+        up = pmf[hi] if hi < n else -1.0
+        if down < 0.0 and up < 0.0:
+            return None
+        if down >= up:
+            lo -= 1
+            cover += float(down)
+        else:
+            cover += float(up)
+            hi += 1
+    return lo, hi
+
+
 def stats(values: np.ndarray) -> dict[str, Any]:
     """Mean, sd, min, max and percentiles of the finite ``values``, each with its 95 % interval: the
-    mean's from the normal approximation, a percentile's distribution-free from the order
-    statistics (the binomial ranks n q -+ 1.96 sqrt(n q (1 - q)))."""
+    mean's from the normal approximation, a percentile's distribution-free from the order statistics
+    with exact binomial coverage >= 95 % (:func:`quantile_ranks`), None (JSON null) when the sample
+    is too small for one."""
     v = np.sort(np.asarray(values, dtype=np.float64)[np.isfinite(values)])
     n = int(v.shape[0])
     out: dict[str, Any] = {"n": n}
@@ -208,11 +236,9 @@ def stats(values: np.ndarray) -> dict[str, Any]:
     half = Z95 * sd / math.sqrt(n)
     out.update(mean=mean, mean_ci95=[mean - half, mean + half], sd=sd, min=float(v[0]), max=float(v[-1]))
     for q in PERCENTILES:
-        f = q / 100.0
-        spread = Z95 * math.sqrt(n * f * (1.0 - f))
-        lo, hi = int(max(0, math.floor(n * f - spread))), int(min(n - 1, math.ceil(n * f + spread)))
+        ranks = quantile_ranks(n, q / 100.0)
         out[f"p{q}"] = float(np.percentile(v, q))
-        out[f"p{q}_ci95"] = [float(v[lo]), float(v[hi])]
+        out[f"p{q}_ci95"] = None if ranks is None else [float(v[ranks[0] - 1]), float(v[ranks[1] - 1])]
     return out
 
 
@@ -434,6 +460,6 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray]) -> list[Path]:
     return paths
 
 
-__all__ = ["DEFAULT_CHUNK_FLIGHTS", "DEFAULT_DURATION_S", "FIGURES", "FLAGS", "SweepChunk", "SweepResult",
-           "chunk_path", "chunk_problem", "fly_sweep_chunk", "plot_sweep", "rate", "read_chunk", "run_sweep", "stats",
-           "sweep_rocket"]
+__all__ = ["CHUNK_COLUMNS", "DEFAULT_CHUNK_FLIGHTS", "DEFAULT_DURATION_S", "FAILURE_FLAGS", "FIGURES", "FLAGS",
+           "SweepChunk", "SweepResult", "chunk_path", "chunk_problem", "fly_sweep_chunk", "plot_sweep",
+           "quantile_ranks", "rate", "read_chunk", "run_sweep", "stats", "sweep_rocket"]

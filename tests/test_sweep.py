@@ -214,3 +214,29 @@ def test_bad_settings_refused_before_writing(rocket, pid, tmp_path, kwargs, matc
         run_sweep(rocket, d, pid, "pid", flights, tmp_path / "s", progress=False, figures=False, **args)
     assert "\n" not in str(exc.value)
     assert not (tmp_path / "s").exists()  # nothing written
+
+
+@pytest.mark.parametrize("n", [40, 1000])
+def test_percentile_intervals_cover_95(n):
+    """Each percentile's interval has exact binomial coverage >= 95 %, or is null when none exists."""
+    from scipy.stats import binom
+
+    from experiments.sweep import PERCENTILES, quantile_ranks
+
+    v = np.arange(n, dtype=np.float64)  # X_(k) = k - 1: the ranks can be read back from the interval
+    s = stats(v)
+    for q in PERCENTILES:
+        f = q / 100.0
+        best = 1.0 - (1.0 - f) ** n - f ** n  # the widest interval, [X_(1), X_(n)]
+        ci = s[f"p{q}_ci95"]
+        if best < 0.95:
+            assert ci is None and quantile_ranks(n, f) is None
+            continue
+        lo, hi = int(ci[0]) + 1, int(ci[1]) + 1
+        cover = binom.cdf(hi - 1, n, f) - binom.cdf(lo - 1, n, f)  # P(lo <= B <= hi - 1)
+        assert cover >= 0.95, (n, q, cover)
+        assert ci[0] <= s[f"p{q}"] <= ci[1]
+    if n == 40:
+        assert s["p1_ci95"] is None and s["p5_ci95"] is None and s["p50_ci95"] is not None
+    else:
+        assert all(s[f"p{q}_ci95"] is not None for q in PERCENTILES)

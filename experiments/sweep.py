@@ -42,17 +42,21 @@ from rocket_env.progress import Progress
 from rocket_env.sim.state import E_APOGEE, E_BURNOUT, E_CRASH, E_LIFTOFF, E_MACH, E_NONFINITE, E_TUMBLE, LOG_INDEX
 
 Z95 = 1.959963984540054
-SWEEP_FORMAT = 1  # the manifest / chunk layout
+SWEEP_FORMAT = 2  # the manifest / chunk layout (2: the no_liftoff and no_apogee flags)
 DEFAULT_CHUNK_FLIGHTS = 250  # flights per compiled call: its log (duration / period x 23 channels) bounds memory
 DEFAULT_DURATION_S = 20.0
 TABLES = ("csv", "parquet")
 # the per-flight figures, in table order (then the flags, then the drawn values)
 FIGURES = ("apogee_m", "apogee_time_s", "max_tilt_deg", "landing_m", "flight_time_s")
-FLAGS = ("failed", "tumble", "tumble_in_burn", "ground_before_apogee", "nonfinite", "mach_limit", "landed")
-# failed = any of these: control lost while the motor gives authority, back on the ground before apogee, or a
-# flight that left physics. A tumble in the coast (``tumble`` without ``tumble_in_burn``: no thrust, no authority,
+FLAGS = ("failed", "no_liftoff", "tumble", "tumble_in_burn", "ground_before_apogee", "nonfinite", "mach_limit",
+         "no_apogee", "landed")
+# failed = any of these: never off the pad (a motor that gives too little thrust or none: a valid Monte-Carlo
+# question, so allowed, and counted), control lost while the motor gives authority, back on the ground before
+# apogee, or a flight that left physics. ``no_apogee`` (still climbing at ``duration_s``: the sweep's duration
+# is too short, not the flight at fault) is recorded, not counted. A tumble in the coast (``tumble`` without
+# ``tumble_in_burn``: no thrust, no authority,
 # a finless TVC rocket turns over) is recorded, not counted as a failure of the controller.
-FAILURE_FLAGS = ("tumble_in_burn", "ground_before_apogee", "nonfinite")
+FAILURE_FLAGS = ("no_liftoff", "tumble_in_burn", "ground_before_apogee", "nonfinite")
 PERCENTILES = (1, 5, 50, 95, 99)
 CHUNK_COLUMNS = ("flight", *FIGURES, *FLAGS)  # what every chunk file holds (then the drawn values)
 
@@ -106,11 +110,13 @@ def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
                                    "max_tilt_deg": np.degrees(max_tilt),
                                    "landing_m": np.where(landed, st[:, S_Z], np.nan),
                                    "flight_time_s": fl.n_ticks.astype(np.float64) * sim.controller_dt_s}
-    flags = {"tumble": tumble >= 0.0, "tumble_in_burn": (tumble >= 0.0) & (tumble <= burn),
+    lifted = ev[:, E_LIFTOFF] >= 0.0
+    flags = {"no_liftoff": ~lifted, "no_apogee": lifted & (apogee_t < 0.0), "tumble": tumble >= 0.0,
+             "tumble_in_burn": (tumble >= 0.0) & (tumble <= burn),
              "ground_before_apogee": early, "nonfinite": ev[:, E_NONFINITE] >= 0.0, "mach_limit": ev[:, E_MACH] >= 0.0,
              "landed": landed}
     cols["failed"] = np.logical_or.reduce([flags[k] for k in FAILURE_FLAGS])
-    cols.update(flags)
+    cols.update({k: flags[k] for k in FLAGS if k != "failed"})  # table order
     for key, v in draws.drawn.items():  # the drawn values, degrees at this edge
         if key.endswith("_rad"):
             cols[key[:-4] + "_deg"] = np.degrees(v)

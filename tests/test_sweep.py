@@ -240,3 +240,17 @@ def test_percentile_intervals_cover_95(n):
         assert s["p1_ci95"] is None and s["p5_ci95"] is None and s["p50_ci95"] is not None
     else:
         assert all(s[f"p{q}_ci95"] is not None for q in PERCENTILES)
+
+
+def test_no_liftoff_is_a_failure(rocket, pid, tmp_path):
+    """A motor that never fires (thrust_scale = 0, allowed) leaves the rocket on the pad: counted as failed."""
+    d = dispersion_from_dict({"thrust_scale": 0.0}, rocket)
+    res = run_sweep(rocket, d, pid, "pid", 3, tmp_path / "s", chunk_flights=3, duration_s=2.0, progress=False,
+                    figures=False)
+    header = _table(res.table)[0].split(",")
+    assert "no_liftoff" in header and "no_apogee" in header
+    s = res.summary
+    assert s["failure_rate"]["count"] == 3 and s["flags"]["no_liftoff"]["count"] == 3
+    ok = run_sweep(rocket, load_dispersion("default", rocket), pid, "pid", 3, tmp_path / "t", chunk_flights=3,
+                   progress=False, figures=False).summary
+    assert ok["flags"]["no_liftoff"]["count"] == 0 and ok["flags"]["no_apogee"]["count"] == 0

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
@@ -24,13 +23,10 @@ def sweep_controller(spec: str, rocket) -> Any:
         return fam.controller(fam.vector(fam.baseline()))
     if not Path(spec).is_file():
         raise ValueError(f"--controller {spec}: not a file; allowed: pid, lqr or a tune result JSON")
-    from experiments.tune_results import read_tune_result
+    from experiments.tune_results import read_tune_result, tune_result_family
 
-    try:
-        family = json.loads(Path(spec).read_text()).get("family", "pid")
-    except (OSError, ValueError, AttributeError):
-        family = "pid"  # read_tune_result says what is wrong with it
-    doc = read_tune_result(spec, rocket, str(family), fill_fixed=True)
+    family = tune_result_family(spec)
+    doc = read_tune_result(spec, rocket, family, fill_fixed=True)
     fam = make_family(str(family), rocket)
     values = {k: float(v) for k, v in (doc.get("parameters") or doc["gains"]).items() if k in fam.params}
     fam.fixed.update({k: v for k, v in values.items() if k not in fam.names})

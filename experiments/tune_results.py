@@ -4,8 +4,47 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
+
+BOUNDS_WIDEN = 100.0  # a tune result's value is held to its family's search bounds widened this much each way
+
+
+def tune_result_family(path: str) -> str:
+    """The controller family a tune result names (``family``; a file without it and with PID
+    ``gains``, as a tune-benchmark optimum, is a PID result). One-line errors name the file."""
+    from tuners.families import FAMILIES
+
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read a tune result ({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: not a tune result (a JSON object from rocket-env tune)")
+    family = doc.get("family", "pid" if "gains" in doc else None)
+    if family is None:
+        raise ValueError(f"{path}: no family and no gains; allowed: a rocket-env tune result (family and "
+                         "parameters) or a PID optimum (gains)")
+    if family not in FAMILIES:
+        raise ValueError(f"{path}: family = {family!r}; allowed: {', '.join(FAMILIES)}")
+    return str(family)
+
+
+def value_bounds(fam: Any) -> dict[str, tuple[float, float]]:
+    """The plausible range of each parameter of family ``fam``: its search bounds
+    (``default_bounds`` over every parameter) widened :data:`BOUNDS_WIDEN` x upward, from 0 (a gain or
+    weight of 0 switches its term off) or the bound widened downward when it is negative, and always
+    holding the family's own default."""
+    from tuners.families import make_family
+
+    every = make_family(fam.kind, fam.rocket, names=fam.params)
+    out = {}
+    for k, (lo, hi) in every.default_bounds().items():
+        d = float(every.fixed[k])
+        out[k] = (min(0.0 if lo >= 0 else lo * BOUNDS_WIDEN, d), max(hi * BOUNDS_WIDEN, d))
+    return out
 
 
 def read_tune_result(path: str, rocket, family: str, method: str | None = None,
@@ -25,13 +64,29 @@ def read_tune_result(path: str, rocket, family: str, method: str | None = None,
         raise ValueError(f"{path}: cannot read a tune result ({exc.__class__.__name__}: {exc})") from None
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: not a tune result (a JSON object from rocket-env tune)")
+    if "family" not in doc and "gains" not in doc:
+        raise ValueError(f"{path}: no family and no gains; allowed: a rocket-env tune result (family and "
+                         "parameters) or a PID optimum (gains)")
     fam = make_family(family, rocket)
     got = (doc.get("family", "pid"), doc.get("method"))
     if got[0] != family or (got[1] is not None and method is not None and got[1] != method):
         raise ValueError(f"{path}: a {got[0]} {got[1]} tune result; allowed here: a {family} {method or ''} one")
     if doc.get("rocket") not in (None, rocket.name):
         raise ValueError(f"{path}: tuned for rocket {doc.get('rocket')!r}; allowed here: {rocket.name!r}")
-    raw = doc.get("parameters") or doc.get("gains") or {}
+    raw = doc.get("parameters") or doc.get("gains")
+    if not isinstance(raw, dict) or not raw:
+        raise ValueError(f"{path}: no gains or parameters; allowed: a tune result with the {family} parameters "
+                         f"{list(fam.params)}")
+    limits = value_bounds(fam)
+    for k, v in raw.items():
+        if k not in fam.params:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"{path}: {k} = {v!r}; allowed: a finite number")
+        lo, hi = limits[k]
+        if not lo <= v <= hi:
+            raise ValueError(f"{path}: {k} = {v!r}; allowed: [{lo:.4g}, {hi:.4g}] (0 to the {family} search "
+                             f"bounds widened {BOUNDS_WIDEN:g}x)")
     if fill_fixed:
         raw = {**{k: v for k, v in fam.fixed.items() if k in fam.params}, **raw}
         doc = {**doc, "gains" if "gains" in doc else "parameters": raw}
@@ -47,4 +102,4 @@ def read_tune_result(path: str, rocket, family: str, method: str | None = None,
     return doc
 
 
-__all__ = ["read_tune_result"]
+__all__ = ["BOUNDS_WIDEN", "read_tune_result", "tune_result_family", "value_bounds"]

@@ -254,3 +254,29 @@ def test_no_liftoff_is_a_failure(rocket, pid, tmp_path):
     ok = run_sweep(rocket, load_dispersion("default", rocket), pid, "pid", 3, tmp_path / "t", chunk_flights=3,
                    progress=False, figures=False).summary
     assert ok["flags"]["no_liftoff"]["count"] == 0 and ok["flags"]["no_apogee"]["count"] == 0
+
+
+@pytest.mark.parametrize(("doc", "match"), [
+    ({"family": "pid", "gains": {"kp": "a"}}, "r.json: kp = 'a'; allowed: a finite number$"),
+    ({"family": "pid", "gains": {"kp": float("inf")}}, "r.json: kp = inf; allowed: a finite number$"),
+    ({}, "r.json: no family and no gains; allowed:"),
+    ({"family": "pid"}, "r.json: no gains or parameters; allowed: a tune result with the pid parameters"),
+    ({"gains": {"kp": 1e9}}, r"kp = 1000000000.0; allowed: \[.*\] \(0 to the pid search bounds widened 100x\)$"),
+    ({"family": "zzz"}, "r.json: family = 'zzz'; allowed: pid, lqr, mpc$"),
+    ({"family": "lqr", "parameters": {"actuator_weight": -5.0}}, "r.json: actuator_weight = -5.0; allowed: \\["),
+])
+def test_bad_controller_json_one_line_error(rocket, tmp_path, doc, match):
+    from experiments.cli_sweep import sweep_controller
+
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps(doc).replace("Infinity", "1e999"))
+    with pytest.raises(ValueError, match=match) as exc:
+        sweep_controller(str(path), rocket)
+    assert "\n" not in str(exc.value)
+
+
+def test_shipped_tune_optimum_accepted(rocket):
+    from experiments.cli_sweep import sweep_controller
+
+    for path in sorted((ROOT / "experiments" / "data" / "tune_optimum").glob("*.json")):
+        assert sweep_controller(str(path), rocket) is not None

@@ -109,7 +109,8 @@ def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
                                    "apogee_time_s": np.where(apogee_t >= 0.0, apogee_t, np.nan),
                                    "max_tilt_deg": np.degrees(max_tilt),
                                    "landing_m": np.where(landed, st[:, S_Z], np.nan),
-                                   "flight_time_s": fl.n_ticks.astype(np.float64) * sim.controller_dt_s}
+                                   # the time of the last logged tick (the log holds t = 0 too: n_ticks rows)
+                                   "flight_time_s": t[np.arange(n), fl.n_ticks - 1].copy()}
     lifted = ev[:, E_LIFTOFF] >= 0.0
     flags = {"no_liftoff": ~lifted, "no_apogee": lifted & (apogee_t < 0.0), "tumble": tumble >= 0.0,
              "tumble_in_burn": (tumble >= 0.0) & (tumble <= burn),
@@ -193,9 +194,28 @@ def _check_manifest(out: Path, settings: dict[str, Any]) -> bool:
         if key in NOT_COMPARED:
             continue
         if old.get(key) != settings[key]:
-            raise ValueError(f"--out {out} holds a sweep with {key} = {old.get(key)!r}; this one has {settings[key]!r}"
-                             "; allowed: the same settings (to resume it), or another --out")
+            was, now = repr(old.get(key)), repr(settings[key])
+            named = {"controller_digest": "controller", "rocket_digest": "rocket"}.get(key)
+            if named:  # a digest alone says nothing: the names beside it
+                was, now = f"{was} ({old.get(named)!r})", f"{now} ({settings[named]!r})"
+            elif key == "dispersion" and isinstance(old.get(key), dict):
+                a, b = _flat(old[key]), _flat(settings[key])
+                diff = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+                was = ", ".join(f"{k} = {a.get(k)!r}" for k in diff)
+                now = ", ".join(f"{k} = {b.get(k)!r}" for k in diff)
+            raise ValueError(f"--out {out} holds a sweep with {key} {'' if key == 'dispersion' else '= '}{was}; "
+                             f"this one has {now}; allowed: the same settings (to resume it), or another --out")
     return True
+
+
+def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested dict as {"a.b": leaf} (a changed dispersion is reported by the keys that differ)."""
+    if not isinstance(d, dict):
+        return {prefix: d}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
 
 
 # --- progress ----------------------------------------------------------------------------------------
@@ -348,7 +368,7 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
         bar.update(done_flights, f"({speed:.0f} flights/s)")
     bar.close()
     table_path, summary = _assemble(out, bounds, table, settings, dispersion)
-    figs = plot_sweep(out, summary["_columns"]) if figures else []
+    figs = plot_sweep(out, summary["_columns"], summary["landing_m"]) if figures else []
     summary.pop("_columns")
     summary["wall_s"] = time.perf_counter() - t0
     summary["backend"] = backend.name
@@ -386,7 +406,8 @@ def _assemble(out: Path, bounds: list[tuple[int, int, int]], table: str, setting
                 import pyarrow as pa
                 import pyarrow.parquet as pq
 
-                batch = pa.table({k: v for k, v in cols.items()})
+                # NaN (no landing, no apogee) is a null
+                batch = pa.table({k: pa.array(v, from_pandas=v.dtype.kind == "f") for k, v in cols.items()})
                 if writer is None:
                     writer = pq.ParquetWriter(fh, batch.schema)
                 writer.write_table(batch)
@@ -395,6 +416,9 @@ def _assemble(out: Path, bounds: list[tuple[int, int, int]], table: str, setting
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+    for other in TABLES:  # a table of the other format left by an earlier run is not this sweep's: removed
+        if other != table:
+            (out / f"flights.{other}").unlink(missing_ok=True)
     col = {k: np.concatenate(v) for k, v in keep.items()}
     n = int(col["failed"].shape[0])
     summary: dict[str, Any] = {
@@ -415,17 +439,18 @@ def _write_csv_rows(fh: Any, cols: dict[str, np.ndarray]) -> None:
             parts.append(v.astype(np.int8).astype(str))
         elif np.issubdtype(v.dtype, np.integer):
             parts.append(v.astype(str))
-        else:
-            parts.append(np.char.mod("%.17g", v))
+        else:  # NaN (no landing, no apogee) is an empty cell
+            parts.append(np.where(np.isnan(v), "", np.char.mod("%.17g", v)))
     lines = [",".join(row) for row in zip(*parts, strict=True)]
     fh.write(("\n".join(lines) + "\n").encode())
 
 
 # --- figures -------------------------------------------------------------------------------------------
-def plot_sweep(out: Path, col: dict[str, np.ndarray]) -> list[Path]:
+def plot_sweep(out: Path, col: dict[str, np.ndarray], landing: dict[str, Any] | None = None) -> list[Path]:
     """``landing.png`` (the downrange landing points: histogram, strip and the 1-sigma / 2-sigma
-    intervals of the pitch plane) and ``cdf.png`` (the CDFs of apogee and of the largest tilt in the
-    burn), with matplotlib's object API."""
+    intervals of the pitch plane, from ``landing``: the summary's :func:`stats` of ``landing_m``, so
+    the plot and summary.json quote the same mean and sd) and ``cdf.png`` (the CDFs of apogee and of
+    the largest tilt in the burn), with matplotlib's object API."""
     from matplotlib.figure import Figure
 
     paths = []
@@ -433,7 +458,8 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray]) -> list[Path]:
     fig = Figure(figsize=(7.5, 4.2), layout="constrained")
     ax = fig.add_subplot()
     if land.size:
-        mu, sd = float(np.mean(land)), float(np.std(land))
+        landing = landing if landing is not None and landing.get("n") else stats(land)
+        mu, sd = float(landing["mean"]), float(landing["sd"])
         for k, alpha in ((2, 0.12), (1, 0.25)):
             ax.axvspan(mu - k * sd, mu + k * sd, color="tab:blue", alpha=alpha,
                        label=f"{k}-sigma: {mu - k * sd:.1f} .. {mu + k * sd:.1f} m")

@@ -280,3 +280,40 @@ def test_shipped_tune_optimum_accepted(rocket):
 
     for path in sorted((ROOT / "experiments" / "data" / "tune_optimum").glob("*.json")):
         assert sweep_controller(str(path), rocket) is not None
+
+
+def test_table_cells_flight_time_stale_table_and_refusals(rocket, pid, tmp_path):
+    """No landing is an empty CSV cell (null in Parquet); flight_time_s ends at --duration, not one tick
+    later; a rerun in the other table format removes the old table; refusals name, not only digest."""
+    d = load_dispersion("default", rocket)
+    out = tmp_path / "s"
+    res = run_sweep(rocket, d, pid, "pid", 3, out, chunk_flights=3, duration_s=3.0, progress=False, figures=False)
+    rows = [r.split(",") for r in _table(res.table)]
+    head = rows[0]
+    for r in rows[1:]:  # 3 s: still in the air, no landing
+        assert r[head.index("landing_m")] == "" and "nan" not in r
+        assert float(r[head.index("flight_time_s")]) == pytest.approx(3.0, abs=1e-9)
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:
+        pq = None
+    if pq is not None:
+        b = run_sweep(rocket, d, pid, "pid", 3, out, chunk_flights=3, duration_s=3.0, progress=False,
+                      figures=False, table="parquet")
+        assert not (out / "flights.csv").exists() and b.table.exists()
+        assert pq.read_table(b.table).column("landing_m").null_count == 3
+    from rocket_env.config import with_changes
+    from rocket_env.flight_computer.controllers import SeedPID
+
+    other = SeedPID.for_rocket(with_changes(rocket, controller={"kp": rocket.controller.kp * 1.5}))
+    with pytest.raises(ValueError, match=r"controller_digest = '[0-9a-f]+' \('pid'\); this one has '[0-9a-f]+' "
+                                         r"\('pid x1.5'\)"):
+        run_sweep(rocket, d, other, "pid x1.5", 3, out, chunk_flights=3, duration_s=3.0, progress=False)
+    import tomllib
+
+    raw = tomllib.loads(dispersion_path("default").read_text())
+    d2 = dispersion_from_dict({**raw, "mass_scale": {"normal": [1.0, 0.03]}}, rocket)
+    with pytest.raises(ValueError, match=r"with dispersion knobs.mass_scale.normal = \[1.0, 0.02\]; this one has "
+                                         r"knobs.mass_scale.normal = \[1.0, 0.03\]; allowed") as exc:
+        run_sweep(rocket, d2, pid, "pid", 3, out, chunk_flights=3, duration_s=3.0, progress=False)
+    assert "digest" not in str(exc.value)

@@ -35,10 +35,11 @@ def sweep_controller(spec: str, rocket) -> Any:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from experiments.sweep import run_sweep
+    from experiments.sweep import check_settings, run_sweep
     from rocket_env.config import load_rocket
     from rocket_env.envs.dispersion import load_dispersion
 
+    check_settings(args.flights, args.seed, args.chunk_flights, args.duration, args.table)
     rocket = load_rocket(args.rocket, args.set)
     dispersion = load_dispersion(args.dispersion, rocket)
     controller = sweep_controller(args.controller, rocket)

@@ -298,24 +298,9 @@ def controller_fingerprint(controller: Any) -> str:
     return h.hexdigest()[:16]
 
 
-def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controller_name: str, flights: int,
-              out: str | Path, seed: int = 0, chunk_flights: int = DEFAULT_CHUNK_FLIGHTS,
-              duration_s: float = DEFAULT_DURATION_S, backend: Backend | None = None, table: str = "csv",
-              figures: bool = True, progress: bool = True) -> SweepResult:
-    """Fly (or resume) a sweep into ``out`` and write its table, summary and figures (module docstring).
-
-    Parameters
-    ----------
-    rocket, dispersion : the rocket and the dispersion set (read for this rocket)
-    controller : a built-in controller (the compiled PID, LQR or MPC)
-    controller_name : how the manifest and the summary name it (``pid``, a tune result's path, ``lqr``)
-    flights : N; ``seed``: flight i draws from ``SeedSequence(seed, spawn_key=(i,))``
-    chunk_flights : flights per compiled call (and per checkpoint file)
-    duration_s : the longest flight (s)
-    backend : where the chunks fly (default this process)
-    table : ``csv`` or ``parquet`` (needs pyarrow)
-    """
-    # every setting checked before anything is written (a refused sweep leaves no folder behind)
+def check_settings(flights: Any, seed: Any, chunk_flights: Any, duration_s: Any, table: Any) -> None:
+    """Refuse a bad sweep setting with a one-line ValueError naming its flag (what :func:`run_sweep`
+    checks before it writes anything; the CLI calls it before it says what it will fly)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**63:
         raise ValueError(f"--seed = {seed!r}; allowed: an integer in [0, 2**63)")
     if isinstance(flights, bool) or not isinstance(flights, int) or flights < 1:
@@ -333,6 +318,26 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
         except ImportError:
             raise ValueError("--table parquet needs pyarrow, which is not installed; allowed: --table csv, or "
                              "pip install pyarrow") from None
+
+
+def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controller_name: str, flights: int,
+              out: str | Path, seed: int = 0, chunk_flights: int = DEFAULT_CHUNK_FLIGHTS,
+              duration_s: float = DEFAULT_DURATION_S, backend: Backend | None = None, table: str = "csv",
+              figures: bool = True, progress: bool = True) -> SweepResult:
+    """Fly (or resume) a sweep into ``out`` and write its table, summary and figures (module docstring).
+
+    Parameters
+    ----------
+    rocket, dispersion : the rocket and the dispersion set (read for this rocket)
+    controller : a built-in controller (the compiled PID, LQR or MPC)
+    controller_name : how the manifest and the summary name it (``pid``, a tune result's path, ``lqr``)
+    flights : N; ``seed``: flight i draws from ``SeedSequence(seed, spawn_key=(i,))``
+    chunk_flights : flights per compiled call (and per checkpoint file)
+    duration_s : the longest flight (s)
+    backend : where the chunks fly (default this process)
+    table : ``csv`` or ``parquet`` (needs pyarrow)
+    """
+    check_settings(flights, seed, chunk_flights, duration_s, table)  # before anything is written
     backend = backend if backend is not None else LocalBackend()
     out = Path(out)
     flown_rocket = sweep_rocket(rocket, duration_s)
@@ -493,5 +498,5 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray], landing: dict[str, Any] | 
 
 
 __all__ = ["CHUNK_COLUMNS", "DEFAULT_CHUNK_FLIGHTS", "DEFAULT_DURATION_S", "FAILURE_FLAGS", "FIGURES", "FLAGS",
-           "SweepChunk", "SweepResult", "chunk_path", "chunk_problem", "fly_sweep_chunk", "plot_sweep",
-           "quantile_ranks", "rate", "read_chunk", "run_sweep", "stats", "sweep_rocket"]
+           "SweepChunk", "SweepResult", "check_settings", "chunk_path", "chunk_problem", "fly_sweep_chunk",
+           "plot_sweep", "quantile_ranks", "rate", "read_chunk", "run_sweep", "stats", "sweep_rocket"]

@@ -317,3 +317,20 @@ def test_table_cells_flight_time_stale_table_and_refusals(rocket, pid, tmp_path)
                                          r"knobs.mass_scale.normal = \[1.0, 0.03\]; allowed") as exc:
         run_sweep(rocket, d2, pid, "pid", 3, out, chunk_flights=3, duration_s=3.0, progress=False)
     assert "digest" not in str(exc.value)
+
+
+def test_landing_plot_bands_are_the_summary_sd(tmp_path, monkeypatch):
+    """The landing plot's sigma bands quote summary.json's sd (ddof 1), not numpy's default ddof 0."""
+    from matplotlib.axes import Axes
+
+    from experiments.sweep import FLAGS, plot_sweep
+
+    land = np.array([0.0, 1.0, 2.0, 3.0])
+    col = {"landing_m": land, "apogee_m": land + 100.0, "max_tilt_deg": land,
+           **{f: np.zeros(4, dtype=bool) for f in FLAGS}}
+    spans: list[tuple[float, float]] = []
+    real = Axes.axvspan
+    monkeypatch.setattr(Axes, "axvspan", lambda self, a, b, **kw: spans.append((a, b)) or real(self, a, b, **kw))
+    plot_sweep(tmp_path, col, stats(land))
+    sd = float(np.std(land, ddof=1))
+    assert spans[-1] == pytest.approx((1.5 - sd, 1.5 + sd)) and spans[0] == pytest.approx((1.5 - 2 * sd, 1.5 + 2 * sd))

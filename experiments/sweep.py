@@ -23,7 +23,10 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import sys
 import time
+import zipfile
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,18 +42,23 @@ from rocket_env.progress import Progress
 from rocket_env.sim.state import E_APOGEE, E_BURNOUT, E_CRASH, E_LIFTOFF, E_MACH, E_NONFINITE, E_TUMBLE, LOG_INDEX
 
 Z95 = 1.959963984540054
-SWEEP_FORMAT = 1  # the manifest / chunk layout
+SWEEP_FORMAT = 2  # the manifest / chunk layout (2: the no_liftoff and no_apogee flags)
 DEFAULT_CHUNK_FLIGHTS = 250  # flights per compiled call: its log (duration / period x 23 channels) bounds memory
 DEFAULT_DURATION_S = 20.0
 TABLES = ("csv", "parquet")
 # the per-flight figures, in table order (then the flags, then the drawn values)
 FIGURES = ("apogee_m", "apogee_time_s", "max_tilt_deg", "landing_m", "flight_time_s")
-FLAGS = ("failed", "tumble", "tumble_in_burn", "ground_before_apogee", "nonfinite", "mach_limit", "landed")
-# failed = any of these: control lost while the motor gives authority, back on the ground before apogee, or a
-# flight that left physics. A tumble in the coast (``tumble`` without ``tumble_in_burn``: no thrust, no authority,
+FLAGS = ("failed", "no_liftoff", "tumble", "tumble_in_burn", "ground_before_apogee", "nonfinite", "mach_limit",
+         "no_apogee", "landed")
+# failed = any of these: never off the pad (a motor that gives too little thrust or none: a valid Monte-Carlo
+# question, so allowed, and counted), control lost while the motor gives authority, back on the ground before
+# apogee, or a flight that left physics. ``no_apogee`` (still climbing at ``duration_s``: the sweep's duration
+# is too short, not the flight at fault) is recorded, not counted. A tumble in the coast (``tumble`` without
+# ``tumble_in_burn``: no thrust, no authority,
 # a finless TVC rocket turns over) is recorded, not counted as a failure of the controller.
-FAILURE_FLAGS = ("tumble_in_burn", "ground_before_apogee", "nonfinite")
+FAILURE_FLAGS = ("no_liftoff", "tumble_in_burn", "ground_before_apogee", "nonfinite")
 PERCENTILES = (1, 5, 50, 95, 99)
+CHUNK_COLUMNS = ("flight", *FIGURES, *FLAGS)  # what every chunk file holds (then the drawn values)
 
 
 class SweepChunk(NamedTuple):
@@ -101,12 +109,15 @@ def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
                                    "apogee_time_s": np.where(apogee_t >= 0.0, apogee_t, np.nan),
                                    "max_tilt_deg": np.degrees(max_tilt),
                                    "landing_m": np.where(landed, st[:, S_Z], np.nan),
-                                   "flight_time_s": fl.n_ticks.astype(np.float64) * sim.controller_dt_s}
-    flags = {"tumble": tumble >= 0.0, "tumble_in_burn": (tumble >= 0.0) & (tumble <= burn),
+                                   # the time of the last logged tick (the log holds t = 0 too: n_ticks rows)
+                                   "flight_time_s": t[np.arange(n), fl.n_ticks - 1].copy()}
+    lifted = ev[:, E_LIFTOFF] >= 0.0
+    flags = {"no_liftoff": ~lifted, "no_apogee": lifted & (apogee_t < 0.0), "tumble": tumble >= 0.0,
+             "tumble_in_burn": (tumble >= 0.0) & (tumble <= burn),
              "ground_before_apogee": early, "nonfinite": ev[:, E_NONFINITE] >= 0.0, "mach_limit": ev[:, E_MACH] >= 0.0,
              "landed": landed}
     cols["failed"] = np.logical_or.reduce([flags[k] for k in FAILURE_FLAGS])
-    cols.update(flags)
+    cols.update({k: flags[k] for k in FLAGS if k != "failed"})  # table order
     for key, v in draws.drawn.items():  # the drawn values, degrees at this edge
         if key.endswith("_rad"):
             cols[key[:-4] + "_deg"] = np.degrees(v)
@@ -134,16 +145,33 @@ def chunk_path(out: Path, index: int) -> Path:
     return out / "chunks" / f"chunk_{index:06d}.npz"
 
 
-def read_chunk(path: Path, rows: int | None = None) -> dict[str, np.ndarray] | None:
-    """A chunk file's columns (no pickle), or None when it is missing, unreadable or not ``rows`` long."""
+def chunk_problem(path: Path, rows: int | None = None) -> tuple[dict[str, np.ndarray] | None, str]:
+    """A chunk file's columns (no pickle) and ``""``, or None and why it is not usable: missing,
+    truncated or corrupt (a bad zip, a CRC or inflate error), an array missing, or a column that is
+    not one-dimensional and ``rows`` long."""
+    if not path.is_file():
+        return None, "missing"
     try:
+        with zipfile.ZipFile(path) as zf:  # every member's CRC (np.load may not read a member to its end)
+            bad = zf.testzip()
+        if bad is not None:
+            return None, f"CRC error in {bad}"
         with np.load(path, allow_pickle=False) as z:
             cols = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError):
-        return None
-    if rows is not None and any(v.shape[0] != rows for v in cols.values()):
-        return None
-    return cols
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        return None, f"unreadable ({exc.__class__.__name__}: {exc})"
+    absent = [k for k in CHUNK_COLUMNS if k not in cols]
+    if absent:
+        return None, f"column {absent[0]!r} missing"
+    for k, v in cols.items():
+        if v.ndim != 1 or (rows is not None and v.shape[0] != rows):
+            return None, f"column {k!r} has shape {v.shape}, not ({rows},)"
+    return cols, ""
+
+
+def read_chunk(path: Path, rows: int | None = None) -> dict[str, np.ndarray] | None:
+    """A chunk file's columns (no pickle), or None when it is missing or damaged (:func:`chunk_problem`)."""
+    return chunk_problem(path, rows)[0]
 
 
 NOT_COMPARED = ("controller",)  # how the controller was named (a path may be spelt another way): its digest is compared
@@ -166,17 +194,64 @@ def _check_manifest(out: Path, settings: dict[str, Any]) -> bool:
         if key in NOT_COMPARED:
             continue
         if old.get(key) != settings[key]:
-            raise ValueError(f"--out {out} holds a sweep with {key} = {old.get(key)!r}; this one has {settings[key]!r}"
-                             "; allowed: the same settings (to resume it), or another --out")
+            was, now = repr(old.get(key)), repr(settings[key])
+            named = {"controller_digest": "controller", "rocket_digest": "rocket"}.get(key)
+            if named:  # a digest alone says nothing: the names beside it
+                was, now = f"{was} ({old.get(named)!r})", f"{now} ({settings[named]!r})"
+            elif key == "dispersion" and isinstance(old.get(key), dict):
+                a, b = _flat(old[key]), _flat(settings[key])
+                diff = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+                was = ", ".join(f"{k} = {a.get(k)!r}" for k in diff)
+                now = ", ".join(f"{k} = {b.get(k)!r}" for k in diff)
+            raise ValueError(f"--out {out} holds a sweep with {key} {'' if key == 'dispersion' else '= '}{was}; "
+                             f"this one has {now}; allowed: the same settings (to resume it), or another --out")
     return True
+
+
+def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested dict as {"a.b": leaf} (a changed dispersion is reported by the keys that differ)."""
+    if not isinstance(d, dict):
+        return {prefix: d}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
 
 
 # --- progress ----------------------------------------------------------------------------------------
 # --- statistics ----------------------------------------------------------------------------------------
+def quantile_ranks(n: int, q: float, level: float = 0.95) -> tuple[int, int] | None:
+    """The 1-based order-statistic ranks (l, u) of a distribution-free interval for the ``q`` quantile of
+    ``n`` samples: P(X_(l) <= x_q <= X_(u)) = P(l <= B <= u - 1), B ~ Binomial(n, q), is at least
+    ``level`` (exact, scipy.stats.binom), grown from rank n q toward the side that adds more
+    probability; None when no ranks in 1..n reach ``level`` (few samples and a tail quantile)."""
+    from scipy.stats import binom
+
+    if n < 2 or 1.0 - (1.0 - q) ** n - q ** n < level:
+        return None
+    pmf = binom.pmf(np.arange(n + 1), n, q)
+    lo = min(max(int(math.floor(n * q)), 1), n - 1)
+    hi = lo + 1
+    cover = float(pmf[lo])
+    while cover < level:
+        down = pmf[lo - 1] if lo > 1 else -1.0
+        up = pmf[hi] if hi < n else -1.0
+        if down < 0.0 and up < 0.0:
+            return None
+        if down >= up:
+            lo -= 1
+            cover += float(down)
+        else:
+            cover += float(up)
+            hi += 1
+    return lo, hi
+
+
 def stats(values: np.ndarray) -> dict[str, Any]:
     """Mean, sd, min, max and percentiles of the finite ``values``, each with its 95 % interval: the
-    mean's from the normal approximation, a percentile's distribution-free from the order
-    statistics (the binomial ranks n q -+ 1.96 sqrt(n q (1 - q)))."""
+    mean's from the normal approximation, a percentile's distribution-free from the order statistics
+    with exact binomial coverage >= 95 % (:func:`quantile_ranks`), None (JSON null) when the sample
+    is too small for one."""
     v = np.sort(np.asarray(values, dtype=np.float64)[np.isfinite(values)])
     n = int(v.shape[0])
     out: dict[str, Any] = {"n": n}
@@ -187,11 +262,9 @@ def stats(values: np.ndarray) -> dict[str, Any]:
     half = Z95 * sd / math.sqrt(n)
     out.update(mean=mean, mean_ci95=[mean - half, mean + half], sd=sd, min=float(v[0]), max=float(v[-1]))
     for q in PERCENTILES:
-        f = q / 100.0
-        spread = Z95 * math.sqrt(n * f * (1.0 - f))
-        lo, hi = int(max(0, math.floor(n * f - spread))), int(min(n - 1, math.ceil(n * f + spread)))
+        ranks = quantile_ranks(n, q / 100.0)
         out[f"p{q}"] = float(np.percentile(v, q))
-        out[f"p{q}_ci95"] = [float(v[lo]), float(v[hi])]
+        out[f"p{q}_ci95"] = None if ranks is None else [float(v[ranks[0] - 1]), float(v[ranks[1] - 1])]
     return out
 
 
@@ -225,6 +298,28 @@ def controller_fingerprint(controller: Any) -> str:
     return h.hexdigest()[:16]
 
 
+def check_settings(flights: Any, seed: Any, chunk_flights: Any, duration_s: Any, table: Any) -> None:
+    """Refuse a bad sweep setting with a one-line ValueError naming its flag (what :func:`run_sweep`
+    checks before it writes anything; the CLI calls it before it says what it will fly)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**63:
+        raise ValueError(f"--seed = {seed!r}; allowed: an integer in [0, 2**63)")
+    if isinstance(flights, bool) or not isinstance(flights, int) or flights < 1:
+        raise ValueError(f"--flights = {flights!r}; allowed: an integer >= 1")
+    if isinstance(chunk_flights, bool) or not isinstance(chunk_flights, int) or chunk_flights < 1:
+        raise ValueError(f"--chunk-flights = {chunk_flights!r}; allowed: an integer >= 1")
+    if (isinstance(duration_s, bool) or not isinstance(duration_s, (int, float))
+            or not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0)):
+        raise ValueError(f"--duration = {duration_s!r}; allowed: seconds in (0, 600]")
+    if table not in TABLES:
+        raise ValueError(f"--table = {table!r}; allowed: {', '.join(TABLES)}")
+    if table == "parquet":
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            raise ValueError("--table parquet needs pyarrow, which is not installed; allowed: --table csv, or "
+                             "pip install pyarrow") from None
+
+
 def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controller_name: str, flights: int,
               out: str | Path, seed: int = 0, chunk_flights: int = DEFAULT_CHUNK_FLIGHTS,
               duration_s: float = DEFAULT_DURATION_S, backend: Backend | None = None, table: str = "csv",
@@ -242,20 +337,7 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
     backend : where the chunks fly (default this process)
     table : ``csv`` or ``parquet`` (needs pyarrow)
     """
-    if not isinstance(flights, int) or flights < 1:
-        raise ValueError(f"--flights = {flights!r}; allowed: an integer >= 1")
-    if not isinstance(chunk_flights, int) or chunk_flights < 1:
-        raise ValueError(f"--chunk-flights = {chunk_flights!r}; allowed: an integer >= 1")
-    if not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0):
-        raise ValueError(f"--duration = {duration_s!r}; allowed: seconds in (0, 600]")
-    if table not in TABLES:
-        raise ValueError(f"--table = {table!r}; allowed: {', '.join(TABLES)}")
-    if table == "parquet":
-        try:
-            import pyarrow  # noqa: F401
-        except ImportError:
-            raise ValueError("--table parquet needs pyarrow, which is not installed; allowed: --table csv, or "
-                             "pip install pyarrow") from None
+    check_settings(flights, seed, chunk_flights, duration_s, table)  # before anything is written
     backend = backend if backend is not None else LocalBackend()
     out = Path(out)
     flown_rocket = sweep_rocket(rocket, duration_s)
@@ -270,7 +352,14 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
         write_json(out / "manifest.json", {"settings": settings, "about": "rocket-env sweep; chunks/ hold the "
                                            "finished flights, the same command resumes"}, end="\n")
     bounds = [(k, c0, min(c0 + chunk_flights, flights)) for k, c0 in enumerate(range(0, flights, chunk_flights))]
-    todo = [b for b in bounds if read_chunk(chunk_path(out, b[0]), b[2] - b[1]) is None]
+    todo = []
+    for b in bounds:
+        path = chunk_path(out, b[0])
+        cols, why = chunk_problem(path, b[2] - b[1])
+        if cols is None:
+            todo.append(b)
+            if why != "missing":  # a damaged file (a disk fault, a copy cut short): flown again, and said
+                print(f"sweep: {path} is damaged ({why}); flying chunk {b[0]} again", file=sys.stderr, flush=True)
     done_flights = flights - sum(b[2] - b[1] for b in todo)
     on_disk = done_flights
     bar = Progress(flights, f"sweep {rocket.name} ({backend.name})", enabled=progress, unit="flights")
@@ -284,7 +373,7 @@ def run_sweep(rocket: Rocket, dispersion: Dispersion, controller: Any, controlle
         bar.update(done_flights, f"({speed:.0f} flights/s)")
     bar.close()
     table_path, summary = _assemble(out, bounds, table, settings, dispersion)
-    figs = plot_sweep(out, summary["_columns"]) if figures else []
+    figs = plot_sweep(out, summary["_columns"], summary["landing_m"]) if figures else []
     summary.pop("_columns")
     summary["wall_s"] = time.perf_counter() - t0
     summary["backend"] = backend.name
@@ -322,7 +411,8 @@ def _assemble(out: Path, bounds: list[tuple[int, int, int]], table: str, setting
                 import pyarrow as pa
                 import pyarrow.parquet as pq
 
-                batch = pa.table({k: v for k, v in cols.items()})
+                # NaN (no landing, no apogee) is a null
+                batch = pa.table({k: pa.array(v, from_pandas=v.dtype.kind == "f") for k, v in cols.items()})
                 if writer is None:
                     writer = pq.ParquetWriter(fh, batch.schema)
                 writer.write_table(batch)
@@ -331,6 +421,9 @@ def _assemble(out: Path, bounds: list[tuple[int, int, int]], table: str, setting
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+    for other in TABLES:  # a table of the other format left by an earlier run is not this sweep's: removed
+        if other != table:
+            (out / f"flights.{other}").unlink(missing_ok=True)
     col = {k: np.concatenate(v) for k, v in keep.items()}
     n = int(col["failed"].shape[0])
     summary: dict[str, Any] = {
@@ -351,17 +444,18 @@ def _write_csv_rows(fh: Any, cols: dict[str, np.ndarray]) -> None:
             parts.append(v.astype(np.int8).astype(str))
         elif np.issubdtype(v.dtype, np.integer):
             parts.append(v.astype(str))
-        else:
-            parts.append(np.char.mod("%.17g", v))
+        else:  # NaN (no landing, no apogee) is an empty cell
+            parts.append(np.where(np.isnan(v), "", np.char.mod("%.17g", v)))
     lines = [",".join(row) for row in zip(*parts, strict=True)]
     fh.write(("\n".join(lines) + "\n").encode())
 
 
 # --- figures -------------------------------------------------------------------------------------------
-def plot_sweep(out: Path, col: dict[str, np.ndarray]) -> list[Path]:
+def plot_sweep(out: Path, col: dict[str, np.ndarray], landing: dict[str, Any] | None = None) -> list[Path]:
     """``landing.png`` (the downrange landing points: histogram, strip and the 1-sigma / 2-sigma
-    intervals of the pitch plane) and ``cdf.png`` (the CDFs of apogee and of the largest tilt in the
-    burn), with matplotlib's object API."""
+    intervals of the pitch plane, from ``landing``: the summary's :func:`stats` of ``landing_m``, so
+    the plot and summary.json quote the same mean and sd) and ``cdf.png`` (the CDFs of apogee and of
+    the largest tilt in the burn), with matplotlib's object API."""
     from matplotlib.figure import Figure
 
     paths = []
@@ -369,7 +463,8 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray]) -> list[Path]:
     fig = Figure(figsize=(7.5, 4.2), layout="constrained")
     ax = fig.add_subplot()
     if land.size:
-        mu, sd = float(np.mean(land)), float(np.std(land))
+        landing = landing if landing is not None and landing.get("n") else stats(land)
+        mu, sd = float(landing["mean"]), float(landing["sd"])
         for k, alpha in ((2, 0.12), (1, 0.25)):
             ax.axvspan(mu - k * sd, mu + k * sd, color="tab:blue", alpha=alpha,
                        label=f"{k}-sigma: {mu - k * sd:.1f} .. {mu + k * sd:.1f} m")
@@ -402,5 +497,6 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray]) -> list[Path]:
     return paths
 
 
-__all__ = ["DEFAULT_CHUNK_FLIGHTS", "DEFAULT_DURATION_S", "FIGURES", "FLAGS", "SweepChunk", "SweepResult",
-           "chunk_path", "fly_sweep_chunk", "plot_sweep", "rate", "read_chunk", "run_sweep", "stats", "sweep_rocket"]
+__all__ = ["CHUNK_COLUMNS", "DEFAULT_CHUNK_FLIGHTS", "DEFAULT_DURATION_S", "FAILURE_FLAGS", "FIGURES", "FLAGS",
+           "SweepChunk", "SweepResult", "check_settings", "chunk_path", "chunk_problem", "fly_sweep_chunk",
+           "plot_sweep", "quantile_ranks", "rate", "read_chunk", "run_sweep", "stats", "sweep_rocket"]

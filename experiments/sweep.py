@@ -37,7 +37,7 @@ import numpy as np
 from rocket_env.backends import Backend, LocalBackend
 from rocket_env.config import Rocket, rocket_digest, with_changes
 from rocket_env.envs.dispersion import Dispersion
-from rocket_env.jsonio import to_json, write_json
+from rocket_env.jsonio import to_json, write_atomic, write_json
 from rocket_env.progress import Progress
 from rocket_env.sim.state import E_APOGEE, E_BURNOUT, E_CRASH, E_LIFTOFF, E_MACH, E_NONFINITE, E_TUMBLE, LOG_INDEX
 
@@ -129,16 +129,7 @@ def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
 # --- the out folder ----------------------------------------------------------------------------------
 def _atomic_npz(path: Path, cols: dict[str, np.ndarray]) -> None:
     """Write ``cols`` to ``path`` (.npz) atomically: a kill mid-write leaves the old file or none."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")
-    try:
-        with open(tmp, "xb") as fh:
-            np.savez(fh, **cols)  # type: ignore[arg-type]
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda fh: np.savez(fh, **cols))  # type: ignore[arg-type]
 
 
 def chunk_path(out: Path, index: int) -> Path:

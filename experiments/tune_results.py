@@ -11,18 +11,23 @@ from typing import Any
 BOUNDS_WIDEN = 100.0  # a tune result's value is held to its family's search bounds widened this much each way
 
 
+
+def _read_result(path: str | Path) -> dict[str, Any]:
+    """The JSON object of a tune result file (one-line errors name the file)."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read a tune result ({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: not a tune result (a JSON object from rocket-env tune)")
+    return doc
+
 def tune_result_family(path: str) -> str:
     """The controller family a tune result names (``family``; a file without it and with PID
     ``gains``, as a tune-benchmark optimum, is a PID result). One-line errors name the file."""
     from tuners.families import FAMILIES
 
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read a tune result ({exc.__class__.__name__}: {exc})") from None
-    if not isinstance(doc, dict):
-        raise ValueError(f"{path}: not a tune result (a JSON object from rocket-env tune)")
+    doc = _read_result(path)
     family = doc.get("family", "pid" if "gains" in doc else None)
     if family is None:
         raise ValueError(f"{path}: no family and no gains; allowed: a rocket-env tune result (family and "
@@ -57,13 +62,7 @@ def read_tune_result(path: str, rocket, family: str, method: str | None = None,
     searched gains). One-line errors name the file."""
     from tuners.families import make_family
 
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read a tune result ({exc.__class__.__name__}: {exc})") from None
-    if not isinstance(doc, dict):
-        raise ValueError(f"{path}: not a tune result (a JSON object from rocket-env tune)")
+    doc = _read_result(path)
     if "family" not in doc and "gains" not in doc:
         raise ValueError(f"{path}: no family and no gains; allowed: a rocket-env tune result (family and "
                          "parameters) or a PID optimum (gains)")

@@ -12,7 +12,7 @@ import os
 from collections.abc import Callable, Mapping
 from dataclasses import fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import IO, TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -131,12 +131,20 @@ def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 1
     Path
         ``path``.
     """
-    p = Path(path)
     data = dumps(obj, indent=indent, end=end, default=default).encode("utf-8")
+    return write_atomic(path, lambda fh: fh.write(data))
+
+
+def write_atomic(path: str | os.PathLike[str], fill: Callable[[IO[bytes]], Any]) -> Path:
+    """Write a file atomically: ``fill(fh)`` writes the bytes into a temporary file in the same
+    folder, which is flushed to disk (fsync) and renamed over ``path`` (``os.replace``); a kill
+    mid-write leaves the old file or none, never a cut-short one (the one owner of that rule:
+    :func:`write_json`, the sweep's chunk files). The folder must exist. Returns ``path``."""
+    p = Path(path)
     tmp = p.with_name(f".{p.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")
     try:
         with open(tmp, "xb") as fh:  # plain open: the file gets the usual permissions (umask), as write_text
-            fh.write(data)
+            fill(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, p)
@@ -146,4 +154,4 @@ def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 1
     return p
 
 
-__all__ = ["JsonFields", "NON_FINITE", "NonFinite", "dumps", "to_json", "write_json"]
+__all__ = ["JsonFields", "NON_FINITE", "NonFinite", "dumps", "to_json", "write_atomic", "write_json"]

@@ -997,6 +997,16 @@ def parse_setpoint(text: str) -> Setpoint:
     return Setpoint(kind=kind, value=value, t_s=t_s)
 
 
+def find_data_file(name: str | Path, folder: Path) -> Path | None:
+    """``name`` itself when it is a file, else the built-in ``folder/NAME.toml`` (``name`` a bare
+    name, with or without ``.toml``), else None: how ``--scenarios`` and ``--dispersion`` find a set."""
+    p = Path(name)
+    if p.is_file():
+        return p
+    builtin = folder / (p.name if p.suffix == ".toml" else p.name + ".toml")
+    return builtin if p.parent == Path(".") and builtin.is_file() else None
+
+
 def rocket_digest(rocket: Rocket) -> str:
     """A short stable digest (16 hex digits) of everything a rocket flies with: the physics,
     the motor curve, the actuator, environment, clock and controller settings (not the file name
@@ -1035,7 +1045,7 @@ __all__ = [
     "AERO_MODELS", "Actuator", "Aero", "Body", "PROTUBERANCE_KINDS", "Protuberance",
     "ControllerConfig", "DEFAULT_ROCKET", "Environment", "FinSet",
     "MassProperties", "MotorConfig", "Rocket", "RocketFileError", "Setpoint", "Simulation",
-    "apply_overrides", "builtin_rockets", "load_rocket", "parse_setpoint", "radius_profile", "rocket_digest",
-    "rocket_from_dict",
+    "apply_overrides", "builtin_rockets", "find_data_file", "load_rocket", "parse_setpoint", "radius_profile",
+    "rocket_digest", "rocket_from_dict",
     "with_changes",
 ]

@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from rocket_env.config import Rocket
+from rocket_env.config import Rocket, find_data_file
 from rocket_env.envs.task import apply_knob, randomize_limits
 from rocket_env.physics.params import P_GUST_PERIOD, P_IGN_DELAY, P_WIND, PARAM_NAMES
 from rocket_env.validate import PLAUSIBLE, error, one_of
@@ -261,12 +261,9 @@ def dispersion_from_dict(raw: Mapping[str, Any], rocket: Rocket, source: str = "
 def dispersion_path(name: str | Path) -> Path:
     """The dispersion file that ``--dispersion NAME`` names: a file, else a built-in set's name
     (with or without ``.toml``); a one-line ValueError names the built-in sets when there is none."""
-    p = Path(name)
-    if p.is_file():
-        return p
-    builtin = DISPERSIONS_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
-    if p.parent == Path(".") and builtin.is_file():
-        return builtin
+    found = find_data_file(name, DISPERSIONS_DIR)
+    if found is not None:
+        return found
     known = ", ".join(sorted(q.stem for q in DISPERSIONS_DIR.glob("*.toml")))
     raise ValueError(f"--dispersion {name}: not a file nor a built-in set; allowed: a TOML file or {known}")
 

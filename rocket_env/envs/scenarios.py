@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from rocket_env.config import Rocket
+from rocket_env.config import Rocket, find_data_file
 from rocket_env.envs.registration import ENV_KWARGS, NAMESPACE
 from rocket_env.envs.task import Task, check_compatible, make_task, task_digest
 from rocket_env.validate import integer
@@ -253,12 +253,9 @@ def scenario_path(name: str | Path | None, rocket: Rocket | None = None) -> Path
     if name is None:
         kind = rocket.actuator.kind if rocket is not None else "tvc"
         return SCENARIOS_DIR / DEFAULT_SCENARIOS.get(kind, "tvc_default.toml")
-    p = Path(name)
-    if p.is_file():
-        return p
-    builtin = SCENARIOS_DIR / (p.name if p.suffix == ".toml" else p.name + ".toml")
-    if p.parent == Path(".") and builtin.is_file():
-        return builtin
+    found = find_data_file(name, SCENARIOS_DIR)
+    if found is not None:
+        return found
     known = ", ".join(sorted(q.stem for q in SCENARIOS_DIR.glob("*.toml")))
     raise ValueError(f"--scenarios {name}: not a file nor a built-in set ({known})")
 

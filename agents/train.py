@@ -38,7 +38,6 @@ import math
 import os
 import sys
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -198,9 +197,9 @@ def env_kwargs_of(cfg: dict[str, Any]) -> dict[str, Any]:
     kwargs = {**registered_env_kwargs(cfg["run"]["env"]), **cfg.get("env", {})}
     extra = list(cfg["run"].get("rocket_overrides") or [])
     if extra:
-        own = kwargs.get("overrides") or []
-        own_list = [f"{k}={v}" for k, v in own.items()] if isinstance(own, Mapping) else list(own)
-        kwargs["overrides"] = own_list + extra
+        from rocket_env.config import merge_overrides
+
+        kwargs["overrides"] = merge_overrides(kwargs.get("overrides"), extra)
     return kwargs
 
 

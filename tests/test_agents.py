@@ -780,7 +780,7 @@ def test_train_set_changes_the_env_or_every_scenario_rocket():
     assert plain.rocket.aero.model == "seed"
     cfg = load_config("ppo", HOLD, {"env": {"overrides": ["actuator.servo_compensation=2"]}},
                       rocket_overrides=["actuator.servo_compensation=3"])
-    assert env_kwargs_of(cfg)["overrides"] == ["actuator.servo_compensation=2", "actuator.servo_compensation=3"]
+    assert env_kwargs_of(cfg)["overrides"] == {"actuator.servo_compensation": "3"}
     _, sset, _ = training_setup(load_config("ppo", HOLD, scenarios="tiny", rocket_overrides=over))
     assert all(sc.task.rocket.aero.model == "extended" for sc in sset.scenarios)
     with pytest.raises(ConfigError, match="rocket_overrides"):

@@ -266,6 +266,15 @@ def test_cli_tune_resume_of_another_rocket_is_refused(tmp_path, capsys):
     assert "other settings" in err and "rocket_digest" in err and "scenarios_digest" in err
 
 
+def test_scenario_override_mappings_keep_their_types():
+    """A scenario's own overrides as a TOML table keep a boolean a boolean, with or without --set."""
+    raw = {"scenario": [{"name": "no damping", "env": "TVCHold-v0", "episodes": 1, "validation_episodes": 1,
+                         "kwargs": {"overrides": {"aero.body_pitch_damping": False}}}]}
+    for extra in (None, ["actuator.servo_compensation=3"]):
+        (sc,) = scenario_set_from_dict(raw, overrides=extra).scenarios
+        assert sc.task.rocket.aero.body_pitch_damping is False
+
+
 def test_scenario_overrides_follow_the_scenarios_own():
     plain = load_scenarios("tiny")
     slow = load_scenarios("tiny", overrides=["actuator.servo_compensation=3"])

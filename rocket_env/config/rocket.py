@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, NoReturn, TypedDict
@@ -656,6 +656,21 @@ def resolve_rocket_path(path: str | Path | None) -> Path:
     )
 
 
+def merge_overrides(*parts: Mapping[str, Any] | Sequence[str] | None) -> dict[str, Any]:
+    """Overrides from several places (each a mapping, or ``SECTION.FIELD=VALUE`` strings as the
+    CLI's ``--set``) as one mapping for :func:`apply_overrides`, later parts winning. Values keep
+    their types (a mapping's ``False`` stays a bool); strings are parsed when applied."""
+    out: dict[str, Any] = {}
+    for part in parts:
+        if part is None:
+            continue
+        items = part.items() if isinstance(part, Mapping) else (_split_override(s) for s in part)
+        for key, value in items:
+            out.pop(key, None)  # a later setting of a key also comes later in the order
+            out[key] = value
+    return out
+
+
 def apply_overrides(
     raw: dict[str, Any], overrides: Mapping[str, Any] | list[str], source: str = "--set"
 ) -> dict[str, Any]:
@@ -1045,7 +1060,7 @@ __all__ = [
     "AERO_MODELS", "Actuator", "Aero", "Body", "PROTUBERANCE_KINDS", "Protuberance",
     "ControllerConfig", "DEFAULT_ROCKET", "Environment", "FinSet",
     "MassProperties", "MotorConfig", "Rocket", "RocketFileError", "Setpoint", "Simulation",
-    "apply_overrides", "builtin_rockets", "find_data_file", "load_rocket", "parse_setpoint", "radius_profile",
-    "rocket_digest", "rocket_from_dict",
+    "apply_overrides", "builtin_rockets", "find_data_file", "load_rocket", "merge_overrides", "parse_setpoint",
+    "radius_profile", "rocket_digest", "rocket_from_dict",
     "with_changes",
 ]

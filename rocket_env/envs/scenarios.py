@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from rocket_env.config import Rocket, find_data_file
+from rocket_env.config import Rocket, find_data_file, merge_overrides
 from rocket_env.envs.registration import ENV_KWARGS, NAMESPACE
 from rocket_env.envs.task import Task, check_compatible, make_task, task_digest
 from rocket_env.validate import integer
@@ -336,9 +336,7 @@ def scenario_set_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
         if rocket is not None:
             kwargs["rocket"] = rocket
         if overrides:
-            own = kwargs.get("overrides")
-            own_list = [f"{kk}={v}" for kk, v in own.items()] if isinstance(own, Mapping) else list(own or [])
-            kwargs["overrides"] = own_list + list(overrides)
+            kwargs["overrides"] = merge_overrides(kwargs.get("overrides"), overrides)
         name = str(item.get("name", f"scenario {k + 1}"))
         kwargs.pop("name", None)
         try:

@@ -23,6 +23,7 @@ from rocket_env.config import (
     Rocket,
     Setpoint,
     load_rocket,
+    merge_overrides,
     parse_setpoint,
     rocket_digest,
     with_changes,
@@ -308,7 +309,7 @@ def make_task(
                              "use rocket_env.config.with_changes on the Rocket instead")
         r = rocket
     else:
-        merged: list[str] = over_list + [f"{k}={v}" for k, v in over.items()]
+        merged = merge_overrides(over_list, over)
         r = load_rocket(rocket, overrides=merged or None)
     sim_changes: dict[str, Any] = {}
     # the clock within the rocket file's [simulation] limits (rocket_env.config.rocket)

@@ -26,8 +26,6 @@ def backend_from_args(args: argparse.Namespace) -> Backend:
     name = getattr(args, "backend", "local")
     address = getattr(args, "ray_address", None)
     cpus = getattr(args, "ray_cpus", None)
-    if name == "local" and cpus is not None:
-        raise ValueError(f"--ray-cpus = {cpus} with --backend local; allowed: --backend ray")
     try:
         return make_backend(name, address=address, num_cpus=cpus)
     except RuntimeError as exc:

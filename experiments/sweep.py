@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import sys
 import time
 import zipfile
@@ -37,11 +36,22 @@ import numpy as np
 from rocket_env.backends import Backend, LocalBackend
 from rocket_env.config import Rocket, rocket_digest, with_changes
 from rocket_env.envs.dispersion import Dispersion
+from rocket_env.envs.scenarios import Z95
 from rocket_env.jsonio import to_json, write_atomic, write_json
 from rocket_env.progress import Progress
-from rocket_env.sim.state import E_APOGEE, E_BURNOUT, E_CRASH, E_LIFTOFF, E_MACH, E_NONFINITE, E_TUMBLE, LOG_INDEX
+from rocket_env.sim.state import (
+    E_APOGEE,
+    E_BURNOUT,
+    E_CRASH,
+    E_LIFTOFF,
+    E_MACH,
+    E_NONFINITE,
+    E_TUMBLE,
+    LOG_INDEX,
+    S_MAXALT,
+    S_Z,
+)
 
-Z95 = 1.959963984540054
 SWEEP_FORMAT = 2  # the manifest / chunk layout (2: the no_liftoff and no_apogee flags)
 DEFAULT_CHUNK_FLIGHTS = 250  # flights per compiled call: its log (duration / period x 23 channels) bounds memory
 DEFAULT_DURATION_S = 20.0
@@ -99,8 +109,6 @@ def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
     burn = np.where(ev[:, E_BURNOUT] >= 0.0, ev[:, E_BURNOUT], np.inf)
     in_burn = (t >= lift[:, None]) & (t <= burn[:, None])
     max_tilt = np.where(in_burn.any(axis=1), np.max(np.where(in_burn, theta, 0.0), axis=1), 0.0)
-    from rocket_env.sim.state import S_MAXALT, S_Z
-
     apogee_t, crash, tumble = ev[:, E_APOGEE], ev[:, E_CRASH], ev[:, E_TUMBLE]
     landed = (crash >= 0.0) & (apogee_t >= 0.0) & (crash > apogee_t)
     early = (crash >= 0.0) & ~landed
@@ -209,7 +217,6 @@ def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-# --- progress ----------------------------------------------------------------------------------------
 # --- statistics ----------------------------------------------------------------------------------------
 def quantile_ranks(n: int, q: float, level: float = 0.95) -> tuple[int, int] | None:
     """The 1-based order-statistic ranks (l, u) of a distribution-free interval for the ``q`` quantile of
@@ -387,9 +394,9 @@ def _assemble(out: Path, bounds: list[tuple[int, int, int]], table: str, setting
     """Stream the chunk files into the table (one chunk in memory at a time) and gather the summary."""
     keep: dict[str, list[np.ndarray]] = {k: [] for k in ("apogee_m", "max_tilt_deg", "landing_m", *FLAGS)}
     path = out / f"flights.{table}"
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    writer: Any = None
-    with open(tmp, "wb") as fh:
+
+    def fill(fh: Any) -> None:
+        writer: Any = None
         for cols in _chunks(out, bounds):
             for key in keep:
                 keep[key].append(cols[key])
@@ -409,9 +416,8 @@ def _assemble(out: Path, bounds: list[tuple[int, int, int]], table: str, setting
                 writer.write_table(batch)
         if table == "parquet" and writer is not None:
             writer.close()
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+
+    write_atomic(path, fill)
     for other in TABLES:  # a table of the other format left by an earlier run is not this sweep's: removed
         if other != table:
             (out / f"flights.{other}").unlink(missing_ok=True)

@@ -203,6 +203,8 @@ def make_backend(name: str = "local", address: str | None = None, num_cpus: int 
     if name == "local":
         if address is not None:
             raise ValueError(f"--ray-address = {address!r} with --backend local; allowed: --backend ray")
+        if num_cpus is not None:
+            raise ValueError(f"--ray-cpus = {num_cpus} with --backend local; allowed: --backend ray")
         return LocalBackend()
     if name == "ray":
         return RayBackend(address=address, num_cpus=num_cpus)

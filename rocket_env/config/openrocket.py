@@ -62,6 +62,7 @@ from rocket_env.config.rocket import (
     nose_radius,
     rocket_from_dict,
 )
+from rocket_env.jsonio import write_atomic
 
 __all__ = [
     "OPENROCKET_DEFAULTS",
@@ -1115,9 +1116,5 @@ def _safe(s: str) -> str:
 
 def _atomic_write(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    data = text.encode("utf-8")
+    write_atomic(path, lambda fh: fh.write(data))

@@ -38,7 +38,7 @@ from rocket_env.physics.fins import CL_ALPHA_RAD, CL_VALUE
 
 PG_MACH_CAP = 0.8  # beta = sqrt(1 - M^2) held at M = 0.8 above it (RocketPy AeroSurface._beta, Barrowman 1979)
 THIN_AIRFOIL_SLOPE = 2.0 * math.pi  # 2-D lift slope of a thin airfoil, 1/rad
-TABLE_SLOPE_0 = float(CL_VALUE[1] / CL_ALPHA_RAD[1])  # the NACA-0009 table's initial slope, 5.666 /rad (S0-FIN-5)
+TABLE_SLOPE_0 = float(CL_VALUE[1] / CL_ALPHA_RAD[1])  # the NACA-0009 table's initial slope, 5.663 /rad (S0-FIN-5)
 # The extended model scales the seed's full-range section secant slope by this constant, so the
 # slope at alpha -> 0 is the thin-airfoil 2 pi and the shape over the full range is the table's.
 SECTION_SLOPE_SCALE = THIN_AIRFOIL_SLOPE / TABLE_SLOPE_0

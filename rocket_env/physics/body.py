@@ -32,7 +32,7 @@ def nose_properties(shape: str, parameter: float | None, length_m: float, radius
     Numerical: 8-point Gauss-Legendre on ``n_panels`` panels graded as x = L s^2 toward the tip,
     where the power and Haack profiles have an infinite slope. The Barrowman CP of a nose from
     radius 0 to R is x = L - V / (pi R^2) (Barrowman's X = (L A(L) - V) / (A(L) - A(0))): 2/3 L
-    for a cone, about 0.466 L for a tangent ogive of fineness 3.
+    for a cone, 0.4643 L for a tangent ogive of fineness 4.
     """
     gx, gw = np.polynomial.legendre.leggauss(8)
     s = np.linspace(0.0, 1.0, n_panels + 1)

@@ -154,7 +154,8 @@ def _aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, m
 
     The aerodynamic model (seed or extended, ``P_AERO_EXT``) is in the data: the component and
     fin tables' rows and columns, the friction factor and the protuberance table
-    (rocket_env.physics.aero_extended); the only test on it here is one per body piece.
+    (rocket_env.physics.aero_extended); the tests on it here are one per body piece (the
+    sin(a)cos(a) term) and one per call (the protuberance table).
     """
     v2 = u * u + w * w
     cn = 0.0

@@ -65,13 +65,14 @@ def tuned_controller(rocket, scen, family: str, method: str, given: dict[str, An
                       out: Path, progress: bool, backend: Any = None) -> tuple[Any, dict[str, Any], Any]:
     """(controller, row info, family) of one tuned row: tuned here on the tuning split, or from a tune
     result already read by :func:`read_tune_result` (``given``: its path under "_path")."""
+    from experiments.tune_results import family_controller, result_values
     from tuners.families import make_family
     from tuners.tune import tune, write_result
 
     fam = make_family(family, rocket)
     if given:
         doc = given
-        values = {k: float(v) for k, v in (doc.get("parameters") or doc["gains"]).items() if k in fam.params}
+        values = result_values(doc, fam)
         info = {"source": doc["_path"], "tuning_evaluations": doc.get("evaluations"),
                 "tuning_wall_time_s": doc.get("wall_time_s")}
     else:
@@ -83,12 +84,11 @@ def tuned_controller(rocket, scen, family: str, method: str, given: dict[str, An
         values = res["parameters"]
         info = {"tuning_evaluations": res["evaluations"], "tuning_wall_time_s": res["wall_time_s"],
                 "source": str(folder / "result.json")}
-    fam.fixed.update({k: v for k, v in values.items() if k not in fam.names})
-    x = fam.vector(values)
+    controller, x = family_controller(fam, values)
     info["parameters"] = values
     if family == "pid":
         info["gains"] = {k: values[k] for k in ("kp", "ki", "kd", "k_damping")}
-    return fam.controller(x[None, :] if fam.batched else x), info, (fam, x)
+    return controller, info, (fam, x)
 
 
 def _margin_fields(bm) -> dict[str, Any]:

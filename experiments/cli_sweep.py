@@ -23,15 +23,12 @@ def sweep_controller(spec: str, rocket) -> Any:
         return fam.controller(fam.vector(fam.baseline()))
     if not Path(spec).is_file():
         raise ValueError(f"--controller {spec}: not a file; allowed: pid, lqr or a tune result JSON")
-    from experiments.tune_results import read_tune_result, tune_result_family
+    from experiments.tune_results import family_controller, read_tune_result, result_values, tune_result_family
 
     family = tune_result_family(spec)
     doc = read_tune_result(spec, rocket, family, fill_fixed=True)
     fam = make_family(str(family), rocket)
-    values = {k: float(v) for k, v in (doc.get("parameters") or doc["gains"]).items() if k in fam.params}
-    fam.fixed.update({k: v for k, v in values.items() if k not in fam.names})
-    x = fam.vector(values)
-    return fam.controller(x[None, :] if fam.batched else x)
+    return family_controller(fam, result_values(doc, fam))[0]
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:

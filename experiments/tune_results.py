@@ -8,6 +8,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 BOUNDS_WIDEN = 100.0  # a tune result's value is held to its family's search bounds widened this much each way
 
 
@@ -101,4 +103,18 @@ def read_tune_result(path: str, rocket, family: str, method: str | None = None,
     return doc
 
 
-__all__ = ["BOUNDS_WIDEN", "read_tune_result", "tune_result_family", "value_bounds"]
+def result_values(doc: dict[str, Any], fam: Any) -> dict[str, float]:
+    """The family's parameters a tune result (:func:`read_tune_result`'s document) holds."""
+    return {k: float(v) for k, v in (doc.get("parameters") or doc["gains"]).items() if k in fam.params}
+
+
+def family_controller(fam: Any, values: dict[str, float]) -> tuple[Any, np.ndarray]:
+    """(controller, parameter vector) of ``values`` in family ``fam``: the values it does not tune
+    become its fixed ones; a batched family (PID) gets a one-row batch."""
+    fam.fixed.update({k: v for k, v in values.items() if k not in fam.names})
+    x = fam.vector(values)
+    return fam.controller(x[None, :] if fam.batched else x), x
+
+
+__all__ = ["BOUNDS_WIDEN", "family_controller", "read_tune_result", "result_values", "tune_result_family",
+           "value_bounds"]

@@ -135,6 +135,28 @@ def write_json(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 1
     return write_atomic(path, lambda fh: fh.write(data))
 
 
+def digest(obj: Any) -> str:
+    """A short stable digest (16 hex digits) of JSON-like data that may hold dataclasses, numpy
+    arrays and scalars and paths: sha256 of its JSON with sorted keys (arrays as their float values
+    and shape). The one digest of settings the checkpoints and sweep manifests compare."""
+    import dataclasses
+    import hashlib
+
+    def plain(o: Any) -> Any:
+        if dataclasses.is_dataclass(o) and not isinstance(o, type):
+            return {f.name: getattr(o, f.name) for f in dataclasses.fields(o)}
+        if isinstance(o, np.ndarray):
+            return [float(v) for v in o.ravel()] + [list(o.shape)]
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, Path):
+            return str(o)
+        raise TypeError(f"digest: a {type(o).__name__} cannot be digested")
+
+    text = json.dumps(obj, sort_keys=True, default=plain)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def write_atomic(path: str | os.PathLike[str], fill: Callable[[IO[bytes]], Any]) -> Path:
     """Write a file atomically: ``fill(fh)`` writes the bytes into a temporary file in the same
     folder, which is flushed to disk (fsync) and renamed over ``path`` (``os.replace``); a kill
@@ -154,4 +176,4 @@ def write_atomic(path: str | os.PathLike[str], fill: Callable[[IO[bytes]], Any])
     return p
 
 
-__all__ = ["JsonFields", "NON_FINITE", "NonFinite", "dumps", "to_json", "write_atomic", "write_json"]
+__all__ = ["JsonFields", "NON_FINITE", "NonFinite", "digest", "dumps", "to_json", "write_atomic", "write_json"]

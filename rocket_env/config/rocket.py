@@ -1028,21 +1028,13 @@ def rocket_digest(rocket: Rocket) -> str:
     it came from). Checkpoints and sweep manifests compare it, so that a resumed job never mixes
     results of two different rockets."""
     import dataclasses
-    import hashlib
-    import json
 
-    def plain(obj: Any) -> Any:
-        if isinstance(obj, np.ndarray):
-            return [float(v) for v in obj.ravel()] + [list(obj.shape)]
-        if isinstance(obj, Path):
-            return str(obj)
-        raise TypeError(f"rocket_digest: {type(obj).__name__} is not part of a rocket")
+    from rocket_env.jsonio import digest
 
     raw = dataclasses.asdict(rocket)
     raw.pop("source", None)
     raw["motor"]["motor"].pop("source", None)
-    text = json.dumps(raw, sort_keys=True, default=plain)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return digest(raw)
 
 
 def with_changes(rocket: Rocket, **sections: Mapping[str, Any]) -> Rocket:

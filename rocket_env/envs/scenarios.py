@@ -119,12 +119,10 @@ class ScenarioSet:
     def digest(self) -> str:
         """A short stable digest (16 hex digits) of the set's episodes: every scenario's task
         (:func:`~rocket_env.envs.task.task_digest`), seeds and weight. Search checkpoints compare it."""
-        import hashlib
-        import json
+        from rocket_env.jsonio import digest
 
-        rows = [[sc.env_id, task_digest(sc.task), sc.tune_seeds, sc.validation_seeds, sc.weight]
-                for sc in self.scenarios]
-        return hashlib.sha256(json.dumps(rows).encode()).hexdigest()[:16]
+        return digest([[sc.env_id, task_digest(sc.task), sc.tune_seeds, sc.validation_seeds, sc.weight]
+                       for sc in self.scenarios])
 
     def describe(self) -> list[dict[str, Any]]:
         """Name, env, episode counts and weight of every scenario (for reports)."""

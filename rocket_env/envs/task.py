@@ -567,23 +567,13 @@ def task_digest(task: Task) -> str:
     (:func:`~rocket_env.config.rocket_digest`), the episode program, the randomisation, the sensors
     and the cost weights. Checkpoints compare it, so a resumed search never mixes two tasks."""
     import dataclasses
-    import hashlib
-    import json
 
-    def plain(obj: Any) -> Any:
-        if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-            return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-        if isinstance(obj, np.ndarray):
-            return [float(v) for v in obj.ravel()] + [list(obj.shape)]
-        if isinstance(obj, np.generic):
-            return obj.item()
-        raise TypeError(f"task_digest: {type(obj).__name__} is not part of a task")
+    from rocket_env.jsonio import digest
 
     parts: dict[str, Any] = {f.name: getattr(task, f.name) for f in dataclasses.fields(task)
                              if f.name not in ("rocket", "model", "name")}
     parts["rocket"] = rocket_digest(task.rocket)
-    text = json.dumps(parts, sort_keys=True, default=plain)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return digest(parts)
 
 
 __all__ = [

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import selectors
 import shutil
 import subprocess
 import sys
@@ -817,13 +818,19 @@ def test_serial_transport_bounds_the_line(monkeypatch, calm_tvc_rocket):
 def test_process_transport_reads_a_waiting_line_with_no_time_left_and_closes_at_once():
     from rocket_env.sitl.transports import ProcessTransport
 
-    t = ProcessTransport([sys.executable, "-c", "print('A', flush=True); import time; time.sleep(60)"])
+    # stderr chatter first (an interpreter warning, say): it must not hide the line behind it
+    child = ("import sys, time; sys.stderr.write('warning\\n'); sys.stderr.flush(); time.sleep(0.2); "
+             "print('A', flush=True); time.sleep(60)")
+    t = ProcessTransport([sys.executable, "-c", child])
     try:
+        stdout = selectors.DefaultSelector()  # stdout alone: stderr being readable says nothing of stdout
+        stdout.register(t.proc.stdout, selectors.EVENT_READ)
         deadline = time.monotonic() + 30.0  # a loaded machine may take seconds to start Python
-        while not t._rsel.select(0.05) and time.monotonic() < deadline:  # until 'A' is in the pipe
+        while not stdout.select(0.05) and time.monotonic() < deadline:  # until 'A' is in the pipe
             pass
-        assert t._rsel.select(0.0), "the child printed nothing in 30 s"
+        assert stdout.select(0.0), "the child printed nothing in 30 s"
         assert t.recv(0.0) == "A" and t.recv(0.0) is None
+        assert "warning" in t.stderr_tail
     finally:
         t0 = time.monotonic()
         assert t.close(grace_s=0.0) in (-15, -9)  # SIGTERM to its group (SIGKILL if it lingers)

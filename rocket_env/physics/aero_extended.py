@@ -34,6 +34,7 @@ import numpy as np
 
 from rocket_env.physics.atmosphere import isa
 from rocket_env.physics.body import C_DA, C_KIND, C_PLAN, C_XC, KIND_OGIVE, nose_properties
+from rocket_env.physics.drag import subsonic_base_cd
 from rocket_env.physics.fins import CL_ALPHA_RAD, CL_VALUE
 
 PG_MACH_CAP = 0.8  # beta = sqrt(1 - M^2) held at M = 0.8 above it (RocketPy AeroSurface._beta, Barrowman 1979)
@@ -98,8 +99,9 @@ def stagnation_cd(mach: float) -> float:
 
 
 def base_cd(mach: float) -> float:
-    """Base-drag C_D (OpenRocket ``BarrowmanCalculator.calculateBaseCD``; the seed's subsonic base term)."""
-    return 0.12 + 0.13 * mach * mach if mach <= 1.0 else 0.25 / mach
+    """Base-drag C_D (OpenRocket ``BarrowmanCalculator.calculateBaseCD``): the seed's subsonic term
+    (:func:`rocket_env.physics.drag.subsonic_base_cd`), 0.25 / M above Mach 1."""
+    return subsonic_base_cd(mach) if mach <= 1.0 else 0.25 / mach
 
 
 def protuberance_cd(protuberances: Sequence, a_ref_m2: float, roughness_m: float, site_altitude_m: float,

@@ -30,6 +30,12 @@ def skin_friction_cf(reynolds: float, roughness_ratio: float, mach: float) -> fl
 
 
 @njit(cache=True)
+def subsonic_base_cd(mach: float) -> float:
+    """Base-drag coefficient on the base area below Mach 1: 0.12 + 0.13 M^2 (S0-DRAG-3)."""
+    return 0.12 + 0.13 * mach * mach
+
+
+@njit(cache=True)
 def body_cd0(reynolds: float, mach: float, roughness_ratio: float, friction_area_factor: float,
              pressure_cd: float, base_area_ratio: float, backwards: bool) -> float:
     """Zero-lift drag coefficient of the body on A_ref (S0-DRAG-2/3).
@@ -40,7 +46,7 @@ def body_cd0(reynolds: float, mach: float, roughness_ratio: float, friction_area
     cd = skin_friction_cf(reynolds, roughness_ratio, mach) * friction_area_factor + pressure_cd
     if backwards:
         return cd + BACKWARDS_BASE_CD * base_area_ratio
-    return cd + (0.12 + 0.13 * mach * mach) * base_area_ratio
+    return cd + subsonic_base_cd(mach) * base_area_ratio
 
 
 def drag_geometry(components: np.ndarray, wetted_area_m2: float, length_m: float, diameter_m: float,

@@ -180,10 +180,30 @@ class EpisodeCostCallback(BaseCallback):
             self.costs, self.failed = [], []
 
 
+def rounded_total_timesteps(model: Any, total_timesteps: int) -> int:
+    """The step count at which SB3's ``learn`` stops: it collects whole rollouts until
+    ``num_timesteps`` reaches ``total_timesteps``, so the run ends at the next multiple of the
+    rollout (``n_steps x n_envs`` on-policy, ``train_freq x n_envs`` off-policy when counted in
+    steps) past the model's current count; ``total_timesteps`` itself when the rollout is not known
+    in steps (episodes)."""
+    n_envs = int(getattr(model, "n_envs", 1) or 1)
+    if getattr(model, "n_steps", None):
+        rollout = int(model.n_steps) * n_envs
+    else:
+        freq: Any = getattr(model, "train_freq", None)
+        unit = getattr(getattr(freq, "unit", None), "value", None)
+        rollout = int(freq.frequency) * n_envs if unit == "step" else 0
+    start = int(model.num_timesteps)
+    if rollout <= 0 or total_timesteps <= start:
+        return int(total_timesteps)
+    return start + -(-(int(total_timesteps) - start) // rollout) * rollout
+
+
 class ProgressCallback(BaseCallback):
     """The run's progress through :class:`rocket_env.progress.Progress`: a bar on a terminal, plain
-    lines in a log; steps done of the run's total (a resumed run counts its earlier steps), clamped
-    to 100 % when SB3 rounds the run up to whole rollouts, and the rate of this call."""
+    lines in a log; steps done of the steps the run will end at (a resumed run counts its earlier
+    steps; SB3 rounds a run up to whole rollouts, :func:`rounded_total_timesteps`), and the rate of
+    this call. The percentage is clamped at 100 % should SB3 still step past that."""
 
     def __init__(self, label: str = "train") -> None:
         super().__init__()
@@ -195,7 +215,8 @@ class ProgressCallback(BaseCallback):
     def _on_training_start(self) -> None:
         from rocket_env.progress import Progress
 
-        total = int(self.locals["total_timesteps"])  # the run's total, counting a resumed run's steps
+        # the run's total (counting a resumed run's steps), rounded up as SB3 will
+        total = rounded_total_timesteps(self.model, int(self.locals["total_timesteps"]))
         self.start_steps = self.model.num_timesteps
         self.t0 = time.perf_counter()
         self.bar = Progress(total, self.label, every_pct=5.0, unit="steps")
@@ -219,4 +240,5 @@ def progress_callback() -> BaseCallback:
 
 
 __all__ = ["EVAL_CSV_HEADER", "CostEvalCallback", "EpisodeCostCallback", "PolicyCheckpointCallback",
-           "ProgressCallback", "SaveBestPolicyCallback", "progress_callback"]
+           "ProgressCallback", "SaveBestPolicyCallback", "progress_callback",
+           "rounded_total_timesteps"]

@@ -140,3 +140,35 @@ def test_training_callback_never_shows_more_than_100_percent(capsys):
     pcts = [int(p) for p in PCT.findall(err)]
     assert pcts and max(pcts) == 100 and "128/100" in err.splitlines()[-1]
     assert len(err.splitlines()) <= 21
+
+
+def test_training_callback_counts_to_where_sb3_stops(capsys):
+    """PPO collects whole rollouts: a 100-step run of 2 envs x 32 steps ends at 128, and the bar's
+    total says 128, not 100 (a real SB3 run, so the rounding rule is SB3's own)."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents.callbacks import ProgressCallback, rounded_total_timesteps
+
+    model = PPO("MlpPolicy", make_vec_env("CartPole-v1", n_envs=2, seed=0), n_steps=32,
+                batch_size=32, n_epochs=1, seed=0, device="cpu")
+    assert rounded_total_timesteps(model, 100) == 128 and rounded_total_timesteps(model, 128) == 128
+    model.learn(100, callback=ProgressCallback())
+    assert model.num_timesteps == 128
+    last = capsys.readouterr().err.splitlines()[-1]
+    assert "128/128" in last and "100%" in last.replace(" ", "")
+
+
+def test_rounded_total_of_a_resumed_and_an_off_policy_run():
+    from types import SimpleNamespace
+
+    from agents.callbacks import rounded_total_timesteps
+
+    resumed = SimpleNamespace(n_envs=4, n_steps=16, num_timesteps=640)  # 10 rollouts of 64 done
+    assert rounded_total_timesteps(resumed, 700) == 704 and rounded_total_timesteps(resumed, 600) == 600
+    step = SimpleNamespace(value="step")
+    episode = SimpleNamespace(value="episode")
+    sac = SimpleNamespace(n_envs=2, num_timesteps=0, train_freq=SimpleNamespace(frequency=3, unit=step))
+    assert rounded_total_timesteps(sac, 10) == 12
+    by_episode = SimpleNamespace(n_envs=1, num_timesteps=0, train_freq=SimpleNamespace(frequency=1, unit=episode))
+    assert rounded_total_timesteps(by_episode, 10) == 10

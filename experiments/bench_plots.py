@@ -11,17 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.plots import new_figure
-
-
-def fit_ylim(ax: Any, values: list[np.ndarray], pad: float = 0.12, floor_deg: float = 1.0) -> None:
-    """Y limits that fit ``values`` (the burn's part of each curve), padded; curves beyond may leave the panel."""
-    v = np.concatenate([np.ravel(x) for x in values]) if values else np.zeros(0)
-    v = v[np.isfinite(v)]
-    if v.size:
-        lo, hi = float(v.min()), float(v.max())
-        span = max(hi - lo, floor_deg)
-        ax.set_ylim(lo - pad * span, hi + pad * span)
+from experiments.plots import fit_ylim, new_figure
 
 
 def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float | None = None,
@@ -55,7 +45,7 @@ def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float 
         if burnout_s and burnout_s < t[-1]:
             ax.axvspan(burnout_s, float(t[-1]), color="0.5", alpha=0.12, lw=0,
                        label="after burnout (coast; not to scale)")
-            fit_ylim(ax, burn_vals)
+            fit_ylim(ax, burn_vals, pad=0.12, floor=1.0)
         ax.set_xlim(0.0, float(t[-1]))
         seed = sc.validation_seeds[0] if len(sc.validation_seeds) else None
         ax.set_title(f"{sc.name}" + (f" (validation seed {seed})" if seed is not None else ""), fontsize=10,

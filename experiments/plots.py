@@ -4,6 +4,7 @@ global backend change, safe in a notebook). Degrees at this edge only."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -47,15 +48,20 @@ def _events(a: Any, events: dict[str, float], t_max: float, label: bool) -> None
                        textcoords="offset points", rotation=90, va="top", ha="left", fontsize=8, color=color)
 
 
-def _fit_ylim(a: Any, values: list[np.ndarray], keep: np.ndarray, pad: float = 0.15, floor: float = 0.5) -> None:
-    """Y limits from ``values`` where ``keep`` (the burn): what follows burnout may leave the panel."""
-    v = np.concatenate([np.asarray(x)[keep] for x in values])
+def fit_ylim(ax: Any, values: Sequence[np.ndarray], *, pad: float, floor: float,
+             keep: np.ndarray | None = None) -> None:
+    """Y limits fitted to the finite ``values`` (each masked by ``keep`` when given, e.g. the burn):
+    their span, widened to at least ``floor`` (in the panel's unit), padded by ``pad`` times that
+    span on each side. Nothing else is fitted, so other parts of a curve may leave the panel; no
+    finite value leaves the limits alone."""
+    parts = [np.ravel(x if keep is None else np.asarray(x)[keep]) for x in values]
+    v = np.concatenate(parts) if parts else np.zeros(0)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return
     lo, hi = float(v.min()), float(v.max())
     span = max(hi - lo, floor)
-    a.set_ylim(lo - pad * span, hi + pad * span)
+    ax.set_ylim(lo - pad * span, hi + pad * span)
 
 
 def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: str, path: Path,
@@ -87,7 +93,7 @@ def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: 
     a.plot(tw, win("theta_deg"), label="pitch angle theta")
     a.plot(tw, win("setpoint_deg"), "--", label="setpoint")
     a.set_ylabel("deg")
-    _fit_ylim(a, [win("theta_deg"), win("setpoint_deg")], burn)
+    fit_ylim(a, [win("theta_deg"), win("setpoint_deg")], keep=burn, pad=0.15, floor=0.5)
     a.set_title("pitch angle (powered flight; scaled to the burn)")
     a = ax[0, 1]
     a.plot(tw, win("actuator_deg"), label="actuator")
@@ -97,7 +103,7 @@ def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: 
     a = ax[1, 0]
     a.plot(tw, win("q_deg_s"), label="pitch rate Q (deg/s)")
     a.plot(tw, win("alpha_deg", masked=True), label=f"alpha (deg; airspeed > {LOW_AIRSPEED_M_S:g} m/s)")
-    _fit_ylim(a, [win("q_deg_s"), win("alpha_deg", masked=True)], burn)
+    fit_ylim(a, [win("q_deg_s"), win("alpha_deg", masked=True)], keep=burn, pad=0.15, floor=0.5)
     a.set_title("pitch rate and angle of attack (scaled to the burn)")
     a = ax[1, 1]
     a.plot(t, series["altitude_m"], label="altitude")
@@ -108,7 +114,7 @@ def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: 
     a = ax[2, 0]
     for k in ("cn", "ca", "cm"):
         a.plot(tw, win(k, masked=True), label=k.upper())
-    _fit_ylim(a, [win(k, masked=True) for k in ("cn", "ca", "cm")], burn)
+    fit_ylim(a, [win(k, masked=True) for k in ("cn", "ca", "cm")], keep=burn, pad=0.15, floor=0.5)
     a.set_title(f"aerodynamic coefficients (airspeed > {LOW_AIRSPEED_M_S:g} m/s; scaled to the burn)")
     a = ax[2, 1]
     length = body_length_m if body_length_m else 1.2 * float(np.max(series["cg_m"]))

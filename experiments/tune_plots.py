@@ -33,7 +33,7 @@ def plot_responses(result: dict[str, Any], path: Path, burnout_s: float | None =
     """The first validation episode of every scenario, the untuned reference (the seed's example
     gains; an LQR / MPC on the shared cost's own weights) against the tuned controller; with
     ``burnout_s`` (s since launch) each panel is scaled to the burn and the coast after it shaded."""
-    from experiments.bench_plots import fit_ylim
+    from experiments.plots import fit_ylim
 
     tuned, base = result["_rollouts"]["tuned"], result["_rollouts"]["baseline"]
     ref_label = reference_label(result)
@@ -59,7 +59,7 @@ def plot_responses(result: dict[str, Any], path: Path, burnout_s: float | None =
         t_end = float(t[steps])
         if burnout_s and burnout_s < t_end:
             ax.axvspan(burnout_s, t_end, color="0.5", alpha=0.12, lw=0, label="after burnout (coast; not to scale)")
-            fit_ylim(ax, shown)
+            fit_ylim(ax, shown, pad=0.12, floor=1.0)
         ax.set_xlim(0.0, t_end)
         ax.set_ylabel("pitch (deg)")
         ax.set_title(f"{sc['name']}: cost {sc['cost']:.3g} tuned vs "

@@ -1,6 +1,6 @@
 """Plots of ``rocket-env bench``: overlaid responses per scenario, cost distributions. Degrees here.
 
-matplotlib's object API on an Agg canvas (:func:`experiments.plots.new_figure`): no pyplot, no
+matplotlib's object API on an Agg canvas (:func:`experiments.plots.new_axes`): no pyplot, no
 backend change."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.plots import fit_ylim, new_figure
+from experiments.plots import fit_ylim, new_axes
 
 
 def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float | None = None,
@@ -21,8 +21,7 @@ def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float 
     With ``burnout_s`` (s since launch) each panel's pitch scale is that of the burn, and the coast
     after it (where attitude control ends) is shaded; the curves may leave the panel there."""
     n = len(scen.scenarios)
-    fig = new_figure((10.0, 2.15 * n + 1.1), layout="constrained")
-    axes = fig.subplots(n, 1, squeeze=False, sharex=False)
+    fig, axes = new_axes(n, 1, (10.0, 2.15 * n + 1.1))
     first = 0
     handles: list[Any] = []
     labels: list[str] = []
@@ -69,8 +68,8 @@ def plot_costs(rows: list[dict[str, Any]], path: Path, title: str | None = None)
     quartile box, whiskers to 1.5 IQR, outliers as circles) and its scenario-weighted mean with the
     95 % CI (the table's ``mean_cost`` and ``cost_ci95``)."""
     avail = [r for r in rows if r.get("available", True)]
-    fig = new_figure((10.0, 4.8), layout="constrained")
-    ax = fig.subplots()
+    fig, grid = new_axes(1, 1, (10.0, 4.8))
+    ax = grid[0, 0]
     data = [np.maximum(np.array(r["episode_costs"], dtype=float), 1e-6) for r in avail]
     ax.boxplot(data, showfliers=True, medianprops={"color": "tab:orange", "lw": 1.8},
                flierprops={"marker": "o", "ms": 3.5, "alpha": 0.6})

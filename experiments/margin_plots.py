@@ -21,20 +21,11 @@ from typing import Any
 import control
 import numpy as np
 
+from experiments.plots import new_axes
 from rocket_env.linear.burn_margins import BurnCheckTimes, BurnMargins
 from rocket_env.linear.margins import loop_margins
 
 __all__ = ["plot_bode", "plot_burn_margins", "plot_nyquist", "plot_root_locus"]
-
-
-def _figure(nrows: int = 1, figsize: tuple[float, float] = (7.0, 5.0)):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, 1, squeeze=False)[:, 0]
-    return fig, axes
 
 
 def _save(fig: Any, path: str | Path) -> Path:
@@ -73,7 +64,8 @@ def plot_bode(L: Any, path: str | Path, *, omega: Sequence[float] | np.ndarray |
     w, v = np.asarray(resp.omega), np.ravel(resp.complex)
     ok = np.isfinite(v) & (v != 0)
     hz, v = w[ok] / (2 * math.pi), v[ok]
-    fig, (ax1, ax2) = _figure(2, (7.5, 6.5))
+    fig, axes = new_axes(2, 1, (7.5, 6.5))
+    ax1, ax2 = axes[:, 0]
     mag_db = 20 * np.log10(np.abs(v))
     phase = np.degrees(np.unwrap(np.angle(v)))
     ax1.semilogx(hz, mag_db, "b-", label="|L|")
@@ -156,7 +148,8 @@ def plot_nyquist(L: Any, path: str | Path, *, omega: Sequence[float] | np.ndarra
     v = np.ravel(resp.response)
     v = v[np.isfinite(v)]
     c = _compress(v)
-    fig, (ax,) = _figure(1, (6.5, 6.0))
+    fig, axes = new_axes(1, 1, (6.5, 6.0))
+    ax = axes[0, 0]
     ax.plot(c.real, c.imag, "b-", lw=1.2, label="ω > 0")
     ax.plot(c.real, -c.imag, "b--", lw=0.8, label="ω < 0")
     t = np.linspace(0, 2 * math.pi, 200)
@@ -208,7 +201,8 @@ def plot_root_locus(L: Any, path: str | Path, gains: Sequence[float] | np.ndarra
     zeros = np.asarray(L.zeros(), dtype=complex)
     zeros = zeros[np.isfinite(zeros) & (np.abs(zeros) < 1e12 * max(1.0, float(np.max(np.abs(poles), initial=1.0))))]
     nominal = np.asarray(loop_margins(L).closed_loop_poles, dtype=complex)  # empty for an ill-posed loop
-    fig, (ax,) = _figure(1, (6.5, 6.0))
+    fig, axes = new_axes(1, 1, (6.5, 6.0))
+    ax = axes[0, 0]
     sc = ax.scatter(P.real, P.imag, c=C, s=3, cmap="viridis")
     fig.colorbar(sc, ax=ax, label="log10 k")
     ax.plot(poles.real, poles.imag, "kx", ms=9, mew=2, label="open-loop poles")
@@ -260,7 +254,8 @@ def plot_burn_margins(bm: BurnMargins, path: str | Path, *, times: BurnCheckTime
         return np.where(np.isfinite(v), v, np.nan)
 
     t = bm.t_s
-    fig, axes = _figure(3, (7.5, 7.5))
+    fig, grid = new_axes(3, 1, (7.5, 7.5))
+    axes = grid[:, 0]
     panels = [
         (axes[0], [(bm.phase_margin_deg, "phase margin", "b")], "phase margin (deg)",
          [(bm.min_phase_margin_deg, bm.min_phase_margin_t_s, "{:.1f}°")]),

@@ -25,6 +25,15 @@ def new_figure(figsize: tuple[float, float], **kw: Any) -> Any:
     return fig
 
 
+def new_axes(nrows: int, ncols: int, figsize: tuple[float, float], **kw: Any) -> tuple[Any, np.ndarray]:
+    """A :func:`new_figure` (constrained layout unless ``layout`` is given; other ``kw`` go to the
+    ``Figure``) with an ``nrows`` x ``ncols`` grid of axes: ``(fig, axes)``, ``axes`` always a 2-D
+    array (``axes[0, 0]`` for a single panel)."""
+    kw.setdefault("layout", "constrained")
+    fig = new_figure(figsize, **kw)
+    return fig, fig.subplots(nrows, ncols, squeeze=False)
+
+
 def burn_window_s(series: dict[str, np.ndarray], events: dict[str, float], margin_s: float | None = None) -> float:
     """End (s) of the powered-flight window the flight figure shows: burnout plus ``margin_s``
     (default the larger of 0.5 s and 15 % of the burn), or the whole log without a burnout."""
@@ -87,8 +96,7 @@ def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: 
         v = np.asarray(series[key], dtype=float)[w]
         return np.where(fast, v, np.nan) if masked else v
 
-    fig = new_figure((13, 10), layout="constrained")
-    ax = fig.subplots(3, 2)
+    fig, ax = new_axes(3, 2, (13, 10))
     a = ax[0, 0]
     a.plot(tw, win("theta_deg"), label="pitch angle theta")
     a.plot(tw, win("setpoint_deg"), "--", label="setpoint")
@@ -150,8 +158,8 @@ def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: 
 
 def plot_servo(resp: np.ndarray, title: str, path: Path) -> Path:
     """Servo step response (S0-ACT-8): command and position against time, in degrees."""
-    fig = new_figure((7, 4), layout="constrained")
-    a = fig.subplots()
+    fig, axes = new_axes(1, 1, (7, 4))
+    a = axes[0, 0]
     a.plot(resp[:, 0], np.degrees(resp[:, 1]), "--", label="latched command")
     a.plot(resp[:, 0], np.degrees(resp[:, 2]), label="servo position")
     a.set_xlabel("t (s)")

@@ -9,13 +9,7 @@ from typing import Any
 
 import numpy as np
 
-
-def _figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (9.0, 5.0)):
-    from experiments.plots import new_figure
-
-    fig = new_figure(size, layout="constrained")
-    axes = fig.subplots(rows, cols, squeeze=False)
-    return fig, axes
+from experiments.plots import fit_ylim, new_axes
 
 
 def _what(result: dict[str, Any]) -> str:
@@ -33,13 +27,11 @@ def plot_responses(result: dict[str, Any], path: Path, burnout_s: float | None =
     """The first validation episode of every scenario, the untuned reference (the seed's example
     gains; an LQR / MPC on the shared cost's own weights) against the tuned controller; with
     ``burnout_s`` (s since launch) each panel is scaled to the burn and the coast after it shaded."""
-    from experiments.plots import fit_ylim
-
     tuned, base = result["_rollouts"]["tuned"], result["_rollouts"]["baseline"]
     ref_label = reference_label(result)
     scen = result["validation"]["scenarios"]
     n = len(scen)
-    fig, axes = _figure(n, 1, (9.0, 2.2 * n + 0.5))
+    fig, axes = new_axes(n, 1, (9.0, 2.2 * n + 0.5))
     row = 0
     handles: list[Any] = []
     labels: list[str] = []
@@ -85,7 +77,7 @@ def plot_convergence(result: dict[str, Any], path: Path) -> Path:
     wall = np.array(conv["wall_s"], dtype=float)
     hist = result.get("_history")
     each = np.asarray(hist.cost, dtype=float) if hist is not None and len(hist.cost) == best.size else None
-    fig, axes = _figure(1, 2, (11.0, 4.2))
+    fig, axes = new_axes(1, 2, (11.0, 4.2))
     for ax, x, xlabel in ((axes[0, 0], np.arange(1, best.size + 1), "evaluations"),
                           (axes[0, 1], wall, "wall time (s)")):
         if each is not None:
@@ -126,7 +118,7 @@ def plot_landscape(objective, result: dict[str, Any], path: Path, n: int = 9) ->
     grid[:, names.index("kp")] = np.repeat(kp, n)
     grid[:, names.index("kd")] = np.tile(kd, n)
     cost = objective.evaluate(grid).cost.reshape(n, n)
-    fig, axes = _figure(1, 1, (6.0, 5.0))
+    fig, axes = new_axes(1, 1, (6.0, 5.0))
     ax = axes[0, 0]
     im = ax.pcolormesh(kd, kp, np.log10(cost), shading="nearest", cmap="viridis")
     fig.colorbar(im, ax=ax, label="log10 cost")
@@ -147,7 +139,7 @@ def plot_landscape(objective, result: dict[str, Any], path: Path, n: int = 9) ->
 def plot_margins(result: dict[str, Any], path: Path) -> Path:
     rows = result["margins_across_burn"]
     t = [r["t_s"] for r in rows]
-    fig, axes = _figure(1, 2, (10.0, 3.6))
+    fig, axes = new_axes(1, 2, (10.0, 3.6))
     axes[0, 0].plot(t, [r["phase_margin_deg"] for r in rows], ".-", ms=3)
     axes[0, 0].set_ylabel("phase margin (deg)")
     axes[0, 1].plot(t, [r["gain_margin_db"] for r in rows], ".-", ms=3, label="upper")

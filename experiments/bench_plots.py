@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.plots import fit_ylim, new_axes
+from experiments.plots import new_axes, pitch_response_panel
 
 
 def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float | None = None,
@@ -27,31 +27,12 @@ def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float 
     labels: list[str] = []
     for k, sc in enumerate(scen.scenarios):
         ax = axes[k, 0]
-        ref = None
-        burn_vals = []
-        for name, ro in rollouts.items():
-            steps = int(ro.steps[first])
-            t, th = ro.t_s[: steps + 1], np.degrees(ro.theta_rad[first, : steps + 1])
-            ax.plot(t, th, lw=1.3, label=name)
-            burn_vals.append(th[t <= burnout_s] if burnout_s else th)
-            ref = ro
-        assert ref is not None  # bench always passes at least one controller's rollout
-        steps = int(ref.steps[first])
-        t = ref.t_s[: steps + 1]
-        sp = np.degrees(ref.setpoint_rad[first, : steps + 1])
-        ax.plot(t, sp, "k:", lw=1.2, label="setpoint")
-        burn_vals.append(sp[t <= burnout_s] if burnout_s else sp)
-        if burnout_s and burnout_s < t[-1]:
-            ax.axvspan(burnout_s, float(t[-1]), color="0.5", alpha=0.12, lw=0,
-                       label="after burnout (coast; not to scale)")
-            fit_ylim(ax, burn_vals, pad=0.12, floor=1.0)
-        ax.set_xlim(0.0, float(t[-1]))
+        pitch_response_panel(ax, [(ro, name, {"lw": 1.3}) for name, ro in rollouts.items()], first, burnout_s,
+                             {"color": "k", "ls": ":", "lw": 1.2})
         seed = sc.validation_seeds[0] if len(sc.validation_seeds) else None
         ax.set_title(f"{sc.name}" + (f" (validation seed {seed})" if seed is not None else ""), fontsize=10,
                      loc="left")
         ax.set_ylabel("pitch (deg)", fontsize=9)
-        ax.tick_params(labelsize=8)
-        ax.grid(alpha=0.3)
         if k == 0:
             handles, labels = ax.get_legend_handles_labels()
         first += len(sc.validation_seeds)

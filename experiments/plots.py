@@ -73,6 +73,39 @@ def fit_ylim(ax: Any, values: Sequence[np.ndarray], *, pad: float, floor: float,
     ax.set_ylim(lo - pad * span, hi + pad * span)
 
 
+def pitch_response_panel(ax: Any, curves: Sequence[tuple[Any, str, dict[str, Any]]], row: int,
+                         burnout_s: float | None, setpoint_style: dict[str, Any]) -> None:
+    """One scenario's panel of a response figure (bench, tune): the pitch (deg) against time since
+    launch (s) in episode ``row`` of each rollout of ``curves`` ((rollout, legend label, line style
+    keywords), drawn in that order) and the last one's setpoint, up to the last one's end.
+
+    With ``burnout_s`` (s since launch) before that end, the coast after it (where attitude control
+    ends) is shaded and the pitch scale is that of the burn (:func:`fit_ylim`): the curves may leave
+    the panel there. A rollout here is anything with ``t_s`` (T+1,), ``steps`` (N,) and
+    ``theta_rad`` / ``setpoint_rad`` (N, T+1), as :class:`rocket_env.envs.rollout.Rollout`."""
+    if not curves:
+        raise ValueError("pitch_response_panel: no curves; allowed: at least one (rollout, label, style)")
+    shown = []
+    for ro, label, style in curves:
+        steps = int(ro.steps[row])
+        t, th = ro.t_s[: steps + 1], np.degrees(ro.theta_rad[row, : steps + 1])
+        ax.plot(t, th, label=label, **style)
+        shown.append(th[t <= burnout_s] if burnout_s else th)
+    last = curves[-1][0]
+    steps = int(last.steps[row])
+    t = last.t_s[: steps + 1]
+    sp = np.degrees(last.setpoint_rad[row, : steps + 1])
+    ax.plot(t, sp, label="setpoint", **setpoint_style)
+    shown.append(sp[t <= burnout_s] if burnout_s else sp)
+    t_end = float(t[-1])
+    if burnout_s and burnout_s < t_end:
+        ax.axvspan(burnout_s, t_end, color="0.5", alpha=0.12, lw=0, label="after burnout (coast; not to scale)")
+        fit_ylim(ax, shown, pad=0.12, floor=1.0)
+    ax.set_xlim(0.0, t_end)
+    ax.grid(alpha=0.3)
+    ax.tick_params(labelsize=8)
+
+
 def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: str, path: Path,
                 body_length_m: float | None = None, burn_margin_s: float | None = None) -> Path:
     """Six panels of one flight, ``series`` as written by ``fly --json`` (degrees, SI otherwise).

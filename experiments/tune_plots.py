@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.plots import fit_ylim, new_axes
+from experiments.plots import new_axes, pitch_response_panel
 
 
 def _what(result: dict[str, Any]) -> str:
@@ -37,27 +37,11 @@ def plot_responses(result: dict[str, Any], path: Path, burnout_s: float | None =
     labels: list[str] = []
     for k, sc in enumerate(scen):
         ax = axes[k, 0]
-        t = tuned.t_s
-        shown = []
-        for ro, label, style in ((base, ref_label, "--"), (tuned, "tuned", "-")):
-            steps = int(ro.steps[row])
-            th = np.degrees(ro.theta_rad[row, : steps + 1])
-            ax.plot(t[: steps + 1], th, style, label=f"pitch, {label}")
-            shown.append(th[t[: steps + 1] <= burnout_s] if burnout_s else th)
-        steps = int(tuned.steps[row])
-        sp = np.degrees(tuned.setpoint_rad[row, : steps + 1])
-        ax.plot(t[: steps + 1], sp, ":", color="k", label="setpoint")
-        shown.append(sp[t[: steps + 1] <= burnout_s] if burnout_s else sp)
-        t_end = float(t[steps])
-        if burnout_s and burnout_s < t_end:
-            ax.axvspan(burnout_s, t_end, color="0.5", alpha=0.12, lw=0, label="after burnout (coast; not to scale)")
-            fit_ylim(ax, shown, pad=0.12, floor=1.0)
-        ax.set_xlim(0.0, t_end)
+        pitch_response_panel(ax, [(base, f"pitch, {ref_label}", {"ls": "--"}), (tuned, "pitch, tuned", {"ls": "-"})],
+                             row, burnout_s, {"color": "k", "ls": ":"})
         ax.set_ylabel("pitch (deg)")
         ax.set_title(f"{sc['name']}: cost {sc['cost']:.3g} tuned vs "
                      f"{result['baseline']['scenarios'][k]['cost']:.3g} {ref_label}", fontsize=9)
-        ax.grid(alpha=0.3)
-        ax.tick_params(labelsize=8)
         if k == 0 or (burnout_s and not any("burnout" in lab for lab in labels)):
             handles, labels = ax.get_legend_handles_labels()
         row += int(sc["episodes"])

@@ -1,5 +1,8 @@
-"""Plots of flights and servo tests (matplotlib's object API on an Agg canvas: no pyplot state, no
-global backend change, safe in a notebook). Degrees at this edge only."""
+"""Plots of flights and servo tests, and the figure helpers the other figure modules share: a
+figure and its grid of axes (:func:`new_figure`, :func:`new_axes`), y limits fitted to the shown
+values (:func:`fit_ylim`) and the per-scenario pitch response panel (:func:`pitch_response_panel`).
+matplotlib's object API on an Agg canvas: no pyplot state, no global backend change, safe in a
+notebook. Degrees at this edge only."""
 
 from __future__ import annotations
 
@@ -61,8 +64,8 @@ def fit_ylim(ax: Any, values: Sequence[np.ndarray], *, pad: float, floor: float,
              keep: np.ndarray | None = None) -> None:
     """Y limits fitted to the finite ``values`` (each masked by ``keep`` when given, e.g. the burn):
     their span, widened to at least ``floor`` (in the panel's unit), padded by ``pad`` times that
-    span on each side. Nothing else is fitted, so other parts of a curve may leave the panel; no
-    finite value leaves the limits alone."""
+    span on each side. Nothing else is fitted, so other parts of a curve may leave the panel; with
+    no finite value the limits stay as they are."""
     parts = [np.ravel(x if keep is None else np.asarray(x)[keep]) for x in values]
     v = np.concatenate(parts) if parts else np.zeros(0)
     v = v[np.isfinite(v)]

@@ -120,3 +120,43 @@ def test_bench_figures_written(tmp_path):
              "cost_ci95": [1.5, 2.5]} for n in ("PID", "LQR")] + [{"name": "RL", "available": False}]
     c = plot_costs(rows, tmp_path / "c.png", title="demo on tiny")
     assert p.read_bytes()[:4] == b"\x89PNG" and c.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_fit_ylim_fits_the_kept_values_with_pad_and_floor():
+    from experiments.plots import fit_ylim, new_axes
+
+    _, axes = new_axes(1, 3, (6.0, 2.0))
+    assert axes.shape == (1, 3)
+    a, b, c = axes[0]
+    keep = np.array([True, True, False])
+    fit_ylim(a, [np.array([0.0, 2.0, 50.0]), np.array([1.0, np.nan, -50.0])], keep=keep, pad=0.1, floor=0.5)
+    assert a.get_ylim() == (-0.2, 2.2)  # span 2 from the kept values, 0.1 x 2 either side
+    fit_ylim(b, [np.array([1.0, 1.2])], pad=0.5, floor=1.0)
+    assert b.get_ylim() == (0.5, 1.7)  # the span widened to the floor (1.0), then padded
+    before = c.get_ylim()
+    fit_ylim(c, [np.array([np.nan])], pad=0.1, floor=1.0)
+    fit_ylim(c, [], pad=0.1, floor=1.0)
+    assert c.get_ylim() == before  # nothing finite: the limits stay
+
+
+def test_response_panel_scales_to_the_burn_and_shades_the_coast():
+    import pytest
+
+    from experiments.plots import new_axes, pitch_response_panel
+
+    long_ro, short_ro = _rollout(2), _rollout(2)
+    short_ro.steps = np.array([30, 79])  # episode 0 ends at 1.5 s, before the burnout
+    _, axes = new_axes(2, 1, (6.0, 4.0))
+    a, b = axes[:, 0]
+    pitch_response_panel(a, [(long_ro, "A", {"lw": 1.3}), (long_ro, "B", {"ls": "--"})], 1, 3.45, {"color": "k"})
+    assert a.get_xlim() == (0.0, 3.95)
+    assert [line.get_label() for line in a.get_lines()] == ["A", "B", "setpoint"]
+    t = long_ro.t_s
+    burn = np.concatenate([np.degrees(long_ro.theta_rad[1])[t <= 3.45], [0.0]])  # with the setpoint (0)
+    span = burn.max() - burn.min()  # about 1.26 deg: the burn's sin t, not the tumble's -20 deg after it
+    assert a.get_ylim() == pytest.approx((burn.min() - 0.12 * span, burn.max() + 0.12 * span))
+    assert [p.get_label() for p in a.patches] == ["after burnout (coast; not to scale)"]
+    pitch_response_panel(b, [(long_ro, "A", {}), (short_ro, "B", {})], 0, 3.45, {})
+    assert b.get_xlim() == (0.0, 1.5) and not b.patches  # the last rollout's end; no coast shown
+    with pytest.raises(ValueError, match="no curves"):
+        pitch_response_panel(b, [], 0, None, {})

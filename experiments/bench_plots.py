@@ -1,6 +1,6 @@
 """Plots of ``rocket-env bench``: overlaid responses per scenario, cost distributions. Degrees here.
 
-matplotlib's object API on an Agg canvas (:func:`experiments.plots.new_figure`): no pyplot, no
+matplotlib's object API on an Agg canvas (:func:`experiments.plots.new_axes`): no pyplot, no
 backend change."""
 
 from __future__ import annotations
@@ -11,17 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.plots import new_figure
-
-
-def fit_ylim(ax: Any, values: list[np.ndarray], pad: float = 0.12, floor_deg: float = 1.0) -> None:
-    """Y limits that fit ``values`` (the burn's part of each curve), padded; curves beyond may leave the panel."""
-    v = np.concatenate([np.ravel(x) for x in values]) if values else np.zeros(0)
-    v = v[np.isfinite(v)]
-    if v.size:
-        lo, hi = float(v.min()), float(v.max())
-        span = max(hi - lo, floor_deg)
-        ax.set_ylim(lo - pad * span, hi + pad * span)
+from experiments.plots import new_axes, pitch_response_panel
 
 
 def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float | None = None,
@@ -31,38 +21,18 @@ def plot_responses(rollouts: dict[str, Any], scen, path: Path, burnout_s: float 
     With ``burnout_s`` (s since launch) each panel's pitch scale is that of the burn, and the coast
     after it (where attitude control ends) is shaded; the curves may leave the panel there."""
     n = len(scen.scenarios)
-    fig = new_figure((10.0, 2.15 * n + 1.1), layout="constrained")
-    axes = fig.subplots(n, 1, squeeze=False, sharex=False)
+    fig, axes = new_axes(n, 1, (10.0, 2.15 * n + 1.1))
     first = 0
     handles: list[Any] = []
     labels: list[str] = []
     for k, sc in enumerate(scen.scenarios):
         ax = axes[k, 0]
-        ref = None
-        burn_vals = []
-        for name, ro in rollouts.items():
-            steps = int(ro.steps[first])
-            t, th = ro.t_s[: steps + 1], np.degrees(ro.theta_rad[first, : steps + 1])
-            ax.plot(t, th, lw=1.3, label=name)
-            burn_vals.append(th[t <= burnout_s] if burnout_s else th)
-            ref = ro
-        assert ref is not None  # bench always passes at least one controller's rollout
-        steps = int(ref.steps[first])
-        t = ref.t_s[: steps + 1]
-        sp = np.degrees(ref.setpoint_rad[first, : steps + 1])
-        ax.plot(t, sp, "k:", lw=1.2, label="setpoint")
-        burn_vals.append(sp[t <= burnout_s] if burnout_s else sp)
-        if burnout_s and burnout_s < t[-1]:
-            ax.axvspan(burnout_s, float(t[-1]), color="0.5", alpha=0.12, lw=0,
-                       label="after burnout (coast; not to scale)")
-            fit_ylim(ax, burn_vals)
-        ax.set_xlim(0.0, float(t[-1]))
+        pitch_response_panel(ax, [(ro, name, {"lw": 1.3}) for name, ro in rollouts.items()], first, burnout_s,
+                             {"color": "k", "ls": ":", "lw": 1.2})
         seed = sc.validation_seeds[0] if len(sc.validation_seeds) else None
         ax.set_title(f"{sc.name}" + (f" (validation seed {seed})" if seed is not None else ""), fontsize=10,
                      loc="left")
         ax.set_ylabel("pitch (deg)", fontsize=9)
-        ax.tick_params(labelsize=8)
-        ax.grid(alpha=0.3)
         if k == 0:
             handles, labels = ax.get_legend_handles_labels()
         first += len(sc.validation_seeds)
@@ -79,8 +49,8 @@ def plot_costs(rows: list[dict[str, Any]], path: Path, title: str | None = None)
     quartile box, whiskers to 1.5 IQR, outliers as circles) and its scenario-weighted mean with the
     95 % CI (the table's ``mean_cost`` and ``cost_ci95``)."""
     avail = [r for r in rows if r.get("available", True)]
-    fig = new_figure((10.0, 4.8), layout="constrained")
-    ax = fig.subplots()
+    fig, grid = new_axes(1, 1, (10.0, 4.8))
+    ax = grid[0, 0]
     data = [np.maximum(np.array(r["episode_costs"], dtype=float), 1e-6) for r in avail]
     ax.boxplot(data, showfliers=True, medianprops={"color": "tab:orange", "lw": 1.8},
                flierprops={"marker": "o", "ms": 3.5, "alpha": 0.6})

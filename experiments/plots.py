@@ -1,9 +1,13 @@
-"""Plots of flights and servo tests (matplotlib's object API on an Agg canvas: no pyplot state, no
-global backend change, safe in a notebook). Degrees at this edge only."""
+"""Plots of flights and servo tests, and the figure helpers the other figure modules share: a
+figure and its grid of axes (:func:`new_figure`, :func:`new_axes`), y limits fitted to the shown
+values (:func:`fit_ylim`) and the per-scenario pitch response panel (:func:`pitch_response_panel`).
+matplotlib's object API on an Agg canvas: no pyplot state, no global backend change, safe in a
+notebook. Degrees at this edge only."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +26,15 @@ def new_figure(figsize: tuple[float, float], **kw: Any) -> Any:
     fig = Figure(figsize=figsize, **kw)
     FigureCanvasAgg(fig)
     return fig
+
+
+def new_axes(nrows: int, ncols: int, figsize: tuple[float, float], **kw: Any) -> tuple[Any, np.ndarray]:
+    """A :func:`new_figure` (constrained layout unless ``layout`` is given; other ``kw`` go to the
+    ``Figure``) with an ``nrows`` x ``ncols`` grid of axes: ``(fig, axes)``, ``axes`` always a 2-D
+    array (``axes[0, 0]`` for a single panel)."""
+    kw.setdefault("layout", "constrained")
+    fig = new_figure(figsize, **kw)
+    return fig, fig.subplots(nrows, ncols, squeeze=False)
 
 
 def burn_window_s(series: dict[str, np.ndarray], events: dict[str, float], margin_s: float | None = None) -> float:
@@ -47,15 +60,53 @@ def _events(a: Any, events: dict[str, float], t_max: float, label: bool) -> None
                        textcoords="offset points", rotation=90, va="top", ha="left", fontsize=8, color=color)
 
 
-def _fit_ylim(a: Any, values: list[np.ndarray], keep: np.ndarray, pad: float = 0.15, floor: float = 0.5) -> None:
-    """Y limits from ``values`` where ``keep`` (the burn): what follows burnout may leave the panel."""
-    v = np.concatenate([np.asarray(x)[keep] for x in values])
+def fit_ylim(ax: Any, values: Sequence[np.ndarray], *, pad: float, floor: float,
+             keep: np.ndarray | None = None) -> None:
+    """Y limits fitted to the finite ``values`` (each masked by ``keep`` when given, e.g. the burn):
+    their span, widened to at least ``floor`` (in the panel's unit), padded by ``pad`` times that
+    span on each side. Nothing else is fitted, so other parts of a curve may leave the panel; with
+    no finite value the limits stay as they are."""
+    parts = [np.ravel(x if keep is None else np.asarray(x)[keep]) for x in values]
+    v = np.concatenate(parts) if parts else np.zeros(0)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return
     lo, hi = float(v.min()), float(v.max())
     span = max(hi - lo, floor)
-    a.set_ylim(lo - pad * span, hi + pad * span)
+    ax.set_ylim(lo - pad * span, hi + pad * span)
+
+
+def pitch_response_panel(ax: Any, curves: Sequence[tuple[Any, str, dict[str, Any]]], row: int,
+                         burnout_s: float | None, setpoint_style: dict[str, Any]) -> None:
+    """One scenario's panel of a response figure (bench, tune): the pitch (deg) against time since
+    launch (s) in episode ``row`` of each rollout of ``curves`` ((rollout, legend label, line style
+    keywords), drawn in that order) and the last one's setpoint, up to the last one's end.
+
+    With ``burnout_s`` (s since launch) before that end, the coast after it (where attitude control
+    ends) is shaded and the pitch scale is that of the burn (:func:`fit_ylim`): the curves may leave
+    the panel there. A rollout here is anything with ``t_s`` (T+1,), ``steps`` (N,) and
+    ``theta_rad`` / ``setpoint_rad`` (N, T+1), as :class:`rocket_env.envs.rollout.Rollout`."""
+    if not curves:
+        raise ValueError("pitch_response_panel: no curves; allowed: at least one (rollout, label, style)")
+    shown = []
+    for ro, label, style in curves:
+        steps = int(ro.steps[row])
+        t, th = ro.t_s[: steps + 1], np.degrees(ro.theta_rad[row, : steps + 1])
+        ax.plot(t, th, label=label, **style)
+        shown.append(th[t <= burnout_s] if burnout_s else th)
+    last = curves[-1][0]
+    steps = int(last.steps[row])
+    t = last.t_s[: steps + 1]
+    sp = np.degrees(last.setpoint_rad[row, : steps + 1])
+    ax.plot(t, sp, label="setpoint", **setpoint_style)
+    shown.append(sp[t <= burnout_s] if burnout_s else sp)
+    t_end = float(t[-1])
+    if burnout_s and burnout_s < t_end:
+        ax.axvspan(burnout_s, t_end, color="0.5", alpha=0.12, lw=0, label="after burnout (coast; not to scale)")
+        fit_ylim(ax, shown, pad=0.12, floor=1.0)
+    ax.set_xlim(0.0, t_end)
+    ax.grid(alpha=0.3)
+    ax.tick_params(labelsize=8)
 
 
 def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: str, path: Path,
@@ -81,13 +132,12 @@ def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: 
         v = np.asarray(series[key], dtype=float)[w]
         return np.where(fast, v, np.nan) if masked else v
 
-    fig = new_figure((13, 10), layout="constrained")
-    ax = fig.subplots(3, 2)
+    fig, ax = new_axes(3, 2, (13, 10))
     a = ax[0, 0]
     a.plot(tw, win("theta_deg"), label="pitch angle theta")
     a.plot(tw, win("setpoint_deg"), "--", label="setpoint")
     a.set_ylabel("deg")
-    _fit_ylim(a, [win("theta_deg"), win("setpoint_deg")], burn)
+    fit_ylim(a, [win("theta_deg"), win("setpoint_deg")], keep=burn, pad=0.15, floor=0.5)
     a.set_title("pitch angle (powered flight; scaled to the burn)")
     a = ax[0, 1]
     a.plot(tw, win("actuator_deg"), label="actuator")
@@ -97,7 +147,7 @@ def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: 
     a = ax[1, 0]
     a.plot(tw, win("q_deg_s"), label="pitch rate Q (deg/s)")
     a.plot(tw, win("alpha_deg", masked=True), label=f"alpha (deg; airspeed > {LOW_AIRSPEED_M_S:g} m/s)")
-    _fit_ylim(a, [win("q_deg_s"), win("alpha_deg", masked=True)], burn)
+    fit_ylim(a, [win("q_deg_s"), win("alpha_deg", masked=True)], keep=burn, pad=0.15, floor=0.5)
     a.set_title("pitch rate and angle of attack (scaled to the burn)")
     a = ax[1, 1]
     a.plot(t, series["altitude_m"], label="altitude")
@@ -108,7 +158,7 @@ def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: 
     a = ax[2, 0]
     for k in ("cn", "ca", "cm"):
         a.plot(tw, win(k, masked=True), label=k.upper())
-    _fit_ylim(a, [win(k, masked=True) for k in ("cn", "ca", "cm")], burn)
+    fit_ylim(a, [win(k, masked=True) for k in ("cn", "ca", "cm")], keep=burn, pad=0.15, floor=0.5)
     a.set_title(f"aerodynamic coefficients (airspeed > {LOW_AIRSPEED_M_S:g} m/s; scaled to the burn)")
     a = ax[2, 1]
     length = body_length_m if body_length_m else 1.2 * float(np.max(series["cg_m"]))
@@ -144,8 +194,8 @@ def plot_flight(series: dict[str, np.ndarray], events: dict[str, float], title: 
 
 def plot_servo(resp: np.ndarray, title: str, path: Path) -> Path:
     """Servo step response (S0-ACT-8): command and position against time, in degrees."""
-    fig = new_figure((7, 4), layout="constrained")
-    a = fig.subplots()
+    fig, axes = new_axes(1, 1, (7, 4))
+    a = axes[0, 0]
     a.plot(resp[:, 0], np.degrees(resp[:, 1]), "--", label="latched command")
     a.plot(resp[:, 0], np.degrees(resp[:, 2]), label="servo position")
     a.set_xlabel("t (s)")

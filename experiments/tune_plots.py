@@ -9,13 +9,7 @@ from typing import Any
 
 import numpy as np
 
-
-def _figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (9.0, 5.0)):
-    from experiments.plots import new_figure
-
-    fig = new_figure(size, layout="constrained")
-    axes = fig.subplots(rows, cols, squeeze=False)
-    return fig, axes
+from experiments.plots import new_axes, pitch_response_panel
 
 
 def _what(result: dict[str, Any]) -> str:
@@ -33,39 +27,21 @@ def plot_responses(result: dict[str, Any], path: Path, burnout_s: float | None =
     """The first validation episode of every scenario, the untuned reference (the seed's example
     gains; an LQR / MPC on the shared cost's own weights) against the tuned controller; with
     ``burnout_s`` (s since launch) each panel is scaled to the burn and the coast after it shaded."""
-    from experiments.bench_plots import fit_ylim
-
     tuned, base = result["_rollouts"]["tuned"], result["_rollouts"]["baseline"]
     ref_label = reference_label(result)
     scen = result["validation"]["scenarios"]
     n = len(scen)
-    fig, axes = _figure(n, 1, (9.0, 2.2 * n + 0.5))
+    fig, axes = new_axes(n, 1, (9.0, 2.2 * n + 0.5))
     row = 0
     handles: list[Any] = []
     labels: list[str] = []
     for k, sc in enumerate(scen):
         ax = axes[k, 0]
-        t = tuned.t_s
-        shown = []
-        for ro, label, style in ((base, ref_label, "--"), (tuned, "tuned", "-")):
-            steps = int(ro.steps[row])
-            th = np.degrees(ro.theta_rad[row, : steps + 1])
-            ax.plot(t[: steps + 1], th, style, label=f"pitch, {label}")
-            shown.append(th[t[: steps + 1] <= burnout_s] if burnout_s else th)
-        steps = int(tuned.steps[row])
-        sp = np.degrees(tuned.setpoint_rad[row, : steps + 1])
-        ax.plot(t[: steps + 1], sp, ":", color="k", label="setpoint")
-        shown.append(sp[t[: steps + 1] <= burnout_s] if burnout_s else sp)
-        t_end = float(t[steps])
-        if burnout_s and burnout_s < t_end:
-            ax.axvspan(burnout_s, t_end, color="0.5", alpha=0.12, lw=0, label="after burnout (coast; not to scale)")
-            fit_ylim(ax, shown)
-        ax.set_xlim(0.0, t_end)
+        pitch_response_panel(ax, [(base, f"pitch, {ref_label}", {"ls": "--"}), (tuned, "pitch, tuned", {"ls": "-"})],
+                             row, burnout_s, {"color": "k", "ls": ":"})
         ax.set_ylabel("pitch (deg)")
         ax.set_title(f"{sc['name']}: cost {sc['cost']:.3g} tuned vs "
                      f"{result['baseline']['scenarios'][k]['cost']:.3g} {ref_label}", fontsize=9)
-        ax.grid(alpha=0.3)
-        ax.tick_params(labelsize=8)
         if k == 0 or (burnout_s and not any("burnout" in lab for lab in labels)):
             handles, labels = ax.get_legend_handles_labels()
         row += int(sc["episodes"])
@@ -85,7 +61,7 @@ def plot_convergence(result: dict[str, Any], path: Path) -> Path:
     wall = np.array(conv["wall_s"], dtype=float)
     hist = result.get("_history")
     each = np.asarray(hist.cost, dtype=float) if hist is not None and len(hist.cost) == best.size else None
-    fig, axes = _figure(1, 2, (11.0, 4.2))
+    fig, axes = new_axes(1, 2, (11.0, 4.2))
     for ax, x, xlabel in ((axes[0, 0], np.arange(1, best.size + 1), "evaluations"),
                           (axes[0, 1], wall, "wall time (s)")):
         if each is not None:
@@ -126,7 +102,7 @@ def plot_landscape(objective, result: dict[str, Any], path: Path, n: int = 9) ->
     grid[:, names.index("kp")] = np.repeat(kp, n)
     grid[:, names.index("kd")] = np.tile(kd, n)
     cost = objective.evaluate(grid).cost.reshape(n, n)
-    fig, axes = _figure(1, 1, (6.0, 5.0))
+    fig, axes = new_axes(1, 1, (6.0, 5.0))
     ax = axes[0, 0]
     im = ax.pcolormesh(kd, kp, np.log10(cost), shading="nearest", cmap="viridis")
     fig.colorbar(im, ax=ax, label="log10 cost")
@@ -147,7 +123,7 @@ def plot_landscape(objective, result: dict[str, Any], path: Path, n: int = 9) ->
 def plot_margins(result: dict[str, Any], path: Path) -> Path:
     rows = result["margins_across_burn"]
     t = [r["t_s"] for r in rows]
-    fig, axes = _figure(1, 2, (10.0, 3.6))
+    fig, axes = new_axes(1, 2, (10.0, 3.6))
     axes[0, 0].plot(t, [r["phase_margin_deg"] for r in rows], ".-", ms=3)
     axes[0, 0].set_ylabel("phase margin (deg)")
     axes[0, 1].plot(t, [r["gain_margin_db"] for r in rows], ".-", ms=3, label="upper")

@@ -180,6 +180,22 @@ def test_secant_ogive_is_an_arc_between_cone_and_tangent_ogive() -> None:
     assert np.allclose((x - ln / 0.5) ** 2 + (secant + y0) ** 2, rc**2, rtol=1e-12)
 
 
+@pytest.mark.parametrize("ln,rn", [(0.3, 0.05), (0.2, 0.033), (0.03, 0.05)])
+def test_tangent_ogive_is_openrockets_arc(ln: float, rn: float) -> None:
+    """The tangent ogive (written in the seed's form) is OpenRocket's ogive arc at parameter 1,
+    a nose shorter than its radius scaled as OpenRocket does (at length = radius the tip radius is
+    a difference of near-equal squares: within 1e-7 R); the body profile's nose is it."""
+    x = np.linspace(0.0, ln, 401)
+    big_l, xs = max(ln, rn), x * max(ln, rn) / ln
+    rc = math.sqrt((big_l**2 + rn**2) * (big_l**2 + rn**2) / (4 * rn**2))
+    arc = np.sqrt(np.maximum(rc**2 - (big_l - xs) ** 2, 0.0)) - math.sqrt(max(rc**2 - big_l**2, 0.0))
+    assert np.allclose(nose_radius("ogive", 1.0, ln, rn, x), arc, rtol=0.0, atol=1e-7 * rn)
+    assert float(nose_radius("ogive", None, ln, rn, 0.0)) == pytest.approx(0.0, abs=1e-7 * rn)
+    st_ = ((ln, 2 * rn), (ln + 0.5, 2 * rn))
+    for shape, param in [(s, None) for s in NOSE_SHAPES] + [("ogive", 0.4), ("power", 0.4), ("parabolic", 0.4)]:
+        assert np.array_equal(radius_profile(shape, st_, x, param), nose_radius(shape, param, ln, rn, x))
+
+
 def test_new_nose_shapes_in_a_rocket_file(tmp_path: Path) -> None:
     for shape in NOSE_SHAPES:
         r = load_rocket("passive", [f'body.nose_shape="{shape}"'] + (["body.nose_parameter=0.3"]

@@ -102,6 +102,9 @@ def nose_radius(shape: str, parameter: float | None, length_m: float, radius_m: 
         if big_l < big_r:
             x = x * big_r / big_l
             big_l = big_r
+        if p == 1.0:  # tangent ogive: the arc of radius rho tangent at the shoulder, in the seed's form
+            rho = (big_r * big_r + big_l * big_l) / (2.0 * big_r)
+            return np.sqrt(np.maximum(rho * rho - (big_l - x) ** 2, 0.0)) + big_r - rho
         rc = math.sqrt((big_l ** 2 + big_r ** 2) * (((2.0 - p) * big_l) ** 2 + (p * big_r) ** 2)
                        / (4.0 * (p * big_r) ** 2))
         lc = big_l / p
@@ -139,13 +142,7 @@ def radius_profile(nose_shape: str, stations_m: tuple[tuple[float, float], ...],
     xs = np.array([s[0] for s in stations_m])
     rs = np.array([s[1] for s in stations_m]) / 2.0
     aft = np.interp(x, xs, rs)
-    if nose_shape == "cone":
-        nose = rn * x / ln
-    elif nose_shape == "ogive" and (nose_parameter is None or nose_parameter == 1.0):
-        rho = (rn * rn + ln * ln) / (2.0 * rn)
-        nose = np.sqrt(np.maximum(rho * rho - (ln - x) ** 2, 0.0)) + rn - rho
-    else:
-        nose = nose_radius(nose_shape, nose_parameter, ln, rn, x)
+    nose = nose_radius(nose_shape, nose_parameter, ln, rn, x)
     r = np.where(x <= ln, nose, aft)
     return np.where((x < 0.0) | (x > xs[-1]), 0.0, np.maximum(r, 0.0))
 

@@ -289,6 +289,14 @@ def _solid(name: str, mass: float, x0: float, length: float, radius: float) -> M
     return MassPart(name, mass, x0 + 0.5 * length, mass * (radius ** 2 / 4.0 + length ** 2 / 12.0))
 
 
+def _combined(parts: Sequence[MassPart], cg_if_massless_m: float = 0.0) -> tuple[float, float, float]:
+    """Total mass (kg), CG station (m) and pitch inertia about that CG (kg m^2) of ``parts``: each
+    part's own inertia plus its parallel-axis term; ``cg_if_massless_m`` is the CG when they weigh nothing."""
+    m = sum(p.mass_kg for p in parts)
+    xc = sum(p.mass_kg * p.x_m for p in parts) / m if m > 0 else cg_if_massless_m
+    return m, xc, sum(p.iy_kg_m2 + p.mass_kg * (p.x_m - xc) ** 2 for p in parts)
+
+
 def _revolved(name: str, density: float, x0: float, xs: np.ndarray, r_out: np.ndarray,
               r_in: np.ndarray) -> MassPart:
     """A solid of revolution sampled at ``xs`` (relative to ``x0``): slices summed (trapezoid rule)."""
@@ -712,9 +720,7 @@ class _Walker:
         sub_cg = (el.findtext("overridesubcomponentscg") or "false").strip() == "true"
 
         def retarget(parts: list[MassPart], mass: float | None, cg: float | None) -> list[MassPart]:
-            total = sum(p.mass_kg for p in parts)
-            xc = sum(p.mass_kg * p.x_m for p in parts) / total if total > 0 else (cg if cg is not None else x0)
-            iy = sum(p.iy_kg_m2 + p.mass_kg * (p.x_m - xc) ** 2 for p in parts)
+            total, xc, iy = _combined(parts, cg if cg is not None else x0)
             m_new = total if mass is None else mass
             scale = m_new / total if total > 0 else 0.0
             return [MassPart(_cname(el), m_new, xc if cg is None else cg, iy * scale)]
@@ -906,7 +912,7 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
                 u_aft = ux0 + ul + ctx.num(m_el.find("motormount"), "overhang", 0.0, lo=None)  # type: ignore[arg-type]
                 parts.append(_solid(f"unburnt motor {um.name}", um.total_mass_kg or 0.0, u_aft - um.length_m,
                                     um.length_m, um.diameter_m / 2.0))
-    dry_m = sum(q.mass_kg for q in parts)
+    dry_m, dry_xc, _ = _combined(parts)
     if dry_m <= 0.0:
         raise OrkFileError(f"{ctx.name}: the design's components weigh nothing; allowed: materials with a density")
     m_case = motor.total_mass_kg - motor.propellant_mass_kg
@@ -916,15 +922,8 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
     prop = _solid("propellant", motor.propellant_mass_kg, aft - motor_len, motor_len, 0.8 * rm)
     case = MassPart("motor case", m_case, aft - 0.5 * motor_len,
                  m_case * ((rm ** 2 + (0.9 * rm) ** 2) / 4.0 + motor_len ** 2 / 12.0))
-
-    def total(items: list[MassPart]) -> tuple[float, float, float]:
-        m = sum(q.mass_kg for q in items)
-        xc = sum(q.mass_kg * q.x_m for q in items) / m
-        return m, xc, sum(q.iy_kg_m2 + q.mass_kg * (q.x_m - xc) ** 2 for q in items)
-
-    m0, x0c, i0 = total(parts + [case, prop])
-    m1, x1c, i1 = total(parts + [case])
-    dry_xc = sum(q.mass_kg * q.x_m for q in parts) / dry_m
+    m0, x0c, i0 = _combined(parts + [case, prop])
+    m1, x1c, i1 = _combined(parts + [case])
     # fins: an equivalent trapezoid running past the body end moves forward onto it; identical
     # sets but for their roll angle make one set
     fins: list[dict[str, Any]] = []

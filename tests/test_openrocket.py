@@ -493,6 +493,21 @@ def test_freeform_fins_are_placed_by_their_root_chord_as_openrocket_does(tmp_pat
         (f_trap.root_chord_m, f_trap.tip_chord_m, f_trap.tip_le_offset_m, f_trap.span_m), abs=1e-9)
 
 
+def test_a_fin_on_the_nose_takes_the_true_nose_radius(tmp_path: Path) -> None:
+    """The fin root radius of the fins' mass (their roll-averaged radial spread) is the body
+    profile's at mid-root, the radius the physics takes: on a tangent ogive, not the cone's."""
+    ogive = nose(length=0.3, extra=f"<subcomponents>{trapezoid()}</subcomponents>")
+    imp = import_ork(write_ork(tmp_path / "n.ork", document(stage(basic_parts("", ogive)))))
+    (f,) = imp.rocket().fins
+    assert f.root_le_m + f.root_chord_m == pytest.approx(0.3)
+    (part,) = [p for p in imp.parts if p.name == "Fins"]
+    area, _, yc = _trapezoid_centroid(0.08, 0.04, 0.03, 0.05)
+    r_root = math.sqrt(2.0 * (part.iy_kg_m2 / part.mass_kg - (area / 0.05) ** 2 / 12.0 - 0.05**2 / 36.0)) - yc
+    mid = f.root_le_m + 0.5 * f.root_chord_m
+    assert r_root == pytest.approx(imp.rocket().body.radius_at(mid), rel=1e-9)
+    assert r_root > 0.02 * mid / 0.3 + 1e-3  # well outside the cone through the same tip and shoulder
+
+
 def test_noses_transitions_and_auto_radii(tmp_path: Path) -> None:
     transition = (f"<transition><name>Boattail</name>{CARDBOARD}<length>0.05</length><thickness>0.001</thickness>"
                   "<shape>conical</shape><foreradius>auto</foreradius><aftradius>0.015</aftradius></transition>")

@@ -57,6 +57,7 @@ import numpy as np
 from rocket_env.config.motor import Motor, MotorFileError, eng_text, find_motor
 from rocket_env.config.rocket import (
     NOSE_PARAMETER_RANGE,
+    Body,
     Rocket,
     RocketFileError,
     nose_radius,
@@ -389,6 +390,7 @@ class _Walker:
         self.ctx = ctx
         self.profile: list[tuple[float, float, float, float]] = []  # (x0, x1, r0, r1) external
         self.nose: tuple[str, float | None, float, float] | None = None
+        self.body: Body | None = None  # the body profile (nose and stations), once the external stack is read
         self.fins: list[dict[str, Any]] = []
         self.protuberances: list[dict[str, Any]] = []
         self.cursor = 0.0
@@ -505,11 +507,10 @@ class _Walker:
         return merged
 
     def radius_at(self, x: float) -> float:
-        for x0, x1, r0, r1 in self.profile:
-            if x0 <= x <= x1:
-                r1v = r1 if r1 >= 0.0 else r0
-                return r0 + (r1v - r0) * (x - x0) / (x1 - x0)
-        return self.profile[-1][3] if self.profile else 0.0
+        """Body radius (m) at station ``x`` (m), :meth:`Body.radius_at` of the imported body (the
+        physics' fin root radius); a station past either end takes the radius at that end."""
+        assert self.body is not None
+        return self.body.radius_at(min(max(x, 0.0), self.body.length_m))
 
     # ------ components and their masses
     def walk(self, el: ET.Element, x0: float, length: float, inner_r: float) -> list[MassPart]:
@@ -862,6 +863,8 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
             x0, length, r0, r1 = w.external(comp)
             externals.append((comp, x0, length, si))
     stations = w.stations()
+    nose_shape, nose_param, _, _ = w.nose  # type: ignore[misc]
+    w.body = Body(nose_shape, tuple((x, d) for x, d in stations), nose_param)
     # radii of each external component for its mass
     prof = w.profile
     for i, ((comp, _, _, _), (_, _, r0, r1)) in enumerate(zip(externals, prof, strict=True)):
@@ -954,7 +957,6 @@ def _import(ctx: _Ctx, p: Path, config: str | None, motor_files: tuple[str, ...]
             k += 1
         fin_names.add(f["name"])
     name = (rocket.findtext("name") or p.stem).strip() or p.stem
-    nose_shape, nose_param, _, _ = w.nose  # type: ignore[misc]
     body: dict[str, Any] = {"nose_shape": nose_shape, "stations_m": stations}
     if nose_param is not None:
         body["nose_parameter"] = nose_param

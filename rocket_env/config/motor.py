@@ -266,9 +266,11 @@ def _number(token: str, path: Path, lineno: int, what: str, unit: str) -> float:
     return value
 
 
-def _check_rows(
-    rows: list[tuple[int, str, str, str]], path: Path, after_line: int
-) -> tuple[list[float], list[float]]:
+_EngRow = tuple[int, str, str, str]  # line number, the line, time token, thrust token
+_EngEntry = tuple[tuple[int, list[str]], list[_EngRow]]  # (header line number, header fields), data rows
+
+
+def _check_rows(rows: list[_EngRow], path: Path, after_line: int) -> tuple[list[float], list[float]]:
     """Validate (line number, line, time token, thrust token) rows: two finite numbers, t >= 0,
     F >= 0, t strictly increasing, some F > 0."""
     if not rows:
@@ -324,23 +326,21 @@ def _read_text(path: Path) -> list[str]:
         raise MotorFileError(f"{path}: cannot be read ({exc})") from None
 
 
-def read_eng(path: str | os.PathLike[str]) -> Motor:
-    """Read a single-motor RASP ``.eng`` file (header masses in kg, dimensions in mm) (S0-RUN-2)."""
-    path = Path(path)
+def _eng_entries(path: Path, single: bool) -> list[_EngEntry]:
+    """The RASP entries of ``path``: each header line (the first line that is not a ``;`` comment,
+    and with ``single`` False every later line not of two fields that follows a data row) with its
+    ``time thrust`` rows. With ``single`` a line after the comment that ends the data is refused.
+    """
     lines = _read_text(path)
-    header: tuple[int, list[str]] | None = None
-    rows: list[tuple[int, str, str, str]] = []
-    ended_at = 0  # line of the first comment after the data, 0 while in the data
+    entries: list[_EngEntry] = []
+    ended_at = 0  # single: line of the first comment after the data, 0 while in the data
     for lineno, raw in enumerate(lines, start=1):
         line = raw.strip()
         if not line:
             continue
         if line.startswith(";"):
-            if header is not None and rows and not ended_at:
+            if single and entries and entries[-1][1] and not ended_at:
                 ended_at = lineno
-            continue
-        if header is None:
-            header = (lineno, line.split())
             continue
         if ended_at:
             raise MotorFileError(
@@ -348,22 +348,32 @@ def read_eng(path: str | os.PathLike[str]) -> Motor:
                 "only one motor entry per file is allowed"
             )
         parts = line.split()
+        if not entries or (not single and len(parts) != 2 and entries[-1][1]):
+            entries.append(((lineno, parts), []))
+            continue
         if len(parts) != 2:
             raise MotorFileError(
                 f"{path} line {lineno}: {line!r} does not parse as two numbers; "
                 "a data row must be 'time_s thrust_N'"
             )
-        rows.append((lineno, line, parts[0], parts[1]))
-    return _eng_motor(path, header, rows)
-
-
-def _eng_motor(path: Path, header: tuple[int, list[str]] | None, rows: list[tuple[int, str, str, str]]) -> Motor:
-    """One RASP entry (its header line and data rows) checked and built into a :class:`Motor`."""
-    if header is None:
+        entries[-1][1].append((lineno, line, parts[0], parts[1]))
+    if not entries:
         raise MotorFileError(
             f"{path}: no header line found; expected 'NAME DIAMETER_MM LENGTH_MM DELAYS "
             "PROPELLANT_KG TOTAL_KG MAKER' after the ';' comments"
         )
+    return entries
+
+
+def read_eng(path: str | os.PathLike[str]) -> Motor:
+    """Read a single-motor RASP ``.eng`` file (header masses in kg, dimensions in mm) (S0-RUN-2)."""
+    path = Path(path)
+    ((header, rows),) = _eng_entries(path, single=True)
+    return _eng_motor(path, header, rows)
+
+
+def _eng_motor(path: Path, header: tuple[int, list[str]], rows: list[_EngRow]) -> Motor:
+    """One RASP entry (its header line and data rows) checked and built into a :class:`Motor`."""
     hline, fields_ = header
     if len(fields_) != 7:
         raise MotorFileError(
@@ -435,27 +445,7 @@ def read_eng_all(path: str | os.PathLike[str], errors: list[str] | None = None) 
     there (a library file with one faulty curve still serves its other motors).
     """
     path = Path(path)
-    lines = _read_text(path)
-    entries: list[tuple[tuple[int, list[str]], list[tuple[int, str, str, str]]]] = []
-    for lineno, raw in enumerate(lines, start=1):
-        line = raw.strip()
-        if not line or line.startswith(";"):
-            continue
-        parts = line.split()
-        if not entries or (len(parts) != 2 and entries[-1][1]):
-            entries.append(((lineno, parts), []))
-            continue
-        if len(parts) != 2:
-            raise MotorFileError(
-                f"{path} line {lineno}: {line!r} does not parse as two numbers; "
-                "a data row must be 'time_s thrust_N'"
-            )
-        entries[-1][1].append((lineno, line, parts[0], parts[1]))
-    if not entries:
-        raise MotorFileError(
-            f"{path}: no header line found; expected 'NAME DIAMETER_MM LENGTH_MM DELAYS "
-            "PROPELLANT_KG TOTAL_KG MAKER' after the ';' comments"
-        )
+    entries = _eng_entries(path, single=False)
     motors = []
     for header, rows in entries:
         try:
@@ -589,7 +579,7 @@ def read_thrustcurve_csv(path: str | os.PathLike[str]) -> Motor:
     lines = _read_text(path)
     meta: dict[str, str] = {}
     header_line = 0
-    rows: list[tuple[int, str, str, str]] = []
+    rows: list[_EngRow] = []
     for lineno, raw in enumerate(lines, start=1):
         line = raw.strip()
         if not line:

@@ -180,6 +180,22 @@ def test_secant_ogive_is_an_arc_between_cone_and_tangent_ogive() -> None:
     assert np.allclose((x - ln / 0.5) ** 2 + (secant + y0) ** 2, rc**2, rtol=1e-12)
 
 
+@pytest.mark.parametrize("ln,rn", [(0.3, 0.05), (0.2, 0.033), (0.03, 0.05)])
+def test_tangent_ogive_is_openrockets_arc(ln: float, rn: float) -> None:
+    """The tangent ogive (written in the seed's form) is OpenRocket's ogive arc at parameter 1,
+    a nose shorter than its radius scaled as OpenRocket does (at length = radius the tip radius is
+    a difference of near-equal squares: within 1e-7 R); the body profile's nose is it."""
+    x = np.linspace(0.0, ln, 401)
+    big_l, xs = max(ln, rn), x * max(ln, rn) / ln
+    rc = math.sqrt((big_l**2 + rn**2) * (big_l**2 + rn**2) / (4 * rn**2))
+    arc = np.sqrt(np.maximum(rc**2 - (big_l - xs) ** 2, 0.0)) - math.sqrt(max(rc**2 - big_l**2, 0.0))
+    assert np.allclose(nose_radius("ogive", 1.0, ln, rn, x), arc, rtol=0.0, atol=1e-7 * rn)
+    assert float(nose_radius("ogive", None, ln, rn, 0.0)) == pytest.approx(0.0, abs=1e-7 * rn)
+    st_ = ((ln, 2 * rn), (ln + 0.5, 2 * rn))
+    for shape, param in [(s, None) for s in NOSE_SHAPES] + [("ogive", 0.4), ("power", 0.4), ("parabolic", 0.4)]:
+        assert np.array_equal(radius_profile(shape, st_, x, param), nose_radius(shape, param, ln, rn, x))
+
+
 def test_new_nose_shapes_in_a_rocket_file(tmp_path: Path) -> None:
     for shape in NOSE_SHAPES:
         r = load_rocket("passive", [f'body.nose_shape="{shape}"'] + (["body.nose_parameter=0.3"]
@@ -475,6 +491,21 @@ def test_freeform_fins_are_placed_by_their_root_chord_as_openrocket_does(tmp_pat
     assert f_free.root_le_m == pytest.approx(f_trap.root_le_m, abs=1e-9)
     assert (f_free.root_chord_m, f_free.tip_chord_m, f_free.tip_le_offset_m, f_free.span_m) == pytest.approx(
         (f_trap.root_chord_m, f_trap.tip_chord_m, f_trap.tip_le_offset_m, f_trap.span_m), abs=1e-9)
+
+
+def test_a_fin_on_the_nose_takes_the_true_nose_radius(tmp_path: Path) -> None:
+    """The fin root radius of the fins' mass (their roll-averaged radial spread) is the body
+    profile's at mid-root, the radius the physics takes: on a tangent ogive, not the cone's."""
+    ogive = nose(length=0.3, extra=f"<subcomponents>{trapezoid()}</subcomponents>")
+    imp = import_ork(write_ork(tmp_path / "n.ork", document(stage(basic_parts("", ogive)))))
+    (f,) = imp.rocket().fins
+    assert f.root_le_m + f.root_chord_m == pytest.approx(0.3)
+    (part,) = [p for p in imp.parts if p.name == "Fins"]
+    area, _, yc = _trapezoid_centroid(0.08, 0.04, 0.03, 0.05)
+    r_root = math.sqrt(2.0 * (part.iy_kg_m2 / part.mass_kg - (area / 0.05) ** 2 / 12.0 - 0.05**2 / 36.0)) - yc
+    mid = f.root_le_m + 0.5 * f.root_chord_m
+    assert r_root == pytest.approx(imp.rocket().body.radius_at(mid), rel=1e-9)
+    assert r_root > 0.02 * mid / 0.3 + 1e-3  # well outside the cone through the same tip and shoulder
 
 
 def test_noses_transitions_and_auto_radii(tmp_path: Path) -> None:

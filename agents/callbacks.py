@@ -27,6 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback, EventCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 
 from agents.run_dir import BEST, PICKLE_REPLAY_BUFFER, REPLAY_BUFFER, checkpoint_dir, checkpoint_dirs, write_policy_dir
 
@@ -183,16 +186,18 @@ class EpisodeCostCallback(BaseCallback):
 def rounded_total_timesteps(model: Any, total_timesteps: int) -> int:
     """The step count at which SB3's ``learn`` stops: it collects whole rollouts until
     ``num_timesteps`` reaches ``total_timesteps``, so the run ends at the next multiple of the
-    rollout (``n_steps x n_envs`` on-policy, ``train_freq x n_envs`` off-policy when counted in
-    steps) past the model's current count; ``total_timesteps`` itself when the rollout is not known
-    in steps (episodes)."""
+    rollout past the model's current count: ``n_steps x n_envs`` for an on-policy algorithm (PPO,
+    A2C), ``train_freq x n_envs`` for an off-policy one (SAC, TD3) whose ``train_freq`` counts
+    steps; ``total_timesteps`` itself when the rollout is counted in episodes or the algorithm is
+    neither."""
     n_envs = int(getattr(model, "n_envs", 1) or 1)
-    if getattr(model, "n_steps", None):
+    rollout = 0
+    if isinstance(model, OnPolicyAlgorithm):
         rollout = int(model.n_steps) * n_envs
-    else:
-        freq: Any = getattr(model, "train_freq", None)
-        unit = getattr(getattr(freq, "unit", None), "value", None)
-        rollout = int(freq.frequency) * n_envs if unit == "step" else 0
+    elif isinstance(model, OffPolicyAlgorithm):  # its n_steps is the n-step return, not the rollout
+        freq = model.train_freq
+        if isinstance(freq, TrainFreq) and freq.unit == TrainFrequencyUnit.STEP:
+            rollout = int(freq.frequency) * n_envs
     start = int(model.num_timesteps)
     if rollout <= 0 or total_timesteps <= start:
         return int(total_timesteps)

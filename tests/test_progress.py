@@ -5,6 +5,8 @@ from __future__ import annotations
 import io
 import re
 
+import pytest
+
 from rocket_env.progress import Progress, is_terminal
 
 
@@ -159,16 +161,34 @@ def test_training_callback_counts_to_where_sb3_stops(capsys):
     assert "128/128" in last and "100%" in last.replace(" ", "")
 
 
-def test_rounded_total_of_a_resumed_and_an_off_policy_run():
-    from types import SimpleNamespace
+@pytest.mark.parametrize("train_freq, n_envs, total, stops_at", [
+    (4, 1, 10, 12), (3, 2, 10, 12), ((2, "step"), 2, 10, 12), (1, 1, 10, 10), ((1, "episode"), 1, 10, 10)])
+def test_rounded_total_of_an_off_policy_run(train_freq, n_envs, total, stops_at):
+    """SAC collects ``train_freq`` vector steps per rollout (its ``n_steps`` is the n-step return);
+    counted in episodes the end is unknown, and the run's own total is shown."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.env_util import make_vec_env
 
     from agents.callbacks import rounded_total_timesteps
 
-    resumed = SimpleNamespace(n_envs=4, n_steps=16, num_timesteps=640)  # 10 rollouts of 64 done
-    assert rounded_total_timesteps(resumed, 700) == 704 and rounded_total_timesteps(resumed, 600) == 600
-    step = SimpleNamespace(value="step")
-    episode = SimpleNamespace(value="episode")
-    sac = SimpleNamespace(n_envs=2, num_timesteps=0, train_freq=SimpleNamespace(frequency=3, unit=step))
-    assert rounded_total_timesteps(sac, 10) == 12
-    by_episode = SimpleNamespace(n_envs=1, num_timesteps=0, train_freq=SimpleNamespace(frequency=1, unit=episode))
-    assert rounded_total_timesteps(by_episode, 10) == 10
+    model = SAC("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0), train_freq=train_freq,
+                learning_starts=1000, buffer_size=1000, seed=0, device="cpu")
+    assert rounded_total_timesteps(model, total) == stops_at
+    if train_freq != (1, "episode"):  # an episode of Pendulum is 200 steps: SB3 stops at 200
+        model.learn(total)
+        assert model.num_timesteps == stops_at
+
+
+def test_rounded_total_of_a_resumed_run():
+    from types import SimpleNamespace
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents.callbacks import rounded_total_timesteps
+
+    model = PPO("MlpPolicy", make_vec_env("CartPole-v1", n_envs=4, seed=0), n_steps=16, batch_size=64,
+                device="cpu")
+    model.num_timesteps = 640  # 10 rollouts of 64 done
+    assert rounded_total_timesteps(model, 700) == 704 and rounded_total_timesteps(model, 600) == 600
+    assert rounded_total_timesteps(SimpleNamespace(num_timesteps=0, n_steps=16), 10) == 10  # not an SB3 model

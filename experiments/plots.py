@@ -84,7 +84,8 @@ def pitch_response_panel(ax: Any, curves: Sequence[tuple[Any, str, dict[str, Any
 
     With ``burnout_s`` (s since launch) before that end, the coast after it (where attitude control
     ends) is shaded and the pitch scale is that of the burn (:func:`fit_ylim`): the curves may leave
-    the panel there. A rollout here is anything with ``t_s`` (T+1,), ``steps`` (N,) and
+    the panel there. The x axis ends there too; grid and tick size are set here, titles and legend
+    are the caller's. A rollout here is anything with ``t_s`` (T+1,), ``steps`` (N,) and
     ``theta_rad`` / ``setpoint_rad`` (N, T+1), as :class:`rocket_env.envs.rollout.Rollout`."""
     if not curves:
         raise ValueError("pitch_response_panel: no curves; allowed: at least one (rollout, label, style)")

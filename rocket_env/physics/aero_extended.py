@@ -15,10 +15,11 @@ the ``seed`` path runs the same arithmetic as before:
   ``NoseCone.k = 1 - V/(A l)``), and the Galejs body-lift term at the nose's planform centroid
   (0.624 l for the tangent ogive of fineness 4; the seed puts both at 0.4625 l), with the plan
   area integrated from the profile;
-* the fin table's slope scale, compressibility and sweep columns (:data:`rocket_env.physics.fins.F_SLOPE_SCALE`,
-  ``F_PG_COS``, ``F_MACH_CAP``): the thin-airfoil section slope 2 pi, Prandtl-Glauert 1/beta
-  held at Mach 0.8 (RocketPy ``AeroSurface._beta``) and the mid-chord sweep (Barrowman 1967 /
-  RocketPy ``gamma_c``);
+* the fin table's columns (:data:`rocket_env.physics.fins.F_AR`, ``F_KTB``, ``F_COS_SWEEP``,
+  ``F_PG_COS``, ``F_BETA2_FLOOR``): the thin-airfoil section slope 2 pi (the scale
+  :data:`SECTION_SLOPE_SCALE` folded into the aspect ratio and interference columns),
+  Prandtl-Glauert 1/beta held at Mach 0.8 (RocketPy ``AeroSurface._beta``) and the mid-chord
+  sweep (Barrowman 1967 / RocketPy ``gamma_c``);
 * the friction area factor with the fins' wetted area (OpenRocket ``FinSetCalc.calculateFrictionCD``:
   C_f (1 + 2 t / MAC) 2 A_fin per fin);
 * a Mach -> C_D table of the launch lugs and rail buttons (OpenRocket ``TubeCalc`` /
@@ -43,7 +44,7 @@ TABLE_SLOPE_0 = float(CL_VALUE[1] / CL_ALPHA_RAD[1])  # the NACA-0009 table's in
 # The extended model scales the seed's full-range section secant slope by this constant, so the
 # slope at alpha -> 0 is the thin-airfoil 2 pi and the shape over the full range is the table's.
 SECTION_SLOPE_SCALE = THIN_AIRFOIL_SLOPE / TABLE_SLOPE_0
-NO_MACH_CAP = 1e300  # the seed's fin compressibility (1 - M^2 cos^2 sweep) has no cap
+PG_BETA2_FLOOR = 1.0 - PG_MACH_CAP * PG_MACH_CAP  # beta^2 floor that holds beta at its Mach-0.8 value
 
 # OpenRocket RailButtonCalc: C_D of a circular cylinder against Mach (Gowen & Perkins, NACA TN 2960, fig 7)
 _BUTTON_MACH = np.array([0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 1.0, 1.6, 2.0, 2.8, 100.0])
@@ -154,7 +155,7 @@ def protuberance_cd_table(protuberances: Sequence, a_ref_m2: float, roughness_m:
 
 
 __all__ = [
-    "NO_MACH_CAP", "PG_MACH_CAP", "PROTUBERANCE_MACH", "SECTION_SLOPE_SCALE", "THIN_AIRFOIL_SLOPE", "base_cd",
+    "PG_BETA2_FLOOR", "PG_MACH_CAP", "PROTUBERANCE_MACH", "SECTION_SLOPE_SCALE", "THIN_AIRFOIL_SLOPE", "base_cd",
     "extended_components", "fin_friction_area", "mac_length_m", "midchord_sweep_rad", "protuberance_cd",
     "protuberance_cd_table", "stagnation_cd",
 ]

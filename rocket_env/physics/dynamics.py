@@ -183,7 +183,7 @@ def _aerodynamics(u: float, w: float, q: float, delta_fin: float, x_cg: float, m
                 ai -= 2.0 * math.pi
             elif ai < -math.pi:
                 ai += 2.0 * math.pi
-        cnf, caf = fin_coefficients_model(ai, fins[i, 2], fins[i, 3], mach, fins[i, 6], fins[i, 7], fins[i, 8])
+        cnf, caf = fin_coefficients_model(ai, fins[i, 2], fins[i, 3], mach, fins[i, 6], fins[i, 7])
         cnf *= fins[i, 1] * fins[i, 4] * (u * u + wi * wi + V2_EPS) / (v2 + V2_EPS)  # S0-FIN-9..11
         ca += caf * fins[i, 1]
         if is_control:  # procedure step 10

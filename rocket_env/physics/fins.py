@@ -29,12 +29,16 @@ CD_ALPHA_RAD = np.radians(_CD_DEG)
 CD_VALUE = np.array([0.0010, 0.1132, 0.3267, 1.0540, 1.5608, 1.7624, 1.8075, 1.7606, 1.5891, 1.3457, 1.0581,
                      0.8183, 0.4785, 0.2629, 0.1393, 0.0556, 0.0120, 0.0009])
 
-# Columns of the fin table built by rocket_env.physics.model from fin_geometry(). The last three
-# carry the aerodynamic model (rocket_env.physics.aero_extended): the section-slope scale (1 in the
-# seed's model), the cosine in the compressibility factor (the sweep's in the seed's model, 1 for
-# Prandtl-Glauert) and the Mach number that factor is held at above (none in the seed's model).
-F_XCP, F_SCALE, F_AR, F_COS_SWEEP, F_KTB, F_IS_CONTROL, F_SLOPE_SCALE, F_PG_COS, F_MACH_CAP = range(9)
-N_FIN_COLS = 9
+# Columns of the fin table built by rocket_env.physics.model from fin_geometry(). The aerodynamic
+# model (rocket_env.physics.aero_extended) is folded into them at build time, so the per-substep
+# arithmetic is the seed's in both models: F_AR and F_KTB carry the section-slope scale s of the
+# model (aspect ratio / s and K_T(B) s: Diederich's C_Na(s c, A) = s C_Na(c, A / s); s = 1 in the
+# seed's model), F_PG_COS the cosine in the compressibility factor (the sweep's in the seed's
+# model, 1 for Prandtl-Glauert) and F_BETA2_FLOOR the floor on 1 - M^2 F_PG_COS^2 (a guard in the
+# seed's model, 1 - 0.8^2 to hold Prandtl-Glauert at Mach 0.8).
+F_XCP, F_SCALE, F_AR, F_COS_SWEEP, F_KTB, F_IS_CONTROL, F_PG_COS, F_BETA2_FLOOR = range(8)
+N_FIN_COLS = 8
+SEED_BETA2_FLOOR = 1e-6  # the seed's guard on 1 - M^2 cos^2(sweep) (S0-FIN-8)
 
 
 @njit(cache=True, _nrt=False)
@@ -66,19 +70,18 @@ def section_coefficients(alpha_abs_rad: float) -> tuple[float, float, float, flo
 def diederich_cn_alpha(cn_alpha_2d: float, aspect_ratio: float, cos_sweep: float, mach: float) -> float:
     """3-D normal-force slope (1/rad) by Diederich's method, eqs 2.17-2.20 with eq 2.18 corrected:
     C_Na = F / (F sqrt(1 + 4/F^2) + 2) C_na,c cos(sweep)   (S0-FIN-8)."""
-    return diederich_cn_alpha_pg(cn_alpha_2d, aspect_ratio, cos_sweep, mach, cos_sweep, 1e300)
+    return diederich_cn_alpha_pg(cn_alpha_2d, aspect_ratio, cos_sweep, mach, cos_sweep, SEED_BETA2_FLOOR)
 
 
 @njit(cache=True)
 def diederich_cn_alpha_pg(cn_alpha_2d: float, aspect_ratio: float, cos_sweep: float, mach: float, pg_cos: float,
-                          mach_cap: float) -> float:
-    """:func:`diederich_cn_alpha` with the compressibility factor 1/sqrt(1 - M^2 pg_cos^2), M held at
-    ``mach_cap`` above it: ``pg_cos = cos_sweep`` and no cap is the seed's (S0-FIN-8), ``pg_cos = 1``
-    and a cap of 0.8 is Prandtl-Glauert as RocketPy applies it (``AeroSurface._beta``). The
-    formula is Diederich's planform correlation as Barrowman 1967, OpenRocket ``FinSetCalc`` and
-    RocketPy ``Fins.evaluate_single_fin_lift_coefficient`` write it."""
-    m = min(mach, mach_cap)
-    cna_c = cn_alpha_2d / math.sqrt(max(1.0 - m * m * pg_cos * pg_cos, 1e-6))
+                          beta2_floor: float) -> float:
+    """:func:`diederich_cn_alpha` with the compressibility factor 1/sqrt(max(1 - M^2 pg_cos^2,
+    beta2_floor)): ``pg_cos = cos_sweep`` and :data:`SEED_BETA2_FLOOR` is the seed's (S0-FIN-8),
+    ``pg_cos = 1`` and a floor of 1 - 0.8^2 is Prandtl-Glauert held at Mach 0.8 as RocketPy applies
+    it (``AeroSurface._beta``). The formula is Diederich's planform correlation as Barrowman 1967,
+    OpenRocket ``FinSetCalc`` and RocketPy ``Fins.evaluate_single_fin_lift_coefficient`` write it."""
+    cna_c = cn_alpha_2d / math.sqrt(max(1.0 - mach * mach * pg_cos * pg_cos, beta2_floor))
     if cna_c <= 0.0:
         return 0.0
     eta = cna_c / (2.0 * math.pi)
@@ -94,21 +97,22 @@ def fin_coefficients(alpha_rad: float, aspect_ratio: float, cos_sweep: float, ma
     at alpha = 0) through Diederich (S0-FIN-5, -8, -11); a positive alpha gives a negative C_N
     (S0-CONV-6). C_a is the 2-D value with no 3-D correction (S0-FIN-9).
     """
-    return fin_coefficients_model(alpha_rad, aspect_ratio, cos_sweep, mach, 1.0, cos_sweep, 1e300)
+    return fin_coefficients_model(alpha_rad, aspect_ratio, cos_sweep, mach, cos_sweep, SEED_BETA2_FLOOR)
 
 
 @njit(cache=True)
-def fin_coefficients_model(alpha_rad: float, aspect_ratio: float, cos_sweep: float, mach: float, slope_scale: float,
-                           pg_cos: float, mach_cap: float) -> tuple[float, float]:
-    """:func:`fin_coefficients` with the aerodynamic model's fin-table columns (``F_SLOPE_SCALE``,
-    ``F_PG_COS``, ``F_MACH_CAP``): the section secant slope times ``slope_scale``, then
-    :func:`diederich_cn_alpha_pg`. The seed's model is ``(1, cos_sweep, no cap)``."""
+def fin_coefficients_model(alpha_rad: float, aspect_ratio: float, cos_sweep: float, mach: float, pg_cos: float,
+                           beta2_floor: float) -> tuple[float, float]:
+    """:func:`fin_coefficients` with the fin table's compressibility columns (``F_PG_COS``,
+    ``F_BETA2_FLOOR``) through :func:`diederich_cn_alpha_pg`; the seed's model is
+    ``(cos_sweep, SEED_BETA2_FLOOR)``. A section-slope scale is in ``aspect_ratio`` and the
+    caller's interference factor (see the fin-table columns)."""
     a = abs(alpha_rad)
     if a > math.pi:
         a = 2.0 * math.pi - a
     _, _, cn, ca = section_coefficients(a)
-    slope = (cn / a if a > 1e-9 else FIN_CN_ALPHA_0) * slope_scale
-    cn3 = diederich_cn_alpha_pg(slope, aspect_ratio, cos_sweep, mach, pg_cos, mach_cap) * a
+    slope = cn / a if a > 1e-9 else FIN_CN_ALPHA_0
+    cn3 = diederich_cn_alpha_pg(slope, aspect_ratio, cos_sweep, mach, pg_cos, beta2_floor) * a
     return (-cn3 if alpha_rad > 0.0 else cn3), ca
 
 

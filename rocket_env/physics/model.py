@@ -20,7 +20,7 @@ from rocket_env.physics import aero_extended as ext
 from rocket_env.physics import body as body_mod
 from rocket_env.physics.drag import drag_geometry
 from rocket_env.physics.dynamics import aerodynamics
-from rocket_env.physics.fins import N_FIN_COLS, FinGeometry, fin_geometry
+from rocket_env.physics.fins import N_FIN_COLS, SEED_BETA2_FLOOR, FinGeometry, fin_geometry
 from rocket_env.physics.params import (
     AERO_EXTENDED,
     AERO_SEED,
@@ -178,11 +178,13 @@ def _build(rocket: Rocket) -> RocketModel:
         # (count/2) A_fin / A_ref generalises the seed's 2 A_fin/A_ref for 4 fins (S0-GEO-6, S0-FIN-9).
         row = [g.cp_m, 0.5 * f.count * g.area_m2 / a_ref, g.aspect_ratio, math.cos(g.sweep_rad),
                g.k_tb, 1.0 if f.role == "control" else 0.0]
-        if extended:  # thin-airfoil slope, mid-chord sweep, Prandtl-Glauert held at Mach 0.8
+        if extended:  # thin-airfoil slope (in F_AR and F_KTB), mid-chord sweep, Prandtl-Glauert held at Mach 0.8
             row[3] = math.cos(ext.midchord_sweep_rad(f.root_chord_m, f.tip_le_offset_m, f.tip_chord_m, f.span_m))
-            row += [ext.SECTION_SLOPE_SCALE, 1.0, ext.PG_MACH_CAP]
-        else:  # the seed's S0-FIN-5/8: the table's slope, 1 - M^2 cos^2(sweep), no cap
-            row += [1.0, row[3], ext.NO_MACH_CAP]
+            row[2] /= ext.SECTION_SLOPE_SCALE
+            row[4] *= ext.SECTION_SLOPE_SCALE
+            row += [1.0, ext.PG_BETA2_FLOOR]
+        else:  # the seed's S0-FIN-5/8: the table's slope, 1 - M^2 cos^2(sweep) with its guard
+            row += [row[3], SEED_BETA2_FLOOR]
         fin_rows.append(row)
     fins = np.array(fin_rows, dtype=np.float64).reshape(-1, N_FIN_COLS)
 

@@ -20,8 +20,8 @@ OGIVE_CENTROID_FACTOR = 0.4625  # planform centroid = 0.4625 l from the tip (S0-
 # Columns of the component table built by body_components().
 C_X_FORE, C_X_AFT, C_R_FORE, C_R_AFT, C_KIND, C_PLAN, C_XC, C_DA = range(8)
 N_COMPONENT_COLS = 8
+# kind "ogive" is every curved nose (one row, not split at the CG, no frustum pressure drag)
 KIND_OGIVE, KIND_FRUSTUM = 0.0, 1.0
-KIND_CURVED_NOSE = KIND_OGIVE  # every curved nose: one row, not split at the CG, no frustum pressure drag
 
 
 def nose_properties(shape: str, parameter: float | None, length_m: float, radius_m: float,
@@ -73,15 +73,15 @@ def body_components(nose_shape: str, stations_m: tuple[tuple[float, float], ...]
     rows = []
     rn = dn / 2.0
     tangent_ogive = nose_shape == "ogive" and (nose_parameter is None or nose_parameter == 1.0)
-    if nose_shape not in ("ogive", "cone") or (nose_shape == "ogive" and not tangent_ogive):
-        plan, _, _, cp = nose_properties(nose_shape, nose_parameter, ln, rn)
-        rows.append([0.0, ln, 0.0, rn, KIND_CURVED_NOSE, plan, cp, math.pi * rn * rn])
-    elif nose_shape == "ogive":
-        rows.append([0.0, ln, 0.0, rn, KIND_OGIVE, OGIVE_PLAN_AREA_FACTOR * ln * dn, OGIVE_CENTROID_FACTOR * ln,
-                     math.pi * rn * rn])
-    else:
+    if nose_shape == "cone":
+        kind = KIND_FRUSTUM
         plan, xc, _ = frustum_properties(0.0, ln, 0.0, rn)
-        rows.append([0.0, ln, 0.0, rn, KIND_FRUSTUM, plan, xc, math.pi * rn * rn])
+    elif tangent_ogive:
+        kind, plan, xc = KIND_OGIVE, OGIVE_PLAN_AREA_FACTOR * ln * dn, OGIVE_CENTROID_FACTOR * ln
+    else:
+        kind = KIND_OGIVE
+        plan, _, _, xc = nose_properties(nose_shape, nose_parameter, ln, rn)
+    rows.append([0.0, ln, 0.0, rn, kind, plan, xc, math.pi * rn * rn])
     for (x0, d0), (x1, d1) in zip(stations_m, stations_m[1:], strict=False):
         r0, r1 = d0 / 2.0, d1 / 2.0
         plan, xc, _ = frustum_properties(x0, x1, r0, r1)

@@ -145,6 +145,28 @@ def test_extended_nose_rows_sit_at_the_barrowman_cp_and_the_planform_centroid():
     assert lift[5] == pytest.approx(2.0 / 3.0 * 0.2 * 0.05, rel=0.01)
 
 
+def test_extended_fin_columns_fold_the_thin_airfoil_slope_and_the_mach_hold():
+    # the fin table carries the slope scale s in F_AR (A / s) and F_KTB (K_T(B) s) and the Mach-0.8
+    # hold as a beta^2 floor; flown, that is Diederich with slope s c, min(M, 0.8) and the geometry's A
+    from rocket_env.physics import fins as fm
+
+    m = build_model(load_rocket("passive", overrides=["aero.model=extended"]))
+    row, g = m.fins[0], m.fin_geometry[0]
+    s = ext.SECTION_SLOPE_SCALE
+    assert row[fm.F_AR] * s == pytest.approx(g.aspect_ratio, rel=1e-15)
+    assert row[fm.F_KTB] / s == pytest.approx(g.k_tb, rel=1e-15)
+    cs = row[fm.F_COS_SWEEP]
+    for a in (0.01, 0.1, 0.5, 1.2):
+        for mach in (0.1, 0.5, 0.79, 0.9, 1.5):
+            _, _, cn2, _ = fm.section_coefficients(a)
+            mm = min(mach, ext.PG_MACH_CAP)
+            cna_c = cn2 / a * s / math.sqrt(1.0 - mm * mm)
+            f = g.aspect_ratio / (cna_c / (2.0 * math.pi) * cs)
+            want = f / (f * math.sqrt(1.0 + 4.0 / (f * f)) + 2.0) * cna_c * cs * a * g.k_tb
+            cn, _ = fm.fin_coefficients_model(a, row[fm.F_AR], cs, mach, row[fm.F_PG_COS], row[fm.F_BETA2_FLOOR])
+            assert -cn * row[fm.F_KTB] == pytest.approx(want, rel=1e-12), (a, mach)
+
+
 def _case(name: str) -> str:
     if name == vr.ORK_CASE and not vr.ork_available():
         pytest.skip(f"OpenRocket example designs not found in {vr.OPENROCKET_DIR} (set ROCKET_ENV_OPENROCKET_DIR)")

@@ -1,8 +1,8 @@
 """Fin aerodynamics (S0-FIN-1..12): NACA-0009 full-range section data, Diederich's method,
 attached/detached aspect ratio and fin-body interference.
 
-Geometry is computed once in Python (:func:`fin_geometry`); :func:`fin_coefficients` is the
-compiled per-substep term.
+Geometry is computed once in Python (:func:`fin_geometry`); :func:`fin_coefficients_model` on a
+fin-table row is the compiled per-substep term (:func:`fin_coefficients` is the seed's model).
 """
 
 from __future__ import annotations

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -64,17 +65,23 @@ def test_plotting_leaves_the_backend_alone_and_pyplot_unimported(tmp_path):
     assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
 
 
+PYPLOT_USE = re.compile(r"^\s*(import matplotlib\.pyplot|from matplotlib import pyplot|from matplotlib\.pyplot import)"
+                        r"|\bplt\.", re.M)
+
+
 def test_no_module_switches_the_backend_or_uses_pyplot_state():
     offenders = []
-    for pkg in ("rocket_env", "tuners", "agents", "experiments"):
+    for pkg in ("rocket_env", "tuners", "agents", "experiments", "examples"):
         for f in (ROOT / pkg).rglob("*.py"):
             text = f.read_text(encoding="utf-8")
             if "matplotlib.use(" in text:
                 offenders.append(f"{f}: matplotlib.use")
-            # the one pyplot user is the human render mode's window (it needs an interactive backend)
-            if "pyplot" in text and f.name != "drawing.py" and "no pyplot" not in text:
+            # the one pyplot user is the human render mode's window (it needs an interactive backend);
+            # the figure modules' docstrings say "no pyplot", so the check is on the code, not the word
+            if PYPLOT_USE.search(text) and f.name != "drawing.py":
                 offenders.append(f"{f}: pyplot")
     assert offenders == []
+    assert PYPLOT_USE.search((ROOT / "rocket_env" / "envs" / "drawing.py").read_text(encoding="utf-8"))
 
 
 def _rollout(n_rows: int, n_t: int = 80, dt: float = 0.05):

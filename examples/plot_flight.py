@@ -58,7 +58,6 @@ def main(argv: list[str] | None = None) -> int:
     summary = flight.summary(0)
     theta_burn_rad = summary["max_abs_theta_burn_rad"]
     assert isinstance(theta_burn_rad, float)
-    events = flight.event_times(0)
     top = (f"apogee {summary['apogee_m']:.1f} m at {summary['apogee_time_s']:.2f} s" if "apogee" in events
            else f"highest point so far {summary['apogee_m']:.1f} m (the flight ended before apogee)")
     print(f"{top}; max |theta| in the burn {np.degrees(theta_burn_rad):.2f} deg; wrote {out}")

@@ -74,7 +74,7 @@ class Agent(nn.Module):
         dist = Normal(mean, self.actor_logstd.expand_as(mean).exp())
         if action is None:
             action = dist.sample()
-        return action, dist.log_prob(action).sum(-1), dist.entropy().sum(-1), self.critic(x).squeeze(-1)
+        return action, dist.log_prob(action).sum(-1), dist.entropy().sum(-1), self.get_value(x)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,14 +16,19 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
 
-def run_example(name: str, *args: str, cwd: Path, timeout_s: float = 600.0) -> str:
-    """Run ``examples/NAME`` in a fresh interpreter (this checkout's packages first on the path);
-    return its stdout; fail with its stderr if it exits non-zero."""
+def run_script(script: Path, *args: str, cwd: Path, timeout_s: float = 600.0) -> str:
+    """Run ``script`` in a fresh interpreter (this checkout's packages first on the path); return
+    its stdout; fail with its stderr if it exits non-zero."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
-    proc = subprocess.run([sys.executable, str(EXAMPLES / name), *args], cwd=cwd, env=env, capture_output=True,
+    proc = subprocess.run([sys.executable, str(script), *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=timeout_s)
-    assert proc.returncode == 0, f"{name} exited {proc.returncode}:\n{proc.stdout}\n{proc.stderr}"
+    assert proc.returncode == 0, f"{script.name} exited {proc.returncode}:\n{proc.stdout}\n{proc.stderr}"
     return proc.stdout
+
+
+def run_example(name: str, *args: str, cwd: Path, timeout_s: float = 600.0) -> str:
+    """:func:`run_script` on ``examples/NAME``."""
+    return run_script(EXAMPLES / name, *args, cwd=cwd, timeout_s=timeout_s)
 
 
 def test_examples_folder_is_not_an_installed_package():
@@ -96,7 +101,4 @@ def test_readme_python_snippet_runs(tmp_path):
     small += "\nassert model.num_timesteps >= 256 and envs.num_envs == 4 and obs.shape == (4, 10)\n"
     script = tmp_path / "readme_snippet.py"
     script.write_text(small, encoding="utf-8")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
-    proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
-                          timeout=600)
-    assert proc.returncode == 0, proc.stderr
+    run_script(script, cwd=tmp_path)

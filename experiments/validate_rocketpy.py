@@ -36,7 +36,8 @@ from rocket_env.jsonio import write_json
 from rocket_env.physics.atmosphere import isa
 from rocket_env.physics.dynamics import aerodynamics
 from rocket_env.physics.fins import CD_VALUE, F_SCALE
-from rocket_env.physics.model import build_model
+from rocket_env.physics.model import RocketModel, build_model
+from rocket_env.physics.params import P_CG0
 from rocket_env.sim.simulate import simulate
 
 FIXTURE = Path(__file__).resolve().parents[1] / "tests" / "data" / "rocketpy_reference.json"
@@ -86,26 +87,29 @@ def case_rocket(name: str, model: str = "extended", extra: list[str] | None = No
     return load_rocket(file, overrides=overrides + COMMON + [f"aero.model={model}"] + (extra or []))
 
 
-def normal_slope(rocket: Rocket, mach: float, alpha_rad: float = 1e-6) -> tuple[float, float]:
-    """(total C_N-alpha 1/rad, CP m from the nose tip) of our compiled aerodynamics at small alpha."""
-    m = build_model(rocket)
-    p = m.params
+def _at_site(rocket: Rocket) -> tuple[RocketModel, float, float, float]:
+    """(the rocket's model, ISA density kg/m^3, speed of sound m/s, viscosity Pa s at the site)."""
     _, _, rho, a_sound, mu = isa(rocket.environment.site_altitude_m)
+    return build_model(rocket), rho, a_sound, mu
+
+
+def normal_slope(rocket: Rocket, mach: float, alpha_rad: float = 1e-6) -> tuple[float, float]:
+    """(total C_N-alpha 1/rad, CP m from the nose tip) of our compiled aerodynamics at small alpha,
+    about the liftoff CG."""
+    m, rho, a_sound, mu = _at_site(rocket)
     v = mach * a_sound
-    res = aerodynamics(v * math.cos(alpha_rad), v * math.sin(alpha_rad), 0.0, 0.0, float(p[4]), mach, rho, mu, p,
-                       m.tables)
+    res = aerodynamics(v * math.cos(alpha_rad), v * math.sin(alpha_rad), 0.0, 0.0, float(m.params[P_CG0]), mach, rho,
+                       mu, m.params, m.tables)
     return -res.cn / alpha_rad, res.cn_x_m / res.cn
 
 
 def drag_curve(rocket: Rocket) -> tuple[list[list[float]], float]:
     """(rows [Mach, C_A] of our model at zero alpha in the ISA at the site, the fins' section C_A)."""
-    m = build_model(rocket)
-    p = m.params
-    _, _, rho, a_sound, mu = isa(rocket.environment.site_altitude_m)
+    m, rho, a_sound, mu = _at_site(rocket)
     rows = []
     for mach in DRAG_MACH:
         mm = max(mach, 0.01)
-        res = aerodynamics(mm * a_sound, 0.0, 0.0, 0.0, float(p[4]), mm, rho, mu, p, m.tables)
+        res = aerodynamics(mm * a_sound, 0.0, 0.0, 0.0, float(m.params[P_CG0]), mm, rho, mu, m.params, m.tables)
         rows.append([float(mach), float(res.ca)])
     fin_ca = float(np.sum(m.fins[:, F_SCALE]) * CD_VALUE[0])
     return rows, fin_ca

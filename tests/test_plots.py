@@ -24,7 +24,7 @@ def _series(n: int = 400, dt: float = 0.025) -> dict[str, np.ndarray]:
     s["t_s"] = t
     s["theta_deg"] = np.where(burn, 2.0 * np.sin(t), -400.0 * (t - 3.45))  # a tumble after burnout
     s["airspeed_m_s"] = 15.0 * t
-    s["cp_m"] = np.where(t > 5.0, 1e3, 0.3)  # spikes far off the body
+    s["cp_m"] = np.where(t > 3.6, 1e3, 0.3)  # spikes far off the body, inside the figure's window
     s["cg_m"] = np.full(n, 0.55)
     s["thrust_n"] = np.where(burn, 15.0, 0.0)
     return s
@@ -38,10 +38,24 @@ def test_burn_window_is_burnout_plus_a_margin():
     assert burn_window_s(s, {"burnout": 9.9}) == s["t_s"][-1]
 
 
-def test_flight_figure_written(tmp_path):
+def test_flight_figure_written(tmp_path, monkeypatch):
+    from experiments import plots
+
+    made = []
+    new_axes = plots.new_axes
+    monkeypatch.setattr(plots, "new_axes", lambda *a, **kw: made.append(new_axes(*a, **kw)) or made[-1])
     events = {"liftoff": 0.1, "burnout": 3.45, "tumble": 4.3, "apogee": 5.8}
-    p = plot_flight(_series(), events, "synthetic", tmp_path / "f" / "flight.png", body_length_m=0.8)
+    s = _series()
+    p = plot_flight(s, events, "synthetic", tmp_path / "f" / "flight.png", body_length_m=0.8)
     assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
+    (_, ax), = made
+    window = burn_window_s(s, events)
+    for a in ax.flat:  # five panels show the powered flight, the trajectory the whole flight
+        assert a.get_xlim() == ((0.0, float(s["t_s"][-1])) if a is ax[1, 1] else (0.0, window))
+    pitch = ax[0, 0]
+    assert pitch.get_ylim()[0] > -10.0  # scaled to the burn's +-2 deg, not the tumble's -400 deg/s after it
+    cp = np.asarray(ax[2, 1].get_lines()[0].get_ydata())
+    assert np.nanmax(cp) == 0.8 and ax[2, 1].get_ylim() == (0.0, 1.05 * 0.8)  # the spike clipped to the body
 
 
 def test_plotting_leaves_the_backend_alone_and_pyplot_unimported(tmp_path):

@@ -2,8 +2,8 @@
 
 A Bayesian search over kp, ki and kd on a built-in scenario set, scored by the shared cost with
 the stability-margin constraints along the burn, as ``rocket-env tune`` does; prints the gains,
-the cost and the margins (16 evaluations on tvc_default: about 12 s of search). ``--budget`` is
-the small-budget flag (evaluations; the CLI's default is 48).
+the cost and the margins (16 evaluations on tvc_default: about 5 s of search on two idle cores).
+``--budget`` is the small-budget flag (evaluations; the CLI's default is 48).
 
     python examples/tune_pid.py [--scenarios tvc_default] [--budget 16] [--method bayes|grid] [--seed 0]
 """

@@ -21,6 +21,7 @@ come from its own seed).
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import sys
 import time
@@ -51,6 +52,7 @@ from rocket_env.sim.state import (
     S_MAXALT,
     S_Z,
 )
+from rocket_env.validate import in_range, integer, one_of
 
 SWEEP_FORMAT = 2  # the manifest / chunk layout (2: the no_liftoff and no_apogee flags)
 DEFAULT_CHUNK_FLIGHTS = 250  # flights per compiled call: its log (duration / period x 23 channels) bounds memory
@@ -182,8 +184,6 @@ def _check_manifest(out: Path, settings: dict[str, Any]) -> bool:
     path = out / "manifest.json"
     if not path.is_file():
         return False
-    import json
-
     try:
         old = json.loads(path.read_text())["settings"]
     except (OSError, ValueError, KeyError, TypeError):
@@ -299,17 +299,11 @@ def controller_fingerprint(controller: Any) -> str:
 def check_settings(flights: Any, seed: Any, chunk_flights: Any, duration_s: Any, table: Any) -> None:
     """Refuse a bad sweep setting with a one-line ValueError naming its flag (what :func:`run_sweep`
     checks before it writes anything; the CLI calls it before it says what it will fly)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**63:
-        raise ValueError(f"--seed = {seed!r}; allowed: an integer in [0, 2**63)")
-    if isinstance(flights, bool) or not isinstance(flights, int) or flights < 1:
-        raise ValueError(f"--flights = {flights!r}; allowed: an integer >= 1")
-    if isinstance(chunk_flights, bool) or not isinstance(chunk_flights, int) or chunk_flights < 1:
-        raise ValueError(f"--chunk-flights = {chunk_flights!r}; allowed: an integer >= 1")
-    if (isinstance(duration_s, bool) or not isinstance(duration_s, (int, float))
-            or not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0)):
-        raise ValueError(f"--duration = {duration_s!r}; allowed: seconds in (0, 600]")
-    if table not in TABLES:
-        raise ValueError(f"--table = {table!r}; allowed: {', '.join(TABLES)}")
+    integer("--seed", seed, 0, 2**63 - 1, allowed="an integer in [0, 2**63)", style="plain")
+    integer("--flights", flights, 1, style="plain")
+    integer("--chunk-flights", chunk_flights, 1, style="plain")
+    in_range("--duration", duration_s, 0.0, 600.0, lo_open=True, allowed="seconds in (0, 600]", style="plain")
+    one_of("--table", table, TABLES, style="plain")
     if table == "parquet":
         try:
             import pyarrow  # noqa: F401

@@ -94,12 +94,11 @@ def sweep_rocket(rocket: Rocket, duration_s: float) -> Rocket:
 def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
     """Fly one chunk of a sweep in one compiled call: its table columns (module docstring)."""
     from rocket_env.physics.model import build_model
-    from rocket_env.sim import simulate
+    from rocket_env.sim import gust_sample_count, simulate
 
     model = build_model(job.rocket)
-    sim = job.rocket.simulation
     n = job.stop - job.start
-    gust_k = int(math.ceil(sim.duration_s / job.rocket.environment.gust_period_s)) + 2
+    gust_k = gust_sample_count(job.rocket.simulation.duration_s, job.rocket.environment.gust_period_s)
     draws = job.dispersion.draw(job.seed, range(job.start, job.stop), gust_k, model.params)
     columns: dict[str, np.ndarray | float] = dict(draws.param_columns(model.params))
     fl = simulate(model, job.controller, n=n, params=columns, gusts=draws.gusts,

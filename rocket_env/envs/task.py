@@ -47,6 +47,7 @@ from rocket_env.physics.params import (
     P_THRUST_SCALE,
     P_WIND,
 )
+from rocket_env.sim.simulate import gust_sample_count
 from rocket_env.validate import (
     PLAUSIBLE,
     check_cg,
@@ -426,7 +427,7 @@ class EpisodeDraws:
 
 def gust_samples(task: Task) -> int:
     """Length of one episode's gust sequence (one value per gust period, with margin)."""
-    return int(math.ceil(task.episode_time_s / task.gust_period_s)) + 2
+    return gust_sample_count(task.episode_time_s, task.gust_period_s)
 
 
 # how each randomisation knob changes the parameter row: multiply ("*"), add ("+") or replace ("=") columns

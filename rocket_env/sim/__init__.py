@@ -10,7 +10,7 @@
 
 from rocket_env.sim.controller import CompiledController, Controller, SensedState, TrueState
 from rocket_env.sim.laws import ControlLaw
-from rocket_env.sim.simulate import Flight, compiled_law, draw_gusts, simulate
+from rocket_env.sim.simulate import Flight, compiled_law, draw_gusts, gust_sample_count, simulate
 
 __all__ = ["CompiledController", "ControlLaw", "Controller", "Flight", "SensedState", "TrueState", "compiled_law",
-           "draw_gusts", "simulate"]
+           "draw_gusts", "gust_sample_count", "simulate"]

@@ -113,9 +113,15 @@ class Flight:
         return "duration"
 
 
+def gust_sample_count(duration_s: float, period_s: float) -> int:
+    """Gust values a flight of ``duration_s`` needs: one per gust period ``period_s`` from t = 0,
+    with margin (S0-WIND-1/2); the length of every gust sequence drawn for the kernels."""
+    return int(math.ceil(duration_s / period_s)) + 2
+
+
 def draw_gusts(rng: np.random.Generator, n: int, duration_s: float, period_s: float, sd_m_s) -> np.ndarray:
     """Gust sequences (N, K): N(0, sd) redrawn every ``period_s`` (S0-WIND-1/2), from the caller's Generator."""
-    k = int(math.ceil(duration_s / period_s)) + 2
+    k = gust_sample_count(duration_s, period_s)
     sd = np.broadcast_to(np.asarray(sd_m_s, dtype=np.float64), (n,))
     return rng.standard_normal((n, k)) * sd[:, None]
 

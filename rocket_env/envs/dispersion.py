@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from rocket_env.config import Rocket, find_data_file
-from rocket_env.envs.task import apply_knob, randomize_limits
+from rocket_env.envs.task import KNOB_COLUMNS, apply_knob, randomize_limits
 from rocket_env.physics.params import P_GUST_PERIOD, P_IGN_DELAY, P_WIND, PARAM_NAMES
 from rocket_env.validate import PLAUSIBLE, error, one_of
 
@@ -58,7 +58,8 @@ DISPERSIONS_DIR = Path(__file__).resolve().parents[1] / "data" / "dispersions"  
 DISPERSED = ("wind_speed_m_s", "gust_sd_m_s", "mass_scale", "inertia_scale", "cg_offset_m", "misalignment_rad",
              "thrust_scale", "ignition_delay_offset_s", "servo_compensation_scale")
 WIND_DIRECTIONS = ("downrange", "uprange", "random")
-_KNOBS = ("mass_scale", "inertia_scale", "cg_offset_m", "misalignment_rad", "thrust_scale", "servo_compensation_scale")
+# the dispersed quantities that are the env's randomisation knobs (applied by apply_knob)
+_KNOBS = tuple(k for k in DISPERSED if k in KNOB_COLUMNS)
 # the keys a file may hold (the documented ones: degrees at the edge, so misalignment_deg, not _rad)
 FILE_KEYS = ("name", "description", "wind_direction",
              *(k[:-4] + "_deg" if k.endswith("_rad") else k for k in DISPERSED))

@@ -6,11 +6,12 @@ scalar or a complex look like in our files" has one answer, chosen per file by t
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
 from collections.abc import Callable, Mapping
-from dataclasses import fields
+from dataclasses import fields, is_dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, Literal
 
@@ -139,12 +140,9 @@ def digest(obj: Any) -> str:
     """A short stable digest (16 hex digits) of JSON-like data that may hold dataclasses, numpy
     arrays and scalars and paths: sha256 of its JSON with sorted keys (arrays as their float values
     and shape). The one digest of settings the checkpoints and sweep manifests compare."""
-    import dataclasses
-    import hashlib
-
     def plain(o: Any) -> Any:
-        if dataclasses.is_dataclass(o) and not isinstance(o, type):
-            return {f.name: getattr(o, f.name) for f in dataclasses.fields(o)}
+        if is_dataclass(o) and not isinstance(o, type):
+            return {f.name: getattr(o, f.name) for f in fields(o)}
         if isinstance(o, np.ndarray):
             return [float(v) for v in o.ravel()] + [list(o.shape)]
         if isinstance(o, np.generic):

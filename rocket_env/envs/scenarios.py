@@ -52,6 +52,7 @@ import numpy as np
 from rocket_env.config import Rocket, find_data_file, merge_overrides
 from rocket_env.envs.registration import ENV_KWARGS, NAMESPACE
 from rocket_env.envs.task import Task, check_compatible, make_task, task_digest
+from rocket_env.jsonio import digest
 from rocket_env.validate import integer
 
 Z95 = 1.959963984540054  # the two-sided 95 % quantile of the normal distribution
@@ -119,8 +120,6 @@ class ScenarioSet:
     def digest(self) -> str:
         """A short stable digest (16 hex digits) of the set's episodes: every scenario's task
         (:func:`~rocket_env.envs.task.task_digest`), seeds and weight. Search checkpoints compare it."""
-        from rocket_env.jsonio import digest
-
         return digest([[sc.env_id, task_digest(sc.task), sc.tune_seeds, sc.validation_seeds, sc.weight]
                        for sc in self.scenarios])
 

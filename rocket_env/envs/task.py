@@ -12,7 +12,7 @@ import functools
 import inspect
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -30,6 +30,7 @@ from rocket_env.config import (
 )
 from rocket_env.envs.cost import CostWeights
 from rocket_env.flight_computer.sensors import SensorSpec
+from rocket_env.jsonio import digest
 from rocket_env.physics.model import RocketModel, build_model
 from rocket_env.physics.params import (
     P_CG0,
@@ -567,11 +568,7 @@ def task_digest(task: Task) -> str:
     """A short stable digest (16 hex digits) of what a task flies: its rocket
     (:func:`~rocket_env.config.rocket_digest`), the episode program, the randomisation, the sensors
     and the cost weights. Checkpoints compare it, so a resumed search never mixes two tasks."""
-    import dataclasses
-
-    from rocket_env.jsonio import digest
-
-    parts: dict[str, Any] = {f.name: getattr(task, f.name) for f in dataclasses.fields(task)
+    parts: dict[str, Any] = {f.name: getattr(task, f.name) for f in fields(task)
                              if f.name not in ("rocket", "model", "name")}
     parts["rocket"] = rocket_digest(task.rocket)
     return digest(parts)

@@ -215,7 +215,6 @@ class ProgressCallback(BaseCallback):
         self.label = label
         self.bar: Any = None
         self.start_steps = 0
-        self.t0 = 0.0
 
     def _on_training_start(self) -> None:
         from rocket_env.progress import Progress
@@ -223,14 +222,13 @@ class ProgressCallback(BaseCallback):
         # the run's total (counting a resumed run's steps), rounded up as SB3 will
         total = rounded_total_timesteps(self.model, int(self.locals["total_timesteps"]))
         self.start_steps = self.model.num_timesteps
-        self.t0 = time.perf_counter()
         self.bar = Progress(total, self.label, every_pct=5.0, unit="steps")
         self.bar.update(self.start_steps)
 
     def _on_step(self) -> bool:
         if self.bar is not None:
             n = self.model.num_timesteps
-            rate = (n - self.start_steps) / max(time.perf_counter() - self.t0, 1e-9)
+            rate = (n - self.start_steps) / max(time.perf_counter() - self.bar.t0, 1e-9)
             self.bar.update(n, f"{rate:,.0f} steps/s")
         return True
 

@@ -4,36 +4,37 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from rocket_env.validate import finite
+
 BOUNDS_WIDEN = 100.0  # a tune result's value is held to its family's search bounds widened this much each way
 
 
-
 def _read_result(path: str | Path) -> dict[str, Any]:
-    """The JSON object of a tune result file (one-line errors name the file)."""
+    """The JSON object of a tune result file, which names a family or holds PID gains (one-line
+    errors name the file)."""
     try:
         doc = json.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path}: cannot read a tune result ({exc.__class__.__name__}: {exc})") from None
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: not a tune result (a JSON object from rocket-env tune)")
+    if "family" not in doc and "gains" not in doc:
+        raise ValueError(f"{path}: no family and no gains; allowed: a rocket-env tune result (family and "
+                         "parameters) or a PID optimum (gains)")
     return doc
+
 
 def tune_result_family(path: str) -> str:
     """The controller family a tune result names (``family``; a file without it and with PID
     ``gains``, as a tune-benchmark optimum, is a PID result). One-line errors name the file."""
     from tuners.families import FAMILIES
 
-    doc = _read_result(path)
-    family = doc.get("family", "pid" if "gains" in doc else None)
-    if family is None:
-        raise ValueError(f"{path}: no family and no gains; allowed: a rocket-env tune result (family and "
-                         "parameters) or a PID optimum (gains)")
+    family = _read_result(path).get("family", "pid")
     if family not in FAMILIES:
         raise ValueError(f"{path}: family = {family!r}; allowed: {', '.join(FAMILIES)}")
     return str(family)
@@ -65,9 +66,6 @@ def read_tune_result(path: str, rocket, family: str, method: str | None = None,
     from tuners.families import make_family
 
     doc = _read_result(path)
-    if "family" not in doc and "gains" not in doc:
-        raise ValueError(f"{path}: no family and no gains; allowed: a rocket-env tune result (family and "
-                         "parameters) or a PID optimum (gains)")
     fam = make_family(family, rocket)
     got = (doc.get("family", "pid"), doc.get("method"))
     if got[0] != family or (got[1] is not None and method is not None and got[1] != method):
@@ -82,8 +80,7 @@ def read_tune_result(path: str, rocket, family: str, method: str | None = None,
     for k, v in raw.items():
         if k not in fam.params:
             continue
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"{path}: {k} = {v!r}; allowed: a finite number")
+        finite(f"{path}: {k}", v, style="plain")
         lo, hi = limits[k]
         if not lo <= v <= hi:
             raise ValueError(f"{path}: {k} = {v!r}; allowed: [{lo:.4g}, {hi:.4g}] (0 to the {family} search "

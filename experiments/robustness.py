@@ -96,6 +96,15 @@ def _servo_rise_s(rocket: Rocket, move_rad: float) -> float:
     return rise
 
 
+def mean_interval(values: np.ndarray) -> tuple[float, float, float]:
+    """(mean, sample sd, half-width of the mean's 95 % interval) of ``values`` (n >= 1), the interval
+    from the normal approximation, mean +- Z95 sd / sqrt(n); the sd of one value is 0."""
+    n = int(values.shape[0])
+    mean = float(np.mean(values))
+    sd = float(np.std(values, ddof=1)) if n > 1 else 0.0
+    return mean, sd, Z95 * sd / math.sqrt(n)
+
+
 def wilson_interval(k: int, n: int) -> tuple[float, float]:
     """The 95 % Wilson score interval of a rate k / n."""
     if n == 0:
@@ -204,9 +213,7 @@ def robustness_curves(
                 for v_i in range(len(grid[axis])):
                     rows = point_rows[(axis, v_i, kind)]
                     c = cost[rows]
-                    m = float(np.mean(c))
-                    s = float(np.std(c, ddof=1)) if c.size > 1 else 0.0
-                    h = Z95 * s / math.sqrt(c.size)
+                    m, s, h = mean_interval(c)
                     k = int(np.count_nonzero(failed[rows]))
                     mean.append(m)
                     sd.append(s)
@@ -277,4 +284,4 @@ def plot_robustness(curves: dict[str, Any], path: str | Path, title: str | None 
 
 
 __all__ = ["AXES", "AXIS_NAMES", "EPISODES_PER_POINT", "NOMINAL", "ROBUSTNESS_SEED", "START_RANDOMIZATION",
-           "STEP_SETPOINT", "plot_robustness", "robustness_curves", "wilson_interval"]
+           "STEP_SETPOINT", "mean_interval", "plot_robustness", "robustness_curves", "wilson_interval"]

@@ -37,7 +37,6 @@ import numpy as np
 from rocket_env.backends import Backend, LocalBackend
 from rocket_env.config import Rocket, rocket_digest, with_changes
 from rocket_env.envs.dispersion import Dispersion
-from rocket_env.envs.scenarios import Z95
 from rocket_env.jsonio import to_json, write_atomic, write_json
 from rocket_env.progress import Progress
 from rocket_env.sim.state import (
@@ -249,14 +248,14 @@ def stats(values: np.ndarray) -> dict[str, Any]:
     mean's from the normal approximation, a percentile's distribution-free from the order statistics
     with exact binomial coverage >= 95 % (:func:`quantile_ranks`), None (JSON null) when the sample
     is too small for one."""
+    from experiments.robustness import mean_interval  # lazy: robustness imports the env's rollout
+
     v = np.sort(np.asarray(values, dtype=np.float64)[np.isfinite(values)])
     n = int(v.shape[0])
     out: dict[str, Any] = {"n": n}
     if n == 0:
         return out
-    mean = float(np.mean(v))
-    sd = float(np.std(v, ddof=1)) if n > 1 else 0.0
-    half = Z95 * sd / math.sqrt(n)
+    mean, sd, half = mean_interval(v)
     out.update(mean=mean, mean_ci95=[mean - half, mean + half], sd=sd, min=float(v[0]), max=float(v[-1]))
     for q in PERCENTILES:
         ranks = quantile_ranks(n, q / 100.0)

@@ -40,13 +40,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     rocket = load_rocket(args.rocket, args.set)
     dispersion = load_dispersion(args.dispersion, rocket)
     controller = sweep_controller(args.controller, rocket)
-    table = args.table
     backend = backend_from_args(args)
     try:
         print(f"sweep: {args.flights} flights of {rocket.name}, controller {args.controller}, dispersion "
               f"{dispersion.name} ({dispersion.source}), {args.backend} backend; out {args.out}", flush=True)
         res = run_sweep(rocket, dispersion, controller, args.controller, args.flights, args.out, seed=args.seed,
-                        chunk_flights=args.chunk_flights, duration_s=args.duration, backend=backend, table=table,
+                        chunk_flights=args.chunk_flights, duration_s=args.duration, backend=backend, table=args.table,
                         figures=not args.no_plots, progress=not args.quiet)
     finally:
         backend.close()
@@ -68,7 +67,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from experiments.sweep import DEFAULT_CHUNK_FLIGHTS, DEFAULT_DURATION_S
+    from experiments.sweep import DEFAULT_CHUNK_FLIGHTS, DEFAULT_DURATION_S, TABLES
 
     p = sub.add_parser("sweep", help="Monte-Carlo dispersion sweep: N full flights, landing and apogee spread, "
                                      "failure rate (checkpointed, resumable; local or Ray)")
@@ -84,7 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"flights per compiled batch and checkpoint file (default {DEFAULT_CHUNK_FLIGHTS})")
     p.add_argument("--duration", type=float, default=DEFAULT_DURATION_S, metavar="S",
                    help=f"longest flight, s (default {DEFAULT_DURATION_S:g}); a flight still up then has no landing")
-    p.add_argument("--table", choices=("csv", "parquet"), default="csv", help="table of every flight (default csv)")
+    p.add_argument("--table", choices=TABLES, default="csv", help="table of every flight (default csv)")
     p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="override a rocket-file field")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress")

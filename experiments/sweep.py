@@ -20,7 +20,6 @@ come from its own seed).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import sys
@@ -37,7 +36,7 @@ import numpy as np
 from rocket_env.backends import Backend, LocalBackend
 from rocket_env.config import Rocket, rocket_digest, with_changes
 from rocket_env.envs.dispersion import Dispersion
-from rocket_env.jsonio import to_json, write_atomic, write_json
+from rocket_env.jsonio import digest, to_json, write_atomic, write_json
 from rocket_env.progress import Progress
 from rocket_env.sim.state import (
     E_APOGEE,
@@ -288,10 +287,7 @@ class SweepResult:
 def controller_fingerprint(controller: Any) -> str:
     """A short digest of a controller's compiled law (gains, schedule): what the manifest compares."""
     law = controller.compiled_law(1, np.zeros(1))
-    h = hashlib.sha256()
-    for part in (law.kind, law.row_params, law.consts, law.per_tick):
-        h.update(np.ascontiguousarray(np.asarray(part, dtype=np.float64)).tobytes())
-    return h.hexdigest()[:16]
+    return digest([law.kind, law.row_params, law.consts, law.per_tick])
 
 
 def check_settings(flights: Any, seed: Any, chunk_flights: Any, duration_s: Any, table: Any) -> None:

@@ -83,6 +83,20 @@ def spec_with_time_limit(spec: EnvSpec | None, episode_ticks: int) -> EnvSpec | 
     return out
 
 
+def _get_spec(env: Any) -> EnvSpec | None:
+    return getattr(env, "_spec", None)
+
+
+def _set_spec(env: Any, value: EnvSpec | None) -> None:
+    env._spec = spec_with_time_limit(value, env.task.episode_ticks)
+
+
+# The ``spec`` of the scalar and the vector env (``gymnasium.make`` / ``make_vec`` set it): what they
+# were given, with ``max_episode_steps`` the task's time limit in steps (``task.episode_ticks``).
+TASK_SPEC = property(_get_spec, _set_spec, doc="The spec Gymnasium gave this env, with ``max_episode_steps`` "
+                     "the task's time limit in steps (``task.episode_ticks``; see :func:`spec_with_time_limit`).")
+
+
 ENV_IDS = tuple(f"{NAMESPACE}/{k}" for k in ENV_KWARGS)
 
 

@@ -8,10 +8,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.envs.registration import EnvSpec
 
 from rocket_env.envs.core import EP_TERM, EP_TRUNC, OBS_DIM, OUT_COST, RocketBatch, check_actions, info_dict
-from rocket_env.envs.registration import spec_with_time_limit
+from rocket_env.envs.registration import TASK_SPEC
 from rocket_env.envs.task import make_task
 
 
@@ -83,18 +82,7 @@ class RocketEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
-    _spec: EnvSpec | None = None
-
-    @property
-    def spec(self) -> EnvSpec | None:
-        """The spec ``gymnasium.make`` gave this env, with ``max_episode_steps`` the task's time
-        limit in steps (``task.episode_ticks``; see
-        :func:`rocket_env.envs.registration.spec_with_time_limit`)."""
-        return self._spec
-
-    @spec.setter
-    def spec(self, value: EnvSpec | None) -> None:
-        self._spec = spec_with_time_limit(value, self.task.episode_ticks)
+    spec = TASK_SPEC  # what Gymnasium gave, with the task's own time limit in steps
 
     def __init__(self, render_mode: str | None = None, render_size: tuple[int, int] = (400, 400),
                  **task_kwargs: Any):

@@ -11,13 +11,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.envs.registration import EnvSpec
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rocket_env.envs.core import EP_COST, EP_FAILED, OBS_DIM, OUT_NAMES, RocketBatch, check_actions
-from rocket_env.envs.registration import spec_with_time_limit
+from rocket_env.envs.registration import TASK_SPEC
 from rocket_env.envs.task import make_task
 
 if TYPE_CHECKING:  # the renderer is imported only when frames are asked for (keeps env start-up light)
@@ -60,17 +59,7 @@ class RocketVectorEnv(VectorEnv):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
-    _spec: EnvSpec | None = None
-
-    @property
-    def spec(self) -> EnvSpec | None:
-        """The spec ``gymnasium.make_vec`` gave this env, with ``max_episode_steps`` each sub-env's
-        time limit in steps (``task.episode_ticks``)."""
-        return self._spec
-
-    @spec.setter
-    def spec(self, value: EnvSpec | None) -> None:
-        self._spec = spec_with_time_limit(value, self.task.episode_ticks)
+    spec = TASK_SPEC  # what Gymnasium gave, with the task's own time limit in steps
 
     def __init__(self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  render_mode: str | None = None, render_size: tuple[int, int] = (400, 400),

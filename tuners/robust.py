@@ -710,8 +710,7 @@ def design_robust(
 def _design(rocket: Rocket | RocketModel, segments_s: np.ndarray | None, n_segments: int,
             polytope: dict[str, tuple[float, float]] | None, weights: CostWeights | None, decay_per_s: float,
             initial_tilt_rad: float, gust_m_s: float, servo_delay: bool, n_check: int, bisect_steps: int,
-            rng: np.random.Generator | None, progress: bool = False) -> RobustResult:
-
+            rng: np.random.Generator | None, progress: bool) -> RobustResult:
     w = weights or CostWeights()
     poly = dict(DEFAULT_POLYTOPE if polytope is None else polytope)
     check_polytope(poly)

@@ -104,7 +104,8 @@ def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
     ev, st = fl.events, fl.final_state
     t = fl.log[:, :, LOG_INDEX["t_s"]]
     theta = np.abs(fl.log[:, :, LOG_INDEX["theta_rad"]])
-    lift = np.where(ev[:, E_LIFTOFF] >= 0.0, ev[:, E_LIFTOFF], np.inf)
+    lifted = ev[:, E_LIFTOFF] >= 0.0
+    lift = np.where(lifted, ev[:, E_LIFTOFF], np.inf)
     burn = np.where(ev[:, E_BURNOUT] >= 0.0, ev[:, E_BURNOUT], np.inf)
     in_burn = (t >= lift[:, None]) & (t <= burn[:, None])
     max_tilt = np.where(in_burn.any(axis=1), np.max(np.where(in_burn, theta, 0.0), axis=1), 0.0)
@@ -118,7 +119,6 @@ def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
                                    "landing_m": np.where(landed, st[:, S_Z], np.nan),
                                    # the time of the last logged tick (the log holds t = 0 too: n_ticks rows)
                                    "flight_time_s": t[np.arange(n), fl.n_ticks - 1].copy()}
-    lifted = ev[:, E_LIFTOFF] >= 0.0
     flags = {"no_liftoff": ~lifted, "no_apogee": lifted & (apogee_t < 0.0), "tumble": tumble >= 0.0,
              "tumble_in_burn": (tumble >= 0.0) & (tumble <= burn),
              "ground_before_apogee": early, "nonfinite": ev[:, E_NONFINITE] >= 0.0, "mach_limit": ev[:, E_MACH] >= 0.0,

@@ -441,12 +441,12 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray], landing: dict[str, Any] | 
     intervals of the pitch plane, from ``landing``: the summary's :func:`stats` of ``landing_m``, so
     the plot and summary.json quote the same mean and sd) and ``cdf.png`` (the CDFs of apogee and of
     the largest tilt in the burn), with matplotlib's object API."""
-    from matplotlib.figure import Figure
+    from experiments.plots import new_axes
 
     paths = []
     land = col["landing_m"][np.isfinite(col["landing_m"])]
-    fig = Figure(figsize=(7.5, 4.2), layout="constrained")
-    ax = fig.add_subplot()
+    fig, axes = new_axes(1, 1, (7.5, 4.2))
+    ax = axes[0, 0]
     if land.size:
         landing = landing if landing is not None and landing.get("n") else stats(land)
         mu, sd = float(landing["mean"]), float(landing["sd"])
@@ -465,9 +465,9 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray], landing: dict[str, Any] | 
     ax.set_title(f"landing dispersion, pitch plane ({land.size} of {col['landed'].size} flights landed)")
     paths.append(out / "landing.png")
     fig.savefig(paths[-1], dpi=110)
-    fig = Figure(figsize=(9, 3.8), layout="constrained")
+    fig, axes = new_axes(1, 2, (9, 3.8))
     for j, (key, label) in enumerate((("apogee_m", "apogee (m)"), ("max_tilt_deg", "largest tilt in the burn (deg)"))):
-        ax = fig.add_subplot(1, 2, j + 1)
+        ax = axes[0, j]
         v = np.sort(col[key][np.isfinite(col[key])])
         if v.size:
             ax.plot(v, np.arange(1, v.size + 1) / v.size, color="tab:blue")

@@ -497,3 +497,16 @@ def test_make_task_refuses_implausible_kwargs(kwargs, match):
     with pytest.raises(ValueError, match=match) as info:
         make_task(**kwargs)
     assert "\n" not in str(info.value)
+
+
+def test_gust_sequence_length_has_one_owner():
+    """The env's episodes, simulate's draws and the sweep's chunks share one gust-sequence length:
+    one value per gust period from t = 0, and two more."""
+    from rocket_env.envs.task import gust_samples, make_task
+    from rocket_env.sim import draw_gusts, gust_sample_count
+
+    assert gust_sample_count(1.0, 0.1) == 12 and gust_sample_count(1.05, 0.1) == 13
+    task = make_task()
+    assert gust_samples(task) == gust_sample_count(task.episode_time_s, task.gust_period_s)
+    drawn = draw_gusts(np.random.default_rng(0), 3, 2.0, 0.25, 0.5)
+    assert drawn.shape == (3, gust_sample_count(2.0, 0.25)) == (3, 10)

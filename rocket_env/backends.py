@@ -25,8 +25,6 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, Protocol, TypeVar
 
-from rocket_env.validate import integer
-
 T = TypeVar("T")
 R = TypeVar("R")
 
@@ -110,13 +108,14 @@ class RayBackend:
         except ImportError:
             raise RuntimeError('backend "ray" needs Ray, which is not installed; allowed: '
                                'pip install "rocket-env[ray]", or --backend local') from None
-        if window is not None:
-            integer("RayBackend: window", window, 1, style="plain")
+        if window is not None and (not isinstance(window, int) or window < 1):
+            raise ValueError(f"RayBackend: window = {window!r}; allowed: an integer >= 1")
         if num_cpus is not None:
             if address is not None:
                 raise ValueError(f"--ray-cpus = {num_cpus!r} with --ray-address {address!r}; allowed: --ray-cpus only "
                                  "for the local Ray started without --ray-address (a cluster has its own CPUs)")
-            integer("--ray-cpus", num_cpus, 1, 4096, allowed="an integer from 1 to 4096", style="plain")
+            if isinstance(num_cpus, bool) or not isinstance(num_cpus, int) or not 1 <= num_cpus <= 4096:
+                raise ValueError(f"--ray-cpus = {num_cpus!r}; allowed: an integer from 1 to 4096")
         if address is not None:
             check_ray_address(address)
         self._ray = ray

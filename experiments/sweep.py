@@ -20,7 +20,7 @@ come from its own seed).
 
 from __future__ import annotations
 
-import hashlib
+import json
 import math
 import sys
 import time
@@ -36,8 +36,7 @@ import numpy as np
 from rocket_env.backends import Backend, LocalBackend
 from rocket_env.config import Rocket, rocket_digest, with_changes
 from rocket_env.envs.dispersion import Dispersion
-from rocket_env.envs.scenarios import Z95
-from rocket_env.jsonio import to_json, write_atomic, write_json
+from rocket_env.jsonio import digest, to_json, write_atomic, write_json
 from rocket_env.progress import Progress
 from rocket_env.sim.state import (
     E_APOGEE,
@@ -51,6 +50,7 @@ from rocket_env.sim.state import (
     S_MAXALT,
     S_Z,
 )
+from rocket_env.validate import in_range, integer, one_of
 
 SWEEP_FORMAT = 2  # the manifest / chunk layout (2: the no_liftoff and no_apogee flags)
 DEFAULT_CHUNK_FLIGHTS = 250  # flights per compiled call: its log (duration / period x 23 channels) bounds memory
@@ -92,12 +92,11 @@ def sweep_rocket(rocket: Rocket, duration_s: float) -> Rocket:
 def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
     """Fly one chunk of a sweep in one compiled call: its table columns (module docstring)."""
     from rocket_env.physics.model import build_model
-    from rocket_env.sim import simulate
+    from rocket_env.sim import gust_sample_count, simulate
 
     model = build_model(job.rocket)
-    sim = job.rocket.simulation
     n = job.stop - job.start
-    gust_k = int(math.ceil(sim.duration_s / job.rocket.environment.gust_period_s)) + 2
+    gust_k = gust_sample_count(job.rocket.simulation.duration_s, job.rocket.environment.gust_period_s)
     draws = job.dispersion.draw(job.seed, range(job.start, job.stop), gust_k, model.params)
     columns: dict[str, np.ndarray | float] = dict(draws.param_columns(model.params))
     fl = simulate(model, job.controller, n=n, params=columns, gusts=draws.gusts,
@@ -105,7 +104,8 @@ def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
     ev, st = fl.events, fl.final_state
     t = fl.log[:, :, LOG_INDEX["t_s"]]
     theta = np.abs(fl.log[:, :, LOG_INDEX["theta_rad"]])
-    lift = np.where(ev[:, E_LIFTOFF] >= 0.0, ev[:, E_LIFTOFF], np.inf)
+    lifted = ev[:, E_LIFTOFF] >= 0.0
+    lift = np.where(lifted, ev[:, E_LIFTOFF], np.inf)
     burn = np.where(ev[:, E_BURNOUT] >= 0.0, ev[:, E_BURNOUT], np.inf)
     in_burn = (t >= lift[:, None]) & (t <= burn[:, None])
     max_tilt = np.where(in_burn.any(axis=1), np.max(np.where(in_burn, theta, 0.0), axis=1), 0.0)
@@ -119,7 +119,6 @@ def fly_sweep_chunk(job: SweepChunk) -> dict[str, np.ndarray]:
                                    "landing_m": np.where(landed, st[:, S_Z], np.nan),
                                    # the time of the last logged tick (the log holds t = 0 too: n_ticks rows)
                                    "flight_time_s": t[np.arange(n), fl.n_ticks - 1].copy()}
-    lifted = ev[:, E_LIFTOFF] >= 0.0
     flags = {"no_liftoff": ~lifted, "no_apogee": lifted & (apogee_t < 0.0), "tumble": tumble >= 0.0,
              "tumble_in_burn": (tumble >= 0.0) & (tumble <= burn),
              "ground_before_apogee": early, "nonfinite": ev[:, E_NONFINITE] >= 0.0, "mach_limit": ev[:, E_MACH] >= 0.0,
@@ -182,8 +181,6 @@ def _check_manifest(out: Path, settings: dict[str, Any]) -> bool:
     path = out / "manifest.json"
     if not path.is_file():
         return False
-    import json
-
     try:
         old = json.loads(path.read_text())["settings"]
     except (OSError, ValueError, KeyError, TypeError):
@@ -250,14 +247,14 @@ def stats(values: np.ndarray) -> dict[str, Any]:
     mean's from the normal approximation, a percentile's distribution-free from the order statistics
     with exact binomial coverage >= 95 % (:func:`quantile_ranks`), None (JSON null) when the sample
     is too small for one."""
+    from experiments.robustness import mean_interval  # lazy: robustness imports the env's rollout
+
     v = np.sort(np.asarray(values, dtype=np.float64)[np.isfinite(values)])
     n = int(v.shape[0])
     out: dict[str, Any] = {"n": n}
     if n == 0:
         return out
-    mean = float(np.mean(v))
-    sd = float(np.std(v, ddof=1)) if n > 1 else 0.0
-    half = Z95 * sd / math.sqrt(n)
+    mean, sd, half = mean_interval(v)
     out.update(mean=mean, mean_ci95=[mean - half, mean + half], sd=sd, min=float(v[0]), max=float(v[-1]))
     for q in PERCENTILES:
         ranks = quantile_ranks(n, q / 100.0)
@@ -290,26 +287,17 @@ class SweepResult:
 def controller_fingerprint(controller: Any) -> str:
     """A short digest of a controller's compiled law (gains, schedule): what the manifest compares."""
     law = controller.compiled_law(1, np.zeros(1))
-    h = hashlib.sha256()
-    for part in (law.kind, law.row_params, law.consts, law.per_tick):
-        h.update(np.ascontiguousarray(np.asarray(part, dtype=np.float64)).tobytes())
-    return h.hexdigest()[:16]
+    return digest([law.kind, law.row_params, law.consts, law.per_tick])
 
 
 def check_settings(flights: Any, seed: Any, chunk_flights: Any, duration_s: Any, table: Any) -> None:
     """Refuse a bad sweep setting with a one-line ValueError naming its flag (what :func:`run_sweep`
     checks before it writes anything; the CLI calls it before it says what it will fly)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**63:
-        raise ValueError(f"--seed = {seed!r}; allowed: an integer in [0, 2**63)")
-    if isinstance(flights, bool) or not isinstance(flights, int) or flights < 1:
-        raise ValueError(f"--flights = {flights!r}; allowed: an integer >= 1")
-    if isinstance(chunk_flights, bool) or not isinstance(chunk_flights, int) or chunk_flights < 1:
-        raise ValueError(f"--chunk-flights = {chunk_flights!r}; allowed: an integer >= 1")
-    if (isinstance(duration_s, bool) or not isinstance(duration_s, (int, float))
-            or not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0)):
-        raise ValueError(f"--duration = {duration_s!r}; allowed: seconds in (0, 600]")
-    if table not in TABLES:
-        raise ValueError(f"--table = {table!r}; allowed: {', '.join(TABLES)}")
+    integer("--seed", seed, 0, 2**63 - 1, allowed="an integer in [0, 2**63)", style="plain")
+    integer("--flights", flights, 1, style="plain")
+    integer("--chunk-flights", chunk_flights, 1, style="plain")
+    in_range("--duration", duration_s, 0.0, 600.0, lo_open=True, allowed="seconds in (0, 600]", style="plain")
+    one_of("--table", table, TABLES, style="plain")
     if table == "parquet":
         try:
             import pyarrow  # noqa: F401
@@ -453,12 +441,12 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray], landing: dict[str, Any] | 
     intervals of the pitch plane, from ``landing``: the summary's :func:`stats` of ``landing_m``, so
     the plot and summary.json quote the same mean and sd) and ``cdf.png`` (the CDFs of apogee and of
     the largest tilt in the burn), with matplotlib's object API."""
-    from matplotlib.figure import Figure
+    from experiments.plots import new_axes
 
     paths = []
     land = col["landing_m"][np.isfinite(col["landing_m"])]
-    fig = Figure(figsize=(7.5, 4.2), layout="constrained")
-    ax = fig.add_subplot()
+    fig, axes = new_axes(1, 1, (7.5, 4.2))
+    ax = axes[0, 0]
     if land.size:
         landing = landing if landing is not None and landing.get("n") else stats(land)
         mu, sd = float(landing["mean"]), float(landing["sd"])
@@ -477,9 +465,9 @@ def plot_sweep(out: Path, col: dict[str, np.ndarray], landing: dict[str, Any] | 
     ax.set_title(f"landing dispersion, pitch plane ({land.size} of {col['landed'].size} flights landed)")
     paths.append(out / "landing.png")
     fig.savefig(paths[-1], dpi=110)
-    fig = Figure(figsize=(9, 3.8), layout="constrained")
+    fig, axes = new_axes(1, 2, (9, 3.8))
     for j, (key, label) in enumerate((("apogee_m", "apogee (m)"), ("max_tilt_deg", "largest tilt in the burn (deg)"))):
-        ax = fig.add_subplot(1, 2, j + 1)
+        ax = axes[0, j]
         v = np.sort(col[key][np.isfinite(col[key])])
         if v.size:
             ax.plot(v, np.arange(1, v.size + 1) / v.size, color="tab:blue")

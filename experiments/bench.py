@@ -258,7 +258,7 @@ def run_bench(
     t0 = time.perf_counter()
     from experiments.bench_plots import plot_costs, plot_responses
 
-    burnout_s = rocket.motor.ignition_delay_s + rocket.motor.motor.burn_time_s
+    burnout_s = rocket.motor.burnout_s
     n_val = doc["validation_episodes"]
     doc["plots"] = [str(plot_responses(rollouts, scen, out / "responses.png", burnout_s=burnout_s,
                                        title=f"{rocket.name} on {scen.name}: pitch angle in the first validation "

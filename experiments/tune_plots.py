@@ -148,7 +148,7 @@ def tune_plots(result: dict[str, Any], objective, folder: str | Path, landscape:
     r = getattr(objective, "rocket", None)
     r = getattr(r, "rocket", r)  # a RocketModel carries its Rocket
     motor = getattr(r, "motor", None)
-    burnout_s = motor.ignition_delay_s + motor.motor.burn_time_s if motor is not None else None
+    burnout_s = motor.burnout_s if motor is not None else None
     paths = [plot_responses(result, out / "responses.png", burnout_s),
              plot_convergence(result, out / "convergence.png"),
              plot_margins(result, out / "margins.png")]

@@ -128,7 +128,7 @@ class PIDFamily(_Family):
         from tuners.lqr import design_lqr
 
         m = self.rocket.motor
-        sched = design_lqr(self.rocket, times_s=np.array([0.5 * m.motor.burn_time_s]))
+        sched = design_lqr(self.rocket, times_s=np.array([m.ignition_delay_s + 0.5 * m.motor.burn_time_s]))  # mid-burn
         k_theta, k_q = abs(float(sched.K[0, 0])), abs(float(sched.K[0, 1]))
         if not (k_theta > 0.0 and k_q > 0.0):
             raise ValueError(f"the LQR gains of {self.rocket.name!r} are degenerate; give the bounds yourself "

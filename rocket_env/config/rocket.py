@@ -184,6 +184,11 @@ class MotorConfig:
     thrust_scale: float
     ignition_delay_s: float = 0.0
 
+    @property
+    def burnout_s(self) -> float:
+        """Nominal burnout (s after launch): the ignition delay plus the motor's burn time."""
+        return self.ignition_delay_s + self.motor.burn_time_s
+
 
 @dataclass(frozen=True)
 class Actuator:

@@ -158,7 +158,7 @@ def burnout_times_s(ro: Rollout, rows: np.ndarray | list[int] | None = None) -> 
     burn time) for a row that ended before it (burnout is a time of the motor, not of the flight)."""
     idx = _rows(ro, rows)
     m = ro.task.rocket.motor
-    nominal = m.ignition_delay_s + m.motor.burn_time_s
+    nominal = m.burnout_s
     ev = ro.events[idx, E_BURNOUT]
     return np.where(ev >= 0.0, ev, nominal)
 

@@ -131,7 +131,7 @@ class Task:
         ``apogee`` tasks (which normally end earlier, at apogee)."""
         if self.episode_end == "burnout":
             m = self.rocket.motor
-            return min(m.ignition_delay_s + m.motor.burn_time_s + self.after_burnout_s, self.max_time_s)
+            return min(m.burnout_s + self.after_burnout_s, self.max_time_s)
         return self.max_time_s
 
     @property

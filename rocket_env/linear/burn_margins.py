@@ -189,7 +189,7 @@ def burn_check_times(rocket: Rocket | RocketModel, spacing_s: float = DEFAULT_SP
         raise error("spacing_s", spacing_s, f"a time >= the controller period {dt:g} s (the models are taken at "
                     "controller ticks)", style="colon")
     mc = nom.motor
-    burnout = mc.ignition_delay_s + mc.motor.burn_time_s
+    burnout = mc.burnout_s
     flight = simulate(model, SeedPID.for_rocket(nom), duration_s=burnout)
     ev = flight.event_times()
     if "liftoff" not in ev:

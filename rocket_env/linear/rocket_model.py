@@ -335,7 +335,7 @@ def burn_times(rocket: Rocket | RocketModel, n: int = 8, start_s: float = 0.2, m
     ``margin_s`` before burnout). ``rocket``: a Rocket or a RocketModel."""
     m = (rocket.rocket if isinstance(rocket, RocketModel) else rocket).motor
     t0 = m.ignition_delay_s + start_s
-    t1 = m.ignition_delay_s + m.motor.burn_time_s - margin_s
+    t1 = m.burnout_s - margin_s
     if t1 <= t0:
         raise ValueError(f"the burn ({m.motor.burn_time_s:g} s) is too short for a schedule starting at {start_s:g} s")
     return np.linspace(t0, t1, n)

@@ -31,7 +31,7 @@ from experiments.bench_metrics import (
 )
 from experiments.cli_agents import TRUST_PICKLE_HELP
 from experiments.tune_results import read_tune_result
-from rocket_env.jsonio import to_json, write_json
+from rocket_env.jsonio import to_json, write_atomic, write_json
 
 TUNED = (  # (family, method, row name, phase key): every tuned row, the same Bayesian budget for all but the grid
     ("pid", "grid", "grid-tuned PID", "tune_grid_s"),
@@ -319,7 +319,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     text = "\n\n".join(sections)
     print(text)
     out = Path(args.out)
-    (out / "table.md").write_text(text + "\n")
+    write_atomic(out / "table.md", lambda fh: fh.write((text + "\n").encode("utf-8")))  # the one atomic write
     json_path = Path(args.json) if args.json else out / "bench.json"
     json_path.parent.mkdir(parents=True, exist_ok=True)
     write_json(json_path, to_json(doc))
